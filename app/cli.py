@@ -1,0 +1,165 @@
+"""``drrl``: the command line (eval, bench; serve and training commands as they land).
+
+Every long run shows a progress bar on stderr; bad flags exit with status 2 and a message
+naming the problem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _eval_parser(sub) -> None:
+    p = sub.add_parser("eval", help="run the benchmark grid and write results.json/.md + plots")
+    p.add_argument(
+        "--controller",
+        nargs="+",
+        default=["pd", "oracle-ahead", "extrapolate"],
+        metavar="NAME",
+        help="registered controller names (see --list)",
+    )
+    p.add_argument("--list", action="store_true", help="print the registered controllers")
+    p.add_argument(
+        "--delay",
+        nargs="+",
+        default=["paper-low", "paper-high", "paper-var"],
+        metavar="SPEC",
+        help="paper-low, paper-high, paper-var, none, constant:D, "
+        "uniform:LO:HI, normal:MEAN:STD, trace:PATH (ms)",
+    )
+    p.add_argument(
+        "--trajectory",
+        default="lissajous",
+        help="lissajous, figure8, circle:RADIUS_M:HZ or csv:PATH",
+    )
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--duration", type=float, default=50.0, help="trial length in s")
+    p.add_argument("--receiver", choices=["resample", "newest"], default="resample")
+    p.add_argument("--follower-predictor", choices=["model", "none"], default="model")
+    p.add_argument("--action-delay", type=float, default=50.0, metavar="MS")
+    p.add_argument("--obs-delay", type=float, default=50.0, metavar="MS")
+    p.add_argument(
+        "--loss",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="packet loss probability of the state channel",
+    )
+    p.add_argument(
+        "--natural-freq",
+        type=float,
+        default=30.0,
+        metavar="RAD_S",
+        help="gains of the nominal law: Kp = w^2, Kd = 2w (default 30 rad/s)",
+    )
+    p.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_eval)
+
+
+def _bench_parser(sub) -> None:
+    p = sub.add_parser("bench", help="time the control step by part on one thread")
+    p.add_argument("--controller", default="pd", metavar="NAME")
+    p.add_argument("--steps", type=int, default=2500)
+    p.add_argument("--warmup", type=int, default=250)
+    p.add_argument("--json", type=Path, default=None, metavar="FILE")
+    p.set_defaults(func=_cmd_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="drrl", description="DR-RL teleoperation under stochastic delays"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _eval_parser(sub)
+    _bench_parser(sub)
+    return parser
+
+
+def _cmd_eval(args, parser) -> int:
+    from drrl_core.controllers import controller_names, get_spec
+
+    if args.list:
+        for name in controller_names():
+            spec = get_spec(name)
+            tag = " [privileged: reads the true leader]" if spec.privileged else ""
+            print(f"{name:14s} {spec.description}{tag}")
+        return 0
+    from tqdm import tqdm
+
+    from drrl_core.evaluate import EvalCfg, results_markdown, run_eval, write_results
+    from drrl_core.plots import write_plots
+
+    try:
+        cfg = EvalCfg(
+            controllers=tuple(args.controller),
+            delays=tuple(args.delay),
+            trajectory=args.trajectory,
+            seeds=tuple(args.seeds),
+            duration_s=args.duration,
+            receiver=args.receiver,
+            follower_predictor=args.follower_predictor,
+            obs_delay_ms=args.obs_delay,
+            action_delay_ms=args.action_delay,
+            loss=args.loss,
+            natural_freq_rad_s=args.natural_freq,
+        )
+        # Refuse a bad trajectory before any run starts.
+        from drrl_core import references
+
+        references.parse_trajectory(cfg.trajectory, cfg.seeds[0])
+    except ValueError as e:
+        parser.error(str(e))
+    total = len(cfg.controllers) * len(cfg.delays) * len(cfg.seeds)
+    bar = tqdm(total=total, desc="drrl eval", unit="run", file=sys.stderr)
+
+    def on_trial(run):
+        bar.set_postfix_str(f"{run['controller']} {run['delay']} s{run['seed']}")
+        bar.update()
+
+    try:
+        results, traces = run_eval(cfg, on_trial)
+    except ValueError as e:  # an unreachable reference, found while solving the IK
+        bar.close()
+        parser.error(str(e))
+    bar.close()
+    write_results(results, args.out)
+    if not args.no_plots:
+        write_plots(traces, cfg.delays, cfg.controllers, 0.004, args.out)
+    print(results_markdown(results))
+    print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'}", file=sys.stderr)
+    return 0
+
+
+def _cmd_bench(args, parser) -> int:
+    from drrl_core.bench import run_bench
+    from drrl_core.controllers import get_spec
+
+    try:
+        get_spec(args.controller)
+        if args.steps < 1 or args.warmup < 0:
+            raise ValueError(
+                f"--steps must be >= 1 and --warmup >= 0 ({args.steps}, {args.warmup})"
+            )
+    except ValueError as e:
+        parser.error(str(e))
+    out = run_bench(args.controller, args.steps, args.warmup)
+    text = json.dumps(out, indent=1)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return args.func(args, parser)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

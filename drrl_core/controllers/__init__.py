@@ -1,0 +1,28 @@
+"""Controllers: the protocol, the nominal computed-torque agent and the registry."""
+
+from drrl_core.controllers.base import AgentInfo, AgentObservation, Controller
+from drrl_core.controllers.nominal import NominalAgent, NominalCfg
+from drrl_core.controllers.registry import (
+    REGISTRY,
+    AgentContext,
+    UnknownControllerError,
+    controller_names,
+    get_spec,
+    make_controller,
+    register,
+)
+
+__all__ = [
+    "REGISTRY",
+    "AgentContext",
+    "AgentInfo",
+    "AgentObservation",
+    "Controller",
+    "NominalAgent",
+    "NominalCfg",
+    "UnknownControllerError",
+    "controller_names",
+    "get_spec",
+    "make_controller",
+    "register",
+]

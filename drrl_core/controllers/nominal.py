@@ -1,0 +1,133 @@
+"""The nominal computed-torque agent of the paper's Eq. (3)-(4), with any estimator and the
+follower-side predictor.
+
+The agent sees the follower ``obs_delay_steps`` late, and its torque acts ``action_delay_steps``
+later: a 26-step (104 ms) local loop at 50 ms + 50 ms. The follower-side predictor closes that
+gap the way a Smith predictor does: it rolls the agent's nominal model forward from the
+delayed observation over the torques already sent but not yet felt by the follower, to the
+step at which the new torque acts. Without it, gravity and Coriolis terms evaluated on a
+104 ms old state destabilise the arm (BENCHMARK.md, "Independent reference figures").
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from drrl_core import panda
+from drrl_core.controllers.base import AgentInfo, AgentObservation
+from drrl_core.dynamics import ArmDynamics
+from drrl_core.estimators.base import Estimator, EstimatorInput
+
+
+@dataclass(frozen=True)
+class NominalCfg:
+    """Gains and timing of the computed-torque law."""
+
+    natural_freq_rad_s: float = 30.0
+    """Closed-loop natural frequency w of every joint: Kp = w^2, Kd = 2 w (critical damping).
+    30 rad/s is the value the independent check of BENCHMARK.md used with the predictor on."""
+    obs_delay_steps: int = 13
+    """Age of the follower observation (control periods): 50 ms rounded up."""
+    action_delay_steps: int = 13
+    """Control periods before the torque acts on the follower: 50 ms rounded up."""
+    follower_predictor: bool = True
+    """Roll the nominal model forward over the in-flight torques (``model``) or use the
+    delayed observation as it is (``none``)."""
+    lead_steps: int | None = None
+    """Target time of the leader estimate, past now; None means the action delay (the time
+    the torque acts)."""
+    acceleration_feedforward: bool = True
+    """Feed the estimate's acceleration forward (Eq. 4's first term)."""
+
+    def __post_init__(self) -> None:
+        if not self.natural_freq_rad_s > 0:
+            raise ValueError(f"natural_freq_rad_s must be > 0, got {self.natural_freq_rad_s}")
+        if self.obs_delay_steps < 0 or self.action_delay_steps < 0:
+            raise ValueError("delays must be >= 0 steps")
+
+    @property
+    def kp(self) -> float:
+        return self.natural_freq_rad_s**2
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.natural_freq_rad_s
+
+
+class NominalAgent:
+    """tau = M(q_f) qdd_ref + C(q_f, qd_f) qd_f + D qd_f + g(q_f) (Eq. 3), with
+    qdd_ref = qdd_l + Kd (qd_l - qd_f) + Kp (q_l - q_f) (Eq. 4) on the estimated leader."""
+
+    def __init__(self, name: str, estimator: Estimator, cfg: NominalCfg, dyn: ArmDynamics):
+        self.name = name
+        self.estimator = estimator
+        self.cfg = cfg
+        self.dyn = dyn
+        self._info = AgentInfo()
+        self.lead_steps = cfg.action_delay_steps if cfg.lead_steps is None else cfg.lead_steps
+
+    @property
+    def info(self) -> AgentInfo:
+        return self._info
+
+    @property
+    def horizon_steps(self) -> int:
+        """Steps from the observed follower state to the step the new torque acts."""
+        return self.cfg.obs_delay_steps + self.cfg.action_delay_steps
+
+    def reset(self, q0: np.ndarray) -> np.ndarray:
+        q0 = np.asarray(q0, float)
+        self.estimator.reset(q0)
+        tau0 = self.dyn.gravity(q0)
+        # The torques sent in the last obs + action delay steps: the predictor replays them.
+        self._sent = deque([tau0] * self.horizon_steps, maxlen=max(self.horizon_steps, 1))
+        self._prev_tau = tau0
+        return tau0
+
+    def predict_follower(self, obs: AgentObservation) -> tuple[np.ndarray, np.ndarray]:
+        """The follower state at the step the new torque acts."""
+        if not self.cfg.follower_predictor or self.horizon_steps == 0:
+            return obs.follower_q, obs.follower_qd
+        return self.dyn.rollout(obs.follower_q, obs.follower_qd, np.asarray(self._sent))
+
+    def nominal_torque(self, lq, lqd, lqdd, fq, fqd) -> np.ndarray:
+        c = self.cfg
+        qdd_ref = c.kp * (lq - fq) + c.kd * (lqd - fqd)
+        if c.acceleration_feedforward:
+            qdd_ref = qdd_ref + lqdd
+        return self.dyn.computed_torque(fq, fqd, qdd_ref)
+
+    def residual(self, obs: AgentObservation, est, fq, fqd, tau_nom) -> np.ndarray | None:
+        """A learned correction added to the nominal torque (Eq. 5); none here."""
+        return None
+
+    def act(self, obs: AgentObservation) -> np.ndarray:
+        t0 = time.perf_counter()
+        est = self.estimator.estimate(
+            EstimatorInput(obs.step, obs.sample, self.lead_steps, obs.truth)
+        )
+        t1 = time.perf_counter()
+        fq, fqd = self.predict_follower(obs)
+        tau = self.nominal_torque(est.q, est.qd, est.qdd, fq, fqd)
+        res = self.residual(obs, est, fq, fqd, tau)
+        if res is not None:
+            tau = tau + res
+        tau = np.clip(tau, -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM)
+        if not np.all(np.isfinite(tau)):
+            # A non-finite command must never reach the arm: hold the last one.
+            tau = self._prev_tau
+        self._sent.append(tau)
+        self._prev_tau = tau
+        t2 = time.perf_counter()
+        self._info = AgentInfo(
+            leader=est,
+            target_step=obs.step + self.lead_steps,
+            follower_q=fq,
+            follower_qd=fqd,
+            timing_s={"estimator": t1 - t0, "controller": t2 - t1},
+        )
+        return tau

@@ -1,0 +1,194 @@
+"""``TeleopLoop``: one control step of the data path (DESIGN.md), for everybody.
+
+reference --IK--> leader --(state delay)--> agent's estimator --> controller
+follower --(observation delay)--> agent; torque --(action delay)--> follower physics
+
+The benchmark, the training environments and the server all call this one object, so a
+number in the table and a motion on screen are the same thing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+
+from drrl_core import panda
+from drrl_core.channel import ChannelCfg, DelayLine, Received, StateChannel, delay_steps
+from drrl_core.controllers.base import AgentObservation, Controller
+from drrl_core.leader import LeaderSource
+
+FOLLOWER_PREDICTORS = ("model", "none")
+DIVERGE_JOINT_MARGIN_RAD = 0.1
+DIVERGE_MEAN_ERROR_M = 1.0
+
+
+@dataclass(frozen=True)
+class LoopCfg:
+    """The simulated teleoperation setting (BENCHMARK.md, "The experiment")."""
+
+    period_s: float = 0.004
+    """Control period: 4 ms (250 Hz)."""
+    physics_dt_s: float = 0.001
+    """Follower physics step; the authors' code used 1 ms (BENCHMARK.md: at most 2 ms)."""
+    delay: str = "paper-var"
+    """Leader-to-agent state delay spec."""
+    receiver: str = "resample"
+    """``resample`` or ``newest``."""
+    loss: float = 0.0
+    """Packet loss probability of the state channel."""
+    obs_delay_ms: float = 50.0
+    """Follower-to-agent observation delay (constant)."""
+    action_delay_ms: float = 50.0
+    """Agent-to-follower action delay (constant)."""
+    follower_predictor: str = "model"
+    """``model`` (roll the nominal model over the in-flight torques) or ``none``."""
+    natural_freq_rad_s: float = 30.0
+    """Gains of the nominal law: Kp = w^2, Kd = 2w."""
+
+    def __post_init__(self) -> None:
+        if not (0 < self.period_s <= 0.1):
+            raise ValueError(f"period_s must be in (0, 0.1] s, got {self.period_s}")
+        ratio = self.period_s / self.physics_dt_s
+        if self.physics_dt_s > 0.002 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                f"physics_dt_s must be at most 2 ms and divide the control period: "
+                f"{self.physics_dt_s}"
+            )
+        for k in ("obs_delay_ms", "action_delay_ms"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and 0 <= v <= 1000):
+                raise ValueError(f"{k} must be in [0, 1000] ms, got {v}")
+        if self.follower_predictor not in FOLLOWER_PREDICTORS:
+            raise ValueError(
+                f"follower_predictor must be one of {FOLLOWER_PREDICTORS}, "
+                f"got {self.follower_predictor!r}"
+            )
+        ChannelCfg(self.delay, self.receiver, self.loss, self.period_s)  # validates
+
+    @property
+    def obs_delay_steps(self) -> int:
+        return int(delay_steps(self.obs_delay_ms, self.period_s))
+
+    @property
+    def action_delay_steps(self) -> int:
+        return int(delay_steps(self.action_delay_ms, self.period_s))
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.period_s / self.physics_dt_s))
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class StepRecord:
+    """What happened in one control step (leader and follower at the step's start)."""
+
+    step: int
+    t_s: float
+    leader_q: np.ndarray
+    leader_qd: np.ndarray
+    leader_x_m: np.ndarray
+    follower_q: np.ndarray
+    follower_qd: np.ndarray
+    follower_x_m: np.ndarray
+    error_m: float
+    tau_cmd_nm: np.ndarray
+    sample: Received
+    diverged: bool
+
+
+class TeleopLoop:
+    """Leader, channels, agent and follower physics, stepped together."""
+
+    def __init__(self, cfg: LoopCfg, controller: Controller, leader: LeaderSource):
+        self.cfg = cfg
+        self.controller = controller
+        self.leader = leader
+        self.model = panda.arm_model(
+            panda.PandaCfg(visual_meshes=False, timestep_s=cfg.physics_dt_s)
+        )
+        self.data = mujoco.MjData(self.model)
+        self._site = self.model.site(panda.TCP_SITE).id
+        self.channel = StateChannel(
+            ChannelCfg(cfg.delay, cfg.receiver, cfg.loss, cfg.period_s), dim=panda.NUM_JOINTS
+        )
+        self.timing_s: dict[str, float] = {}
+        self.reset(seed=0)
+
+    def reset(self, seed: int) -> None:
+        """Both robots at rest in the leader's start configuration, every buffer pre-filled."""
+        self.leader.reset()
+        self.leader.advance(0)
+        q0 = np.array(self.leader.state(0)[0], dtype=float)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        tau0 = np.asarray(self.controller.reset(q0), dtype=float)
+        self.channel.reset(q0, seed)
+        self._obs = DelayLine(self.cfg.obs_delay_steps, np.concatenate([q0, np.zeros_like(q0)]))
+        self._act = DelayLine(self.cfg.action_delay_steps, tau0)
+        self.step_index = 0
+        self.error_sum_m = 0.0
+        self.diverged = False
+        self.diverged_reason = ""
+
+    def follower_tcp_m(self) -> np.ndarray:
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self._site].copy()
+
+    def step(self) -> StepRecord:
+        k = self.step_index
+        clock = time.perf_counter
+        t0 = clock()
+        self.leader.advance(k)
+        lq, lqd, _ = self.leader.state(k)
+        lx = self.leader.tcp_m(k)
+        t1 = clock()
+        sample = self.channel.step(lq, lqd)
+        t2 = clock()
+        fq, fqd = self.data.qpos.copy(), self.data.qvel.copy()
+        fx = self.follower_tcp_m()
+        delayed = self._obs.push(np.concatenate([fq, fqd]))
+        n = panda.NUM_JOINTS
+        obs = AgentObservation(k, sample, delayed[:n], delayed[n:], truth=self.leader)
+        tau = self.controller.act(obs)
+        t3 = clock()
+        self.data.ctrl[:] = self._act.push(tau)
+        for _ in range(self.cfg.substeps):
+            mujoco.mj_step(self.model, self.data)
+        t4 = clock()
+        agent_t = self.controller.info.timing_s
+        self.timing_s = {
+            "leader": t1 - t0,
+            "channel": t2 - t1,
+            "estimator": agent_t.get("estimator", 0.0),
+            "controller": agent_t.get("controller", 0.0),
+            "physics": t4 - t3,
+            "total": (t2 - t1) + (t3 - t2) + (t4 - t3),
+        }
+        err = float(np.linalg.norm(lx - fx))
+        self.error_sum_m += err
+        self._check(fq, fqd, err)
+        self.step_index = k + 1
+        return StepRecord(
+            k, k * self.cfg.period_s, lq, lqd, lx, fq, fqd, fx, err, tau, sample, self.diverged
+        )
+
+    def _check(self, q: np.ndarray, qd: np.ndarray, err: float) -> None:
+        if self.diverged:
+            return
+        lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
+        warn = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(err)) or warn:
+            self.diverged, self.diverged_reason = True, "non-finite state"
+        elif np.any(q < lo - DIVERGE_JOINT_MARGIN_RAD) or np.any(q > hi + DIVERGE_JOINT_MARGIN_RAD):
+            self.diverged, self.diverged_reason = True, "left its joint limits by more than 0.1 rad"
+        elif self.error_sum_m / (self.step_index + 1) > DIVERGE_MEAN_ERROR_M:
+            self.diverged, self.diverged_reason = True, "mean error above 1 m"

@@ -1,0 +1,135 @@
+import numpy as np
+import pytest
+
+from drrl_core.channel import (
+    ChannelCfg,
+    DelayLine,
+    DelaySpecError,
+    StateChannel,
+    delay_steps,
+    parse_delay,
+)
+
+
+def run_ages(delay, receiver="resample", steps=20000, loss=0.0, seed=0):
+    ch = StateChannel(ChannelCfg(delay=delay, receiver=receiver, loss=loss))
+    ch.reset(np.zeros(7), seed=seed)
+    ages, sent = [], []
+    for k in range(steps):
+        r = ch.step(np.full(7, float(k)), np.zeros(7))
+        if r.sent_step >= 0:
+            assert r.q[0] == r.sent_step  # the state held is the one sent at sent_step
+        ages.append(r.age_steps)
+        sent.append(r.sent_step)
+    return np.array(ages), np.array(sent)
+
+
+@pytest.mark.parametrize(
+    "spec, kind",
+    [
+        ("paper-low", "uniform"),
+        ("paper-high", "uniform"),
+        ("paper-var", "uniform"),
+        ("none", "constant"),
+        ("constant:50", "constant"),
+        ("uniform:10:20", "uniform"),
+        ("normal:100:20", "normal"),
+    ],
+)
+def test_every_delay_spec_parses(spec, kind):
+    assert parse_delay(spec).kind == kind
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("uniform:200:100", "must not exceed"),
+        ("constant:-5", "negative"),
+        ("uniform:a:5", "must be a number"),
+        ("normal:nan:1", "finite"),
+        ("trace:/no/such/trace.txt", "not found"),
+        ("gauss:1", "unknown delay spec"),
+    ],
+)
+def test_bad_delay_specs_are_refused(spec, message):
+    with pytest.raises(DelaySpecError, match=message):
+        parse_delay(spec)
+
+
+def test_rounding_is_up_never_down():
+    assert delay_steps(50.0, 0.004) == 13
+    assert delay_steps(52.0, 0.004) == 13
+    assert delay_steps(52.1, 0.004) == 14
+    assert delay_steps(0.0, 0.004) == 0
+
+
+def test_paper_var_sample_age_statistics_per_receiver():
+    resample, _ = run_ages("paper-var", "resample")
+    newest, _ = run_ages("paper-var", "newest")
+    # U(40, 240): the paper's resample holds a sample of mean age ~140 ms; a packet network
+    # keeping the newest arrival holds much fresher samples (~70 ms).
+    assert np.mean(resample[500:]) * 4 == pytest.approx(142, abs=3)
+    assert 60 < np.mean(newest[500:]) * 4 < 80
+    # ceil(d / 4 ms) for d in (40, 240] ms: 11 to 60 steps.
+    assert resample[100:].min() == 11 and resample[100:].max() == 60
+    # Under resample ages can go backwards; under newest the held send time never decreases.
+    _, sent_newest = run_ages("paper-var", "newest")
+    assert np.all(np.diff(sent_newest) >= 0)
+
+
+def test_constant_and_none_delays_are_exact():
+    ages, _ = run_ages("constant:50", steps=200)
+    assert np.all(ages[20:] == 13)
+    ages, _ = run_ages("none", steps=50)
+    assert np.all(ages == 0)
+
+
+def test_normal_is_clipped_at_zero():
+    ages, _ = run_ages("normal:0:50", steps=2000)
+    assert ages.min() == 0 and ages.mean() > 2
+
+
+def test_trace_is_used_in_order_and_cycled(tmp_path):
+    f = tmp_path / "trace.csv"
+    f.write_text("delay_ms\n4\n8\n12\n")
+    spec = parse_delay(f"trace:{f}")
+    assert spec.trace_ms == (4.0, 8.0, 12.0)
+    ages, _ = run_ages(f"trace:{f}", steps=30)
+    np.testing.assert_array_equal(ages[3:9], [1, 2, 3, 1, 2, 3])
+    bad = tmp_path / "bad.txt"
+    bad.write_text("4\n-3\n")
+    with pytest.raises(DelaySpecError, match="finite and >= 0"):
+        parse_delay(f"trace:{bad}")
+
+
+def test_deterministic_for_a_seed():
+    a, _ = run_ages("paper-var", steps=500, seed=7)
+    b, _ = run_ages("paper-var", steps=500, seed=7)
+    c, _ = run_ages("paper-var", steps=500, seed=8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_loss_makes_samples_older():
+    clean, _ = run_ages("constant:40", "newest", steps=5000)
+    lossy, _ = run_ages("constant:40", "newest", steps=5000, loss=0.5)
+    assert lossy.mean() > clean.mean() + 0.5
+    with pytest.raises(ValueError, match="loss"):
+        ChannelCfg(loss=1.5)
+    with pytest.raises(ValueError, match="receiver"):
+        ChannelCfg(receiver="latest")
+
+
+def test_start_state_is_prefilled():
+    ch = StateChannel(ChannelCfg(delay="constant:100"))
+    q0 = np.arange(7.0)
+    ch.reset(q0, seed=0)
+    r = ch.step(q0 + 1, np.zeros(7))
+    np.testing.assert_array_equal(r.q, q0)
+
+
+def test_delay_line():
+    line = DelayLine(3, np.zeros(2))
+    out = [line.push(np.full(2, float(i)))[0] for i in range(1, 7)]
+    assert out == [0, 0, 0, 1, 2, 3]
+    assert DelayLine(0, np.zeros(1)).push(np.ones(1))[0] == 1.0

@@ -1,0 +1,125 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from app.cli import main
+
+RUN_KEYS = {
+    "controller",
+    "delay",
+    "trajectory",
+    "receiver",
+    "seed",
+    "metrics",
+    "wall_s",
+    "ms_per_step",
+}
+METRIC_KEYS = {"mean_m", "p95_m", "max_m", "std_m", "joint_rmse_rad", "chatter_nm", "diverged"}
+SUMMARY_KEYS = {
+    "controller",
+    "delay",
+    "trajectory",
+    "receiver",
+    "mean_m",
+    "p95_m",
+    "max_m",
+    "std_m",
+    "chatter_nm",
+    "mean_m_seed_std",
+    "diverged_runs",
+}
+
+
+def test_eval_smoke_run_writes_the_contract(tmp_path, capsys):
+    out = tmp_path / "res"
+    rc = main(
+        [
+            "eval",
+            "--controller",
+            "pd",
+            "oracle-ahead",
+            "extrapolate",
+            "--delay",
+            "paper-var",
+            "constant:20",
+            "--seeds",
+            "0",
+            "1",
+            "--duration",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    assert set(res) == {"protocol", "runs", "summary"}
+    assert res["protocol"]["references"]["lissajous/seed0"]["centre_m"] == [0.4, 0.0, 0.4]
+    assert res["protocol"]["physics_dt_s"] == 0.001
+    assert len(res["runs"]) == 3 * 2 * 2
+    for run in res["runs"]:
+        assert RUN_KEYS <= set(run) and METRIC_KEYS <= set(run["metrics"])
+    for row in res["summary"]:
+        assert SUMMARY_KEYS <= set(row)
+    assert (out / "results.md").read_text().startswith("| controller")
+    for png in ("error_over_time.png", "delay_pattern.png", "paths_3d.png"):
+        assert (out / png).stat().st_size > 1000
+    assert "| oracle-ahead | paper-var |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--delay", "uniform:200:100"], "must not exceed"),
+        (["--delay", "trace:/no/such/file"], "not found"),
+        (["--controller", "nope"], "unknown controller"),
+        (["--trajectory", "csv:/no/such.csv"], "not found"),
+        (["--duration", "-1"], "duration"),
+        (["--loss", "2"], "loss"),
+    ],
+)
+def test_eval_refuses_bad_flags(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["eval", "--duration", "0.1", "--out", str(tmp_path), *args])
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "results.json").exists()
+
+
+def test_eval_list_names_every_controller(capsys):
+    assert main(["eval", "--list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("pd", "oracle", "oracle-ahead", "extrapolate"):
+        assert f"\n{name} " in "\n" + out
+
+
+def test_bench_output_is_well_formed(tmp_path):
+    f = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "bench",
+            "--controller",
+            "oracle-ahead",
+            "--steps",
+            "50",
+            "--warmup",
+            "10",
+            "--json",
+            str(f),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    b = json.loads(f.read_text())
+    assert json.loads(proc.stdout) == b
+    assert b["controller"] == "oracle-ahead" and b["steps"] == 50 and b["threads"] == 1
+    assert set(b["parts"]) == {"leader", "channel", "estimator", "controller", "physics", "total"}
+    for part in b["parts"].values():
+        assert 0 < part["median_ms"] <= part["p99_ms"]
+    assert b["realtime_factor"] > 0

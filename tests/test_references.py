@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from drrl_core import references
+from drrl_core.references import ReferenceError, parse_trajectory, ramped_time
+
+
+def test_ramp_starts_at_rest_and_is_smooth():
+    dt = 1e-4
+    t = np.arange(-0.5, 4.0, dt)
+    s = ramped_time(t)
+    v = np.gradient(s, dt)
+    a = np.gradient(v, dt)
+    assert s[t <= 0].max() == 0.0
+    assert abs(v[np.searchsorted(t, 0.0)]) < 1e-3
+    assert v[t > 2.01].min() == pytest.approx(1.0, abs=1e-6)
+    # ds/dt is continuously differentiable: no jump in its derivative at either end.
+    assert np.abs(np.diff(a[(t > 0.01) & (t < 3.9)])).max() < 1e-2
+    assert ramped_time(np.array([2.0]))[0] == pytest.approx(1.0)
+
+
+def test_lissajous_formula_after_the_ramp():
+    ref = references.lissajous()
+    t = 5.0
+    s = ramped_time(np.array(t))
+    x = ref.position_m(t)
+    expect = np.array(
+        [0.4 + 0.2 * np.sin(3 * s), 0.2 * np.sin(4 * s + np.pi / 2), 0.4 + 0.02 * np.sin(s)]
+    )
+    np.testing.assert_allclose(x, expect)
+
+
+def test_figure8_is_drawn_from_the_paper_ranges_and_the_seed():
+    a, b, c = (parse_trajectory("figure8", s) for s in (3, 3, 4))
+    t = np.linspace(0, 20, 50)
+    np.testing.assert_array_equal(a.position_m(t), b.position_m(t))
+    assert not np.allclose(a.position_m(t), c.position_m(t))
+    for seed in range(20):
+        p = parse_trajectory("figure8", seed).params
+        assert 0.3 <= p["centre_m"][0] <= 0.4 and -0.1 <= p["centre_m"][1] <= 0.1
+        assert 0.1 <= p["amplitude_m"][0] <= 0.3 and 0.1 <= p["amplitude_m"][1] <= 0.3
+        assert 0.01 <= p["amplitude_m"][2] <= 0.03 and 0.05 <= p["hz"] <= 0.15
+
+
+def test_circle_spec():
+    ref = parse_trajectory("circle:0.1:0.5")
+    x = ref.position_m(np.linspace(3, 10, 200))
+    r = np.linalg.norm(x[:, :2] - np.array([0.4, 0.0]), axis=1)
+    np.testing.assert_allclose(r, 0.1)
+    with pytest.raises(ReferenceError, match="radius"):
+        parse_trajectory("circle:-1:0.5")
+    with pytest.raises(ReferenceError, match="numbers"):
+        parse_trajectory("circle:a:b")
+
+
+def test_csv_is_interpolated(tmp_path):
+    f = tmp_path / "ref.csv"
+    f.write_text("t,x,y,z\n0,0.4,0,0.4\n1,0.5,0,0.4\n")
+    ref = parse_trajectory(f"csv:{f}")
+    ref.ramp_s = 0.0
+    np.testing.assert_allclose(ref.position_m(0.5), [0.45, 0, 0.4])
+    np.testing.assert_allclose(ref.position_m(5.0), [0.5, 0, 0.4])  # held after the end
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("t,x,y,z\n0,0.4,0,0.4\n", "at least two rows"),
+        ("t,x,y,z\n0,0.4,0,0.4\n1,0.4,0,0.4\n0.5,0.4,0,0.4\n", "increase strictly"),
+        ("x,y,z\n0,0,0\n", "header"),
+        ("t,x,y,z\n0,0.4,0,0.4\n1,abc,0,0.4\n", "not a number"),
+        ("t,x,y,z\n0,0.4,0,0.4\n1,nan,0,0.4\n", "non-finite"),
+    ],
+)
+def test_bad_csv_is_refused(tmp_path, text, message):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(ReferenceError, match=message):
+        parse_trajectory(f"csv:{f}")
+
+
+def test_missing_csv_and_unknown_spec():
+    with pytest.raises(ReferenceError, match="not found"):
+        parse_trajectory("csv:/no/such/file.csv")
+    with pytest.raises(ReferenceError, match="unknown trajectory"):
+        parse_trajectory("spiral")
