@@ -28,6 +28,7 @@ def error_over_time(traces: dict, delays, controllers, out: Path) -> Path:
             if tr is not None:
                 ax.plot(tr.t_s, tr.error_m, lw=0.8, label=ctrl)
         ax.set_yscale("log")
+        ax.set_ylim(bottom=1e-4)  # the first steps start from zero error
         ax.set_ylabel("||x_l - x_f|| (m)")
         ax.set_title(f"{delay}, seed {seed}", fontsize=9)
         ax.grid(alpha=0.3)
@@ -40,15 +41,19 @@ def error_over_time(traces: dict, delays, controllers, out: Path) -> Path:
     return path
 
 
-def delay_pattern(traces: dict, delays, period_s: float, out: Path, window_s: float = 5.0):
-    """Age of the held leader sample against its send time (the paper's delay figure)."""
+def delay_pattern(traces: dict, delays, period_s: float, out: Path, window_s: float = 2.0):
+    """Age of the held leader sample against its send time (the paper's delay figure).
+
+    The channel depends only on the seed, so any controller's trial shows it; the longest one
+    is used (a diverged trial stops early), over its last ``window_s`` seconds."""
     seed = _first_seed(traces)
     fig, axes = plt.subplots(1, len(delays), figsize=(4 * len(delays), 3), squeeze=False)
     for ax, delay in zip(axes[0], delays, strict=False):
-        tr = next((t for (c, d, s), t in traces.items() if d == delay and s == seed), None)
-        if tr is None:
+        trials = [t for (_, d, s), t in traces.items() if d == delay and s == seed]
+        if not trials:
             continue
-        sel = tr.t_s < window_s
+        tr = max(trials, key=lambda t: len(t.t_s))
+        sel = (tr.sent_step >= 0) & (tr.t_s >= tr.t_s[-1] - window_s)
         ax.scatter(
             tr.sent_step[sel] * period_s, tr.age_steps[sel] * period_s * 1000, s=2, alpha=0.5
         )
