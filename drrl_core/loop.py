@@ -135,6 +135,7 @@ class TeleopLoop:
         self._obs = DelayLine(self.cfg.obs_delay_steps, np.concatenate([q0, np.zeros_like(q0)]))
         self._act = DelayLine(self.cfg.action_delay_steps, tau0)
         self.step_index = 0
+        self._pending = None
         self.error_sum_m = 0.0
         self.diverged = False
         self.diverged_reason = ""
@@ -144,6 +145,16 @@ class TeleopLoop:
         return self.data.site_xpos[self._site].copy()
 
     def step(self) -> StepRecord:
+        """One control step: :meth:`observe`, the controller's ``act``, :meth:`apply`."""
+        obs = self.observe()
+        t0 = time.perf_counter()
+        tau = self.controller.act(obs)
+        self._t_agent = time.perf_counter() - t0
+        return self.apply(tau)
+
+    def observe(self) -> AgentObservation:
+        """The first half of a step: the leader moves, its state enters the channel, and the
+        agent's observation is assembled (a training environment acts between the halves)."""
         k = self.step_index
         clock = time.perf_counter
         t0 = clock()
@@ -158,27 +169,40 @@ class TeleopLoop:
         delayed = self._obs.push(np.concatenate([fq, fqd]))
         n = panda.NUM_JOINTS
         obs = AgentObservation(k, sample, delayed[:n], delayed[n:], truth=self.leader)
-        tau = self.controller.act(obs)
-        t3 = clock()
+        self._pending = (obs, lq, lqd, lx, fq, fqd, fx)
+        self._t_observe = (t1 - t0, t2 - t1, clock() - t2)
+        self._t_agent = 0.0
+        return obs
+
+    def apply(self, tau: np.ndarray) -> StepRecord:
+        """The second half: the command enters the action delay line and the follower's
+        physics advances one control period."""
+        if self._pending is None:
+            raise RuntimeError("TeleopLoop.apply() needs a preceding observe()")
+        obs, lq, lqd, lx, fq, fqd, fx = self._pending
+        self._pending = None
+        k = self.step_index
+        t3 = time.perf_counter()
         self.data.ctrl[:] = self._act.push(tau)
         for _ in range(self.cfg.substeps):
             mujoco.mj_step(self.model, self.data)
-        t4 = clock()
+        t4 = time.perf_counter()
+        t_leader, t_channel, t_obs = self._t_observe
         agent_t = self.controller.info.timing_s
         self.timing_s = {
-            "leader": t1 - t0,
-            "channel": t2 - t1,
+            "leader": t_leader,
+            "channel": t_channel,
             "estimator": agent_t.get("estimator", 0.0),
             "controller": agent_t.get("controller", 0.0),
             "physics": t4 - t3,
-            "total": (t2 - t1) + (t3 - t2) + (t4 - t3),
+            "total": t_channel + t_obs + self._t_agent + (t4 - t3),
         }
         err = float(np.linalg.norm(lx - fx))
         self.error_sum_m += err
         self._check(fq, fqd, err)
         self.step_index = k + 1
         return StepRecord(
-            k, k * self.cfg.period_s, lq, lqd, lx, fq, fqd, fx, err, tau, sample, self.diverged
+            k, k * self.cfg.period_s, lq, lqd, lx, fq, fqd, fx, err, tau, obs.sample, self.diverged
         )
 
     def _check(self, q: np.ndarray, qd: np.ndarray, err: float) -> None:
