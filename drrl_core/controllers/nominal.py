@@ -94,40 +94,57 @@ class NominalAgent:
             return obs.follower_q, obs.follower_qd
         return self.dyn.rollout(obs.follower_q, obs.follower_qd, np.asarray(self._sent))
 
-    def nominal_torque(self, lq, lqd, lqdd, fq, fqd) -> np.ndarray:
+    def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
+        """Eq. (3)-(4); ``kp``/``kd`` (scalars or per joint) override the configured gains."""
         c = self.cfg
-        qdd_ref = c.kp * (lq - fq) + c.kd * (lqd - fqd)
+        kp = c.kp if kp is None else kp
+        kd = c.kd if kd is None else kd
+        qdd_ref = kp * (lq - fq) + kd * (lqd - fqd)
         if c.acceleration_feedforward:
             qdd_ref = qdd_ref + lqdd
         return self.dyn.computed_torque(fq, fqd, qdd_ref)
 
-    def residual(self, obs: AgentObservation, est, fq, fqd, tau_nom) -> np.ndarray | None:
-        """A learned correction added to the nominal torque (Eq. 5); none here."""
-        return None
-
-    def act(self, obs: AgentObservation) -> np.ndarray:
+    def prepare(self, obs: AgentObservation) -> None:
+        """The agent's view of this step: the leader estimate for the time the torque acts
+        and the follower state predicted for then (``info`` holds both)."""
         t0 = time.perf_counter()
         est = self.estimator.estimate(
             EstimatorInput(obs.step, obs.sample, self.lead_steps, obs.truth)
         )
         t1 = time.perf_counter()
         fq, fqd = self.predict_follower(obs)
-        tau = self.nominal_torque(est.q, est.qd, est.qdd, fq, fqd)
-        res = self.residual(obs, est, fq, fqd, tau)
-        if res is not None:
-            tau = tau + res
+        self._obs = obs
+        self._info = AgentInfo(
+            leader=est,
+            target_step=obs.step + self.lead_steps,
+            follower_q=fq,
+            follower_qd=fqd,
+            timing_s={"estimator": t1 - t0},
+        )
+        self._t_prepared = time.perf_counter()
+        self._t_predict = self._t_prepared - t1
+
+    def command(self, kp=None, kd=None, residual: np.ndarray | None = None) -> np.ndarray:
+        """The torque of this step from the prepared view: Eq. (3)-(4), plus a learned
+        residual (Eq. 5) when given, clipped to the torque limits."""
+        t0 = time.perf_counter()
+        info = self._info
+        est = info.leader
+        tau = self.nominal_torque(est.q, est.qd, est.qdd, info.follower_q, info.follower_qd, kp, kd)
+        if residual is not None:
+            tau = tau + residual
         tau = np.clip(tau, -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM)
         if not np.all(np.isfinite(tau)):
             # A non-finite command must never reach the arm: hold the last one.
             tau = self._prev_tau
         self._sent.append(tau)
         self._prev_tau = tau
-        t2 = time.perf_counter()
-        self._info = AgentInfo(
-            leader=est,
-            target_step=obs.step + self.lead_steps,
-            follower_q=fq,
-            follower_qd=fqd,
-            timing_s={"estimator": t1 - t0, "controller": t2 - t1},
+        # The predictor and the law (and any policy run between them) count as "controller".
+        info.timing_s["controller"] = (
+            self._t_predict + (time.perf_counter() - t0) + (t0 - self._t_prepared)
         )
         return tau
+
+    def act(self, obs: AgentObservation) -> np.ndarray:
+        self.prepare(obs)
+        return self.command()
