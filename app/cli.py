@@ -66,7 +66,62 @@ def _bench_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=2500)
     p.add_argument("--warmup", type=int, default=250)
     p.add_argument("--json", type=Path, default=None, metavar="FILE")
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="run the playground with one headless browser connected and report the "
+        "real-time factor of every registered controller",
+    )
+    p.add_argument(
+        "--duration", type=float, default=5.0, metavar="S", help="--serve: seconds per controller"
+    )
     p.set_defaults(func=_cmd_bench)
+
+
+def _serve_parser(sub) -> None:
+    p = sub.add_parser("serve", help="the browser playground: FastAPI + viser, live")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback)")
+    p.add_argument("--port", type=int, default=8000, help="web page and API port")
+    p.add_argument("--viser-port", type=int, default=8080, help="3D view port")
+    p.add_argument("--controller", default=None, metavar="NAME", help="initial controller")
+    p.add_argument("--delay", default=None, metavar="SPEC", help="initial state delay spec")
+    p.set_defaults(func=_cmd_serve)
+
+
+def _cmd_serve(args, parser) -> int:
+    from app.live import LiveCfg
+    from app.server import ServeCfg, serve
+
+    try:
+        cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port)
+        patch = {k: v for k, v in (("controller", args.controller), ("delay", args.delay)) if v}
+        live = LiveCfg().patched(patch)
+    except ValueError as e:
+        parser.error(str(e))
+    return serve(cfg, live)
+
+
+def _train_estimator_parser(sub) -> None:
+    p = sub.add_parser("train-estimator", help="train the LSTM leader-state estimator")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                   help="cpu: fits an hour on 2 cores (default); paper: Table 1 sizes")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("runs/estimator"), metavar="DIR")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--updates", type=int, default=None, help="override the preset's updates")
+    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN")
+    p.add_argument("--resume", action="store_true", help="continue from DIR/last.pt")
+    p.add_argument("--ship", action="store_true",
+                   help="copy the best weights to drrl_core/weights/ when done")  # fmt: skip
+    p.set_defaults(func=_cmd_train_estimator)
+
+
+def _cmd_train_estimator(args, parser) -> int:
+    from drrl_core.estimator_training import cli_train
+
+    try:
+        return cli_train(args)
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _eval_parser(sub)
     _bench_parser(sub)
+    _serve_parser(sub)
+    _train_estimator_parser(sub)
     return parser
 
 
@@ -135,6 +192,8 @@ def _cmd_eval(args, parser) -> int:
 
 
 def _cmd_bench(args, parser) -> int:
+    if args.serve:
+        return _cmd_bench_serve(args, parser)
     from drrl_core.bench import run_bench
     from drrl_core.controllers import get_spec
 
@@ -147,6 +206,20 @@ def _cmd_bench(args, parser) -> int:
     except ValueError as e:
         parser.error(str(e))
     out = run_bench(args.controller, args.steps, args.warmup)
+    text = json.dumps(out, indent=1)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def _cmd_bench_serve(args, parser) -> int:
+    from app.bench_serve import run_serve_bench
+
+    if not (0 < args.duration <= 600):
+        parser.error(f"--duration must be in (0, 600] s, got {args.duration}")
+    out = run_serve_bench(duration_s=args.duration)
     text = json.dumps(out, indent=1)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

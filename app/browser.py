@@ -1,0 +1,103 @@
+"""A headless Chromium on the playground page (Playwright for Python, Debian's chromium).
+
+Shared by the browser test, ``tools/screenshot.py`` and ``drrl bench --serve``, so the
+README's screenshot and the benchmark's browser load come from the code the test checks.
+Playwright is a development dependency: it is imported only when a browser is wanted.
+"""
+
+from __future__ import annotations
+
+import shutil
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = (
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+)
+VIEWPORT = {"width": 1280, "height": 760}
+
+
+def chromium_path() -> str | None:
+    """Debian's chromium, if installed (never Playwright's own download)."""
+    if Path(CHROMIUM).exists():
+        return CHROMIUM
+    return shutil.which("chromium")
+
+
+@contextmanager
+def open_page(url: str, timeout_s: float = 60.0):
+    """A page with ``url`` loaded and the 3D view's canvas present in its iframe."""
+    from playwright.sync_api import sync_playwright
+
+    exe = chromium_path()
+    if exe is None:
+        raise RuntimeError(f"no chromium at {CHROMIUM}: install Debian's chromium package")
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS), headless=True)
+        try:
+            page = browser.new_page(viewport=VIEWPORT)
+            page.goto(url, timeout=timeout_s * 1000)
+            frame = page.frame_locator("#view")
+            frame.locator("canvas").first.wait_for(state="visible", timeout=timeout_s * 1000)
+            yield page
+        finally:
+            browser.close()
+
+
+def view_pixels(page) -> np.ndarray:
+    """The iframe's current pixels, (H, W, 3) uint8."""
+    import io
+
+    from PIL import Image
+
+    png = page.locator("#view").screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+def scene_colours(rgb: np.ndarray) -> dict[str, int]:
+    """Pixel counts of the leader's reddish and follower's bluish tints (robots and trails)
+    and the number of distinct colours: a blank or unlit canvas has few of each."""
+    x = rgb.astype(int)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    reddish = int(np.sum((r > b + 25) & (r > g + 15)))
+    bluish = int(np.sum((b > r + 25) & (b > g + 5)))
+    quant = (x // 16).reshape(-1, 3)
+    distinct = len(np.unique(quant[:, 0] * 256 + quant[:, 1] * 16 + quant[:, 2]))
+    return {"reddish": reddish, "bluish": bluish, "distinct": distinct}
+
+
+def wait_for_robots(page, timeout_s: float = 60.0, min_pixels: int = 400) -> np.ndarray:
+    """Wait until both tinted robots are drawn in the view; return its pixels."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        rgb = view_pixels(page)
+        c = scene_colours(rgb)
+        if c["reddish"] >= min_pixels and c["bluish"] >= min_pixels and c["distinct"] > 30:
+            return rgb
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the robots did not appear in the 3D view: {c}")
+        page.wait_for_timeout(500)
+
+
+def save_screenshot(page, path: Path) -> Path:
+    """The whole page (header and 3D view) as a PNG, palette-quantised to stay small."""
+    import io
+
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    img = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+    return path

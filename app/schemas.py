@@ -1,0 +1,184 @@
+"""Pydantic models of the playground's REST and WebSocket API (shown in ``/docs``).
+
+Field checks here catch malformed input (NaN, wrong types, out-of-range numbers, unknown
+fields); :meth:`app.live.LiveCfg.patched` then checks the combination, so both layers answer
+422 with a message naming the problem.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.live import MAX_DELAY_MS, SPEED_RANGE, LiveCfg, Snapshot
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    # NaN and infinity are refused here (pydantic accepts them for floats by default), and
+    # a misspelt field is an error rather than silently ignored.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ConfigPatch(_Strict):
+    """A partial config: any subset of these fields."""
+
+    controller: str | None = Field(None, description="a registered controller name")
+    state_delay_ms: tuple[float, float] | None = Field(
+        None, description="[min, max] ms of a uniform state delay (0 to 1000)"
+    )
+    delay: str | None = Field(
+        None, description="any delay spec: paper-low, paper-high, paper-var, none, constant:D, "
+        "uniform:LO:HI, normal:MEAN:STD, trace:PATH (ms)"
+    )  # fmt: skip
+    obs_delay_ms: float | None = Field(None, ge=0, le=MAX_DELAY_MS)
+    action_delay_ms: float | None = Field(None, ge=0, le=MAX_DELAY_MS)
+    loss: float | None = Field(None, ge=0, lt=1, description="packet loss probability")
+    receiver: Literal["resample", "newest"] | None = None
+    leader_mode: Literal["drag", "lissajous", "figure8", "circle"] | None = None
+    speed: float | None = Field(None, ge=SPEED_RANGE[0], le=SPEED_RANGE[1])
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        r = self.state_delay_ms
+        if r is not None:
+            lo, hi = r
+            if lo < 0:
+                raise ValueError(f"state_delay_ms min must not be negative, got {lo:g}")
+            if lo > hi:
+                raise ValueError(f"state_delay_ms min ({lo:g}) must not exceed max ({hi:g})")
+            if hi > MAX_DELAY_MS:
+                raise ValueError(f"state_delay_ms max must be at most {MAX_DELAY_MS:g}, got {hi:g}")
+            if self.delay is not None:
+                raise ValueError("give either delay or state_delay_ms, not both")
+        return self
+
+    def as_patch(self) -> dict:
+        return self.model_dump(exclude_none=True)
+
+
+class ConfigOut(BaseModel):
+    """The whole running config."""
+
+    controller: str
+    delay: str
+    delay_preset: str = Field(description="the delay's preset name, or custom")
+    state_delay_ms: tuple[float, float] | None = Field(
+        description="[min, max] ms for constant and uniform delays, else null"
+    )
+    obs_delay_ms: float
+    action_delay_ms: float
+    loss: float
+    receiver: str
+    leader_mode: str
+    speed: float
+    paused: bool
+
+    @classmethod
+    def of(cls, cfg: LiveCfg, paused: bool) -> ConfigOut:
+        return cls(**cfg.as_dict(), paused=paused)
+
+
+class TargetIn(_Strict):
+    position: Vec3 = Field(description="[x, y, z] in m, the leader's base frame")
+
+
+class PauseIn(_Strict):
+    paused: bool | None = Field(None, description="omit to toggle")
+
+
+class StepIn(_Strict):
+    n: int = Field(1, ge=1, le=2500, description="control steps to advance")
+
+
+class RobotState(BaseModel):
+    q: list[float] = Field(description="joint positions, rad")
+    qd: list[float] = Field(description="joint velocities, rad/s")
+    ee_m: Vec3 = Field(description="tool-centre-point position, m, in this robot's base frame")
+
+
+class Divergence(BaseModel):
+    t: float = Field(description="simulation time of the event, s")
+    controller: str
+    reason: str
+    wall_time: float
+
+
+class StateOut(BaseModel):
+    t: float = Field(description="simulation time since the server started, s")
+    step: int
+    paused: bool
+    controller: str
+    delay: str
+    leader: RobotState
+    follower: RobotState
+    error_m: float = Field(description="||leader TCP - follower TCP||, m")
+    sample_age_ms: float = Field(description="age of the leader sample the agent holds, ms")
+    sample_ee_m: Vec3 = Field(description="TCP of the held (delayed) sample, leader frame, m")
+    estimate_ee_m: Vec3 | None = Field(description="TCP of the estimator's prediction, m")
+    target_m: Vec3 = Field(description="the leader's target, leader frame, m")
+    realtime_factor: float = Field(description="simulated s per wall s over the last 0.5 s")
+    divergences: int = Field(description="resets after a diverged or non-finite simulation")
+    last_divergence: Divergence | None
+
+    @classmethod
+    def of(cls, s: Snapshot, cfg: LiveCfg, fk) -> StateOut:
+        est = None if s.estimate_q is None else tuple(fk(s.estimate_q).tolist())
+        return cls(
+            t=s.t_s,
+            step=s.step,
+            paused=s.paused,
+            controller=cfg.controller,
+            delay=cfg.delay,
+            leader=RobotState(
+                q=s.leader_q.tolist(), qd=s.leader_qd.tolist(), ee_m=tuple(s.leader_x_m)
+            ),
+            follower=RobotState(
+                q=s.follower_q.tolist(), qd=s.follower_qd.tolist(), ee_m=tuple(s.follower_x_m)
+            ),
+            error_m=s.error_m,
+            sample_age_ms=s.sample_age_ms,
+            sample_ee_m=tuple(fk(s.sample_q).tolist()),
+            estimate_ee_m=est,
+            target_m=tuple(s.target_m.tolist()),
+            realtime_factor=s.realtime_factor,
+            divergences=s.divergences,
+            last_divergence=s.last_divergence,
+        )
+
+
+class MetricsOut(BaseModel):
+    window_s: float = Field(description="simulated time the statistics cover (up to 10 s)")
+    samples: int
+    mean_error_m: float | None
+    p95_error_m: float | None
+    max_error_m: float | None
+    mean_sample_age_ms: float | None
+    step_cost_median_ms: float | None = Field(description="agent step + leader IK, wall ms")
+    step_cost_p99_ms: float | None
+    realtime_factor: float
+    paused: bool
+    steps: int
+    t: float
+    divergences: int
+    last_divergence: Divergence | None
+
+
+class ControllerOut(BaseModel):
+    name: str
+    description: str
+    privileged: bool = Field(description="reads the true leader state (an oracle bound)")
+
+
+class HealthOut(BaseModel):
+    status: Literal["ok"]
+    viser_port: int | None = Field(description="the 3D view's port on this host")
+    sim_running: bool
+
+
+class ResultsDir(BaseModel):
+    name: str
+    modified: float
+    files: list[str] = Field(description="paths under /results/")

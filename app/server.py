@@ -1,0 +1,277 @@
+"""The playground's web server: a FastAPI app over one :class:`LiveRunner`, beside viser.
+
+``create_app`` builds the REST + WebSocket API and serves ``static/index.html`` and the
+benchmark results read-only; ``serve`` runs it all in one process (``drrl serve``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fastapi import Body, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from app.live import LiveCfg, LiveRunner
+from app.schemas import (
+    ConfigOut,
+    ConfigPatch,
+    ControllerOut,
+    HealthOut,
+    MetricsOut,
+    PauseIn,
+    ResultsDir,
+    StateOut,
+    StepIn,
+    TargetIn,
+)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+STATIC_DIR = REPO_ROOT / "static"
+RESULTS_DIR = REPO_ROOT / "results"
+STREAM_HZ = 30.0
+RESULT_SUFFIXES = (".md", ".json", ".png", ".csv")
+
+
+@dataclass(frozen=True)
+class ServeCfg:
+    """Where ``drrl serve`` listens."""
+
+    host: str = "127.0.0.1"
+    """Bind address of both servers (loopback by default: nothing is exposed)."""
+    port: int = 8000
+    """FastAPI port."""
+    viser_port: int = 8080
+    """viser port (the 3D view; the page embeds it from the same host)."""
+    results_dir: Path = RESULTS_DIR
+    """Benchmark results served read-only under ``/results/``."""
+
+    def __post_init__(self) -> None:
+        for k in ("port", "viser_port"):
+            v = getattr(self, k)
+            if not (0 <= v <= 65535):
+                raise ValueError(f"{k} must be in [0, 65535], got {v}")
+        if self.port == self.viser_port and self.port != 0:
+            raise ValueError(f"--port and --viser-port must differ, both are {self.port}")
+
+
+def _unprocessable(e: Exception) -> HTTPException:
+    return HTTPException(status_code=422, detail=str(e))
+
+
+def _list_results(results_dir: Path) -> list[ResultsDir]:
+    if not results_dir.is_dir():
+        return []
+    out = []
+    for d in sorted(p for p in results_dir.iterdir() if p.is_dir() and not p.is_symlink()):
+        files = sorted(
+            f"{d.name}/{f.name}"
+            for f in d.iterdir()
+            if f.is_file() and not f.is_symlink() and f.suffix in RESULT_SUFFIXES
+        )
+        if files:
+            mtime = max((results_dir / f).stat().st_mtime for f in files)
+            out.append(ResultsDir(name=d.name, modified=mtime, files=files))
+    return sorted(out, key=lambda r: -r.modified)
+
+
+def create_app(
+    runner: LiveRunner,
+    viser_port: int | None = None,
+    results_dir: Path = RESULTS_DIR,
+    static_dir: Path = STATIC_DIR,
+) -> FastAPI:
+    """The API over ``runner``. The runner's thread is started and stopped by the caller."""
+    app = FastAPI(
+        title="drrl playground",
+        description="Leader and follower Panda under stochastic delays (DR-RL), live. "
+        "Every change here shows in the 3D view and the other way round.",
+        version="0.1.0",
+    )
+    app.state.runner = runner
+    app.state.shutdown = threading.Event()
+
+    def state() -> StateOut:
+        return StateOut.of(runner.snapshot(), runner.cfg, runner.fk.tcp_m)
+
+    def config() -> ConfigOut:
+        return ConfigOut.of(runner.cfg, runner.paused)
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(static_dir / "index.html", media_type="text/html")
+
+    @app.get("/api/health", response_model=HealthOut)
+    def health() -> HealthOut:
+        return HealthOut(status="ok", viser_port=viser_port, sim_running=runner.running)
+
+    @app.get("/api/state", response_model=StateOut)
+    def get_state() -> StateOut:
+        """Simulation time, both robots, error, sample age, real-time factor."""
+        return state()
+
+    @app.get("/api/config", response_model=ConfigOut)
+    def get_config() -> ConfigOut:
+        return config()
+
+    @app.put("/api/config", response_model=ConfigOut)
+    def put_config(patch: ConfigPatch) -> ConfigOut:
+        """Change any subset of the config. Validated completely before the running
+        simulation is touched; a rejected change (422) leaves it as it was."""
+        try:
+            runner.apply(patch.as_patch())
+        except ValueError as e:
+            raise _unprocessable(e) from None
+        return config()
+
+    @app.post("/api/target", response_model=StateOut)
+    def post_target(target: TargetIn) -> StateOut:
+        """Move the leader's target (m, leader base frame); switches the leader to drag."""
+        try:
+            runner.set_target(target.position)
+        except ValueError as e:
+            raise _unprocessable(e) from None
+        return state()
+
+    @app.post("/api/reset", response_model=StateOut)
+    def post_reset() -> StateOut:
+        """Restart the loop: the follower at rest on the leader's current configuration."""
+        runner.reset()
+        return state()
+
+    @app.post("/api/pause", response_model=ConfigOut)
+    def post_pause(body: PauseIn | None = Body(None)) -> ConfigOut:
+        """Pause or resume (``{"paused": true|false}``); without a body, toggle."""
+        want = body.paused if body is not None and body.paused is not None else not runner.paused
+        runner.set_paused(want)
+        return config()
+
+    @app.post("/api/step", response_model=StateOut)
+    def post_step(body: StepIn | None = Body(None)) -> StateOut:
+        """Advance ``n`` control steps at once (meant for a paused simulation)."""
+        runner.step(body.n if body is not None else 1)
+        return state()
+
+    @app.get("/api/controllers", response_model=list[ControllerOut])
+    def get_controllers() -> list[ControllerOut]:
+        from drrl_core.controllers import controller_names, get_spec
+
+        return [
+            ControllerOut(
+                name=n, description=get_spec(n).description, privileged=get_spec(n).privileged
+            )
+            for n in controller_names()
+        ]
+
+    @app.get("/api/metrics", response_model=MetricsOut)
+    def get_metrics() -> MetricsOut:
+        """Error statistics over the last 10 s of simulated time, cost and resets."""
+        return MetricsOut(**runner.metrics())
+
+    @app.get("/api/results", response_model=list[ResultsDir])
+    def get_results() -> list[ResultsDir]:
+        """Benchmark result folders under ``/results/``, newest first."""
+        return _list_results(results_dir)
+
+    @app.websocket("/api/stream")
+    async def stream(ws: WebSocket) -> None:
+        """The state (as ``GET /api/state``) at 30 Hz."""
+        await ws.accept()
+        try:
+            while not app.state.shutdown.is_set():
+                await ws.send_text(state().model_dump_json())
+                await asyncio.sleep(1.0 / STREAM_HZ)
+        except (WebSocketDisconnect, RuntimeError):
+            pass  # the client left, or the server is shutting down
+
+    if results_dir.is_dir():
+        # StaticFiles serves only files inside the folder (it refuses ../ and symlinks out).
+        app.mount("/results", StaticFiles(directory=results_dir), name="results")
+    return app
+
+
+class Playground:
+    """The simulation thread, viser and FastAPI in one process (``drrl serve``)."""
+
+    def __init__(self, cfg: ServeCfg, live_cfg: LiveCfg | None = None):
+        import uvicorn
+
+        from app.viewer import Viewer
+
+        self.cfg = cfg
+        self.runner = LiveRunner(live_cfg)
+        self.viewer = Viewer(self.runner, host=cfg.host, port=cfg.viser_port)
+        if cfg.viser_port and self.viewer.port != cfg.viser_port:
+            # viser moves to the next free port on its own; the page asks /api/health.
+            print(
+                f"viser port {cfg.viser_port} was taken, using {self.viewer.port}", file=sys.stderr
+            )
+        self.app = create_app(self.runner, viser_port=self.viewer.port, results_dir=cfg.results_dir)
+        self.server = uvicorn.Server(
+            uvicorn.Config(
+                self.app,
+                host=cfg.host,
+                port=cfg.port,
+                log_level="warning",
+                timeout_graceful_shutdown=2,
+            )
+        )
+        self._thread: threading.Thread | None = None
+        self._closed = False
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.cfg.host}:{self.cfg.port}/"
+
+    def run(self) -> int:
+        """Serve until SIGINT/SIGTERM (uvicorn's handlers), then free both ports."""
+        try:
+            self.runner.start()
+            self.viewer.start()
+            print(
+                f"drrl playground: {self.url}  (3D view on port {self.viewer.port}, "
+                "API docs at /docs); Ctrl-C stops",
+                file=sys.stderr,
+            )
+            self.server.run()
+            return 0 if self.server.started else 1
+        finally:
+            self.close()
+
+    def start_in_thread(self, timeout_s: float = 20.0) -> None:
+        """Serve from a background thread (benchmarks, tests); :meth:`stop` ends it."""
+        self.runner.start()
+        self.viewer.start()
+        self._thread = threading.Thread(target=self.server.run, name="drrl-http", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout_s
+        while not self.server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError(f"the API server did not start on {self.url}")
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+            self._thread = None
+        self.close()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.app.state.shutdown.set()
+        self.runner.stop()
+        self.viewer.stop()
+
+
+def serve(cfg: ServeCfg, live_cfg: LiveCfg | None = None) -> int:
+    """``drrl serve``: returns the exit status."""
+    return Playground(cfg, live_cfg).run()

@@ -1,0 +1,374 @@
+"""The 3D view and its GUI: viser + mjviser over a :class:`LiveRunner`.
+
+Leader (reddish) and follower (bluish) Pandas side by side or overlaid, a gizmo on the
+leader's target, ghost markers of what the agent believes (the delayed sample it holds and
+the estimator's prediction), end-effector trails (leader red, follower blue, as the paper's
+Fig. 3), and controls that change the same config as ``PUT /api/config``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import mujoco
+import numpy as np
+import viser
+from mjviser import ViserMujocoScene
+
+from app.live import (
+    DELAY_PRESETS,
+    LEADER_MODES,
+    MAX_DELAY_MS,
+    RECEIVERS,
+    SPEED_RANGE,
+    LiveCfg,
+    LiveRunner,
+    clamp_target,
+)
+from drrl_core import panda
+from drrl_core.controllers import controller_names
+
+SEPARATION_M = 1.0
+"""Distance between the two bases when side by side (leader at +y, follower at -y)."""
+LEADER_RGBA = (0.93, 0.50, 0.47, 1.0)
+FOLLOWER_RGBA = (0.50, 0.64, 0.97, 1.0)
+LEADER_TRAIL_RGB = (220, 30, 30)
+FOLLOWER_TRAIL_RGB = (30, 80, 230)
+SAMPLE_RGB = (255, 150, 0)
+ESTIMATE_RGB = (20, 190, 90)
+VIEW_HZ = 30.0
+TRAIL_S = 4.0
+CHART_EVERY = 6  # frames: charts at 5 Hz
+STATS_EVERY = 10  # frames: stats at 3 Hz
+
+
+def scene_model() -> mujoco.MjModel:
+    """``panda.scene_spec`` with a slide joint under each base (so that the overlay toggle
+    can move the arms; mjviser draws bodies welded to the world once, never again) and the
+    leader and follower tinted apart."""
+    spec = panda.scene_spec(SEPARATION_M)
+    for base in ("leader_base", "follower_base"):
+        spec.body(base).add_joint(
+            name=f"{base}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 1, 0)
+        )
+    model = spec.compile()
+    link = np.asarray(panda.LINK_RGBA)
+    for g in range(model.ngeom):
+        name = model.body(model.geom_bodyid[g]).name
+        if np.allclose(model.geom_rgba[g], link):
+            if name.startswith(panda.LEADER_PREFIX):
+                model.geom_rgba[g] = LEADER_RGBA
+            elif name.startswith(panda.FOLLOWER_PREFIX):
+                model.geom_rgba[g] = FOLLOWER_RGBA
+    return model
+
+
+def _qpos_index(model: mujoco.MjModel, prefix: str) -> np.ndarray:
+    return np.array([model.joint(f"{prefix}{j}").qposadr[0] for j in panda.JOINT_NAMES])
+
+
+class Viewer:
+    """A viser server drawing the runner's state at 30 Hz, with the playground's GUI."""
+
+    def __init__(self, runner: LiveRunner, host: str = "127.0.0.1", port: int = 8080):
+        self.runner = runner
+        self.server = viser.ViserServer(
+            host=host, port=port, label="drrl playground", verbose=False
+        )
+        self.port = int(self.server.get_port())
+        self.model = scene_model()
+        self.data = mujoco.MjData(self.model)
+        self._leader_idx = _qpos_index(self.model, panda.LEADER_PREFIX)
+        self._follower_idx = _qpos_index(self.model, panda.FOLLOWER_PREFIX)
+        self._slides = (
+            self.model.joint("leader_base_slide").qposadr[0],
+            self.model.joint("follower_base_slide").qposadr[0],
+        )
+        self.scene = ViserMujocoScene(self.server, self.model, num_envs=1)
+        # World coordinates stay put: the gizmo, ghosts and trails are drawn in them.
+        self.scene.camera_tracking_enabled = False
+        self.server.initial_camera.position = (1.55, -0.75, 0.95)
+        self.server.initial_camera.look_at = (0.15, 0.0, 0.3)
+        self.overlay = False
+        self._dragging = False
+        self._syncing = False
+        self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self._error_msg = ""
+        self.frames = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._add_scene_overlays()
+        self._add_gui()
+        runner.add_listener(self._sync_gui)
+
+    # -- frames ---------------------------------------------------------------------------
+
+    def base_offsets_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of the leader's and follower's bases."""
+        if self.overlay:
+            return np.zeros(3), np.zeros(3)
+        h = SEPARATION_M / 2
+        return np.array([0.0, h, 0.0]), np.array([0.0, -h, 0.0])
+
+    # -- scene ----------------------------------------------------------------------------
+
+    def _add_scene_overlays(self) -> None:
+        s = self.server.scene
+        lb, _ = self.base_offsets_m()
+        self.gizmo = s.add_transform_controls(
+            "/target",
+            scale=0.18,
+            disable_rotations=True,
+            position=tuple(self.runner.target.position_m + lb),
+        )
+        self.gizmo.on_update(self._on_gizmo)
+        self.sample_marker = s.add_icosphere(
+            "/agent/sample", radius=0.025, color=SAMPLE_RGB, opacity=0.45, cast_shadow=False
+        )
+        self.estimate_marker = s.add_icosphere(
+            "/agent/estimate", radius=0.025, color=ESTIMATE_RGB, opacity=0.45, cast_shadow=False
+        )
+        self.trail_l = None
+        self.trail_f = None
+
+    def _on_gizmo(self, event) -> None:
+        phase = getattr(event, "phase", "update")
+        self._dragging = phase != "end"
+        lb, _ = self.base_offsets_m()
+        p = clamp_target(np.asarray(self.gizmo.position) - lb)
+        try:
+            self.runner.set_target(p)
+        except ValueError as e:
+            self._error_msg = str(e)
+
+    def _draw(self) -> None:
+        snap = self.runner.snapshot()
+        lb, fb = self.base_offsets_m()
+        q = self.data.qpos
+        q[self._leader_idx] = snap.leader_q
+        q[self._follower_idx] = snap.follower_q
+        h = SEPARATION_M / 2
+        q[self._slides[0]] = -h if self.overlay else 0.0
+        q[self._slides[1]] = h if self.overlay else 0.0
+        mujoco.mj_kinematics(self.model, self.data)
+        self.scene.update_from_mjdata(self.data)
+        fk = self.runner.fk.tcp_m
+        self.sample_marker.position = tuple(fk(snap.sample_q) + lb)
+        if snap.estimate_q is not None:
+            self.estimate_marker.position = tuple(fk(snap.estimate_q) + lb)
+        self.estimate_marker.visible = snap.estimate_q is not None
+        want = snap.target_m + lb
+        if not self._dragging and np.linalg.norm(np.asarray(self.gizmo.position) - want) > 1e-3:
+            self.gizmo.position = tuple(want)
+        self._trail_l.append(snap.leader_x_m + lb)
+        self._trail_f.append(snap.follower_x_m + fb)
+        if self.frames % 3 == 0 and len(self._trail_l) > 2:
+            self.trail_l = self._trail("/trails/leader", self._trail_l, LEADER_TRAIL_RGB)
+            self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
+        if self.frames % CHART_EVERY == 0:
+            t, e, a = self.runner.chart_data()
+            if len(t) >= 2:
+                self.error_plot.data = (t, e * 1000.0)
+                self.age_plot.data = (t, a)
+        if self.frames % STATS_EVERY == 0:
+            self.stats.content = self._stats_text()
+        if self.frames % int(2 * VIEW_HZ) == 0:
+            names = tuple(controller_names())  # controllers registered later show up
+            if tuple(self.controller.options) != names:
+                self.controller.options = names
+        self.frames += 1
+
+    def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
+        p = np.asarray(pts, dtype=np.float32)
+        segs = np.stack([p[:-1], p[1:]], axis=1)
+        return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
+
+    def _stats_text(self) -> str:
+        m = self.runner.metrics()
+        s = self.runner.snapshot()
+        rtf = m["realtime_factor"]
+        lines = [f"**t** {m['t']:.1f} s · **real-time factor** {rtf:.2f}"]
+        if m["paused"]:
+            lines.append("**paused**")
+        elif rtf < 0.95 and m["samples"] > 250:
+            lines.append("**slower than real time**: this machine cannot keep up at 250 Hz")
+        if m["mean_error_m"] is not None:
+            lines.append(
+                f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "
+                f"P95 {m['p95_error_m'] * 1000:.1f} mm · now {s.error_m * 1000:.1f} mm"
+            )
+            lines.append(f"sample age: now {s.sample_age_ms:.0f} ms, "
+                         f"mean {m['mean_sample_age_ms']:.0f} ms")  # fmt: skip
+        if m["divergences"]:
+            d = m["last_divergence"]
+            lines.append(
+                f"**reset after divergence: {m['divergences']}x** (last at t = {d['t']:.1f} s, "
+                f"{d['controller']}: {d['reason']})"
+            )
+        if self._error_msg:
+            lines.append(f"refused: {self._error_msg}")
+        return "  \n".join(lines)
+
+    # -- GUI ------------------------------------------------------------------------------
+
+    def _add_gui(self) -> None:
+        gui = self.server.gui
+        cfg = self.runner.cfg
+        gui.add_markdown(
+            "**Leader** (red) follows its target; its joint state reaches the agent beside "
+            "the **follower** (blue) through a delayed network. Orange: the delayed sample "
+            "the agent holds; green: its estimator's prediction."
+        )
+        self.stats = gui.add_markdown("starting...")
+        with gui.add_folder("Agent and network"):
+            self.controller = gui.add_dropdown(
+                "Controller", tuple(controller_names()), initial_value=cfg.controller
+            )
+            self.delay_preset = gui.add_dropdown(
+                "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset
+            )
+            self.delay_range = gui.add_multi_slider(
+                "State delay (ms)", 0, int(MAX_DELAY_MS), 5, self._slider_range(cfg),
+                min_range=0, marks=((0, "0"), (250, "250"), (500, "500"), (1000, "1000")),
+            )  # fmt: skip
+            self.obs_delay = gui.add_slider(
+                "Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.obs_delay_ms
+            )
+            self.action_delay = gui.add_slider(
+                "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.action_delay_ms
+            )
+            self.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loss)
+            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.receiver)
+        with gui.add_folder("Leader"):
+            self.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
+            self.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
+            self.overlay_box = gui.add_checkbox("Overlay the robots", False)
+        with gui.add_folder("Run"):
+            self.paused_box = gui.add_checkbox("Paused", self.runner.paused)
+            self.step_button = gui.add_button("Step (4 ms)")
+            self.reset_button = gui.add_button("Reset")
+        empty = (np.zeros(2), np.zeros(2))
+        self.error_plot = gui.add_uplot(
+            empty,
+            ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5}),
+            title="Tracking error", scales={"x": {"time": False}}, aspect=2.0,
+        )  # fmt: skip
+        self.age_plot = gui.add_uplot(
+            empty,
+            ({"label": "t (s)"}, {"label": "sample age (ms)", "stroke": "#ff9900", "width": 1.5}),
+            title="Age of the agent's sample", scales={"x": {"time": False}}, aspect=2.0,
+        )  # fmt: skip
+
+        def on(handle, make_patch):
+            @handle.on_update
+            def _(_event) -> None:
+                if self._syncing:
+                    return
+                self._apply(make_patch(handle.value))
+
+        on(self.controller, lambda v: {"controller": v})
+        on(self.delay_preset, self._preset_patch)
+        on(self.delay_range, lambda v: {"state_delay_ms": [float(v[0]), float(v[1])]})
+        on(self.obs_delay, lambda v: {"obs_delay_ms": float(v)})
+        on(self.action_delay, lambda v: {"action_delay_ms": float(v)})
+        on(self.loss, lambda v: {"loss": float(v)})
+        on(self.receiver, lambda v: {"receiver": v})
+        on(self.leader_mode, lambda v: {"leader_mode": v})
+        on(self.speed, lambda v: {"speed": float(v)})
+
+        @self.overlay_box.on_update
+        def _(_event) -> None:
+            self.overlay = bool(self.overlay_box.value)
+            self._trail_l.clear()
+            self._trail_f.clear()
+
+        @self.paused_box.on_update
+        def _(_event) -> None:
+            if not self._syncing:
+                self.runner.set_paused(bool(self.paused_box.value))
+
+        @self.step_button.on_click
+        def _(_event) -> None:
+            self.runner.step(1)
+
+        @self.reset_button.on_click
+        def _(_event) -> None:
+            self.runner.reset()
+            self._trail_l.clear()
+            self._trail_f.clear()
+
+    @staticmethod
+    def _slider_range(cfg: LiveCfg) -> tuple[int, int]:
+        r = cfg.state_delay_ms or (0.0, 0.0)
+        return (int(round(min(r[0], MAX_DELAY_MS))), int(round(min(r[1], MAX_DELAY_MS))))
+
+    def _preset_patch(self, preset: str) -> dict:
+        if preset == "custom":
+            lo, hi = self.delay_range.value
+            return {"state_delay_ms": [float(lo), float(hi)]}
+        return {"delay": preset}
+
+    def _apply(self, patch: dict) -> None:
+        cur = self.runner.cfg
+        if "state_delay_ms" in patch and cur.state_delay_ms is not None:
+            if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
+                return  # the slider echoing the config, not a change
+        try:
+            self.runner.apply(patch)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
+            self._sync_gui(self.runner.cfg)  # put the refused control back
+
+    def _sync_gui(self, cfg: LiveCfg) -> None:
+        """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
+        self._syncing = True
+        try:
+            if cfg.controller not in self.controller.options:
+                self.controller.options = tuple(controller_names())
+            self.controller.value = cfg.controller
+            self.delay_preset.value = cfg.delay_preset
+            if cfg.state_delay_ms is not None:
+                self.delay_range.value = self._slider_range(cfg)
+            self.obs_delay.value = cfg.obs_delay_ms
+            self.action_delay.value = cfg.action_delay_ms
+            self.loss.value = cfg.loss
+            self.receiver.value = cfg.receiver
+            self.leader_mode.value = cfg.leader_mode
+            self.speed.value = cfg.speed
+            self.paused_box.value = self.runner.paused
+        finally:
+            self._syncing = False
+
+    # -- thread ---------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        period = 1.0 / VIEW_HZ
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                self._draw()
+            except Exception as e:  # a drawing glitch must not stop the view
+                self._error_msg = f"view: {type(e).__name__}: {e}"
+            next_t += period
+            delay = next_t - time.perf_counter()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.perf_counter()
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="drrl-view", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.server.stop()
