@@ -1,0 +1,68 @@
+"""``drrl bench --serve``: the playground's real-time factor per controller, with a browser.
+
+The whole server runs (simulation thread, viser, FastAPI) with one headless Chromium showing
+the page, as a user would see it; each registered controller then runs for ``duration_s`` and
+the simulated time it covered is divided by the wall time.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from contextlib import ExitStack
+
+from app.browser import chromium_path, open_page, wait_for_robots
+from app.server import Playground, ServeCfg
+from drrl_core.controllers import controller_names
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def run_serve_bench(
+    duration_s: float = 5.0,
+    controllers: tuple[str, ...] | None = None,
+    browser: bool = True,
+    settle_s: float = 0.5,
+) -> dict:
+    """Real-time factor of the live loop per controller (1.0 = real time; the loop never runs
+    faster). Without Chromium installed, it runs with no client and says so."""
+    if not (duration_s > 0):
+        raise ValueError(f"duration_s must be positive, got {duration_s}")
+    names = tuple(controllers or controller_names())
+    use_browser = browser and chromium_path() is not None
+    pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
+    results: dict[str, dict] = {}
+    t_start = time.perf_counter()
+    try:
+        pg.start_in_thread()
+        with ExitStack() as stack:
+            if use_browser:
+                # Measure only once the client really draws the scene (shaders compiled).
+                wait_for_robots(stack.enter_context(open_page(pg.url)))
+            for name in names:
+                pg.runner.apply({"controller": name})
+                time.sleep(settle_s)
+                k0, d0, w0 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
+                time.sleep(duration_s)
+                k1, d1, w1 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
+                m = pg.runner.metrics()
+                results[name] = {
+                    "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
+                    "steps": k1 - k0,
+                    "divergences": d1 - d0,
+                    "step_cost_median_ms": m["step_cost_median_ms"],
+                    "step_cost_p99_ms": m["step_cost_p99_ms"],
+                }
+    finally:
+        pg.stop()
+    return {
+        "duration_s": duration_s,
+        "browser": "chromium (headless, swiftshader)" if use_browser else None,
+        "view_frames": pg.viewer.frames,
+        "wall_s": time.perf_counter() - t_start,
+        "controllers": results,
+    }
