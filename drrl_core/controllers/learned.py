@@ -1,0 +1,78 @@
+"""Controllers with the trained LSTM estimator (DR-RL Section 3.1) and the nominal law.
+
+- ``drrl-nominal``: the LSTM estimator's anchored rollout to the time the torque acts, the
+  follower-side predictor and Eq. (3)-(4); no residual policy.
+- ``drrl-nominal-now``: the same network estimating the paper's "now" (lead 0).
+- ``drrl-nominal-hold``: the same network as a single-step predictor: one step forward per
+  arrival, held in between (what Section 3.1.2 argues against).
+
+The shipped weights (``drrl_core/weights/estimator.pt``) are loaded once per process; the
+training code swaps in the network being trained with :func:`using_net`.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+
+from drrl_core.controllers.nominal import NominalAgent
+from drrl_core.controllers.registry import AgentContext, register
+from drrl_core.estimators.lstm import (
+    WEIGHTS_FILE,
+    FastARLSTM,
+    LSTMEstimator,
+    LSTMEstimatorCfg,
+    load_weights,
+)
+
+_CACHE: dict[Path, FastARLSTM] = {}
+_OVERRIDE: list[FastARLSTM] = []
+
+
+def shipped_net(path: Path = WEIGHTS_FILE) -> FastARLSTM:
+    """The network of ``path``, loaded once per process."""
+    if _OVERRIDE:
+        return _OVERRIDE[-1]
+    path = Path(path).resolve()
+    if path not in _CACHE:
+        sd, cfg, _ = load_weights(path)
+        _CACHE[path] = FastARLSTM(sd, cfg)
+    return _CACHE[path]
+
+
+@contextmanager
+def using_net(net: FastARLSTM):
+    """Build the learned controllers on ``net`` instead of the shipped weights (training's
+    closed-loop validation)."""
+    _OVERRIDE.append(net)
+    try:
+        yield net
+    finally:
+        _OVERRIDE.pop()
+
+
+def _agent(name: str, ctx: AgentContext, mode: str, lead_steps: int | None) -> NominalAgent:
+    net = shipped_net()
+    # The cap: the largest paper delay (60 steps) plus the lead actually asked for.
+    lead = ctx.nominal.action_delay_steps if lead_steps is None else lead_steps
+    est = LSTMEstimator(net, LSTMEstimatorCfg(max_horizon_steps=60 + lead, mode=mode), name)
+    return NominalAgent(name, est, replace(ctx.nominal, lead_steps=lead_steps), ctx.dyn())
+
+
+@register("drrl-nominal", "Eq. (3)-(4) on the LSTM estimator's anchored autoregressive rollout "
+          "(Sec. 3.1) to the time the torque acts, with the follower-side predictor")  # fmt: skip
+def _drrl_nominal(ctx: AgentContext):
+    return _agent("drrl-nominal", ctx, "rollout", None)
+
+
+@register("drrl-nominal-now", "drrl-nominal with the estimate for the paper's 'now' (lead 0) "
+          "instead of the time the torque acts (ablation)")  # fmt: skip
+def _drrl_nominal_now(ctx: AgentContext):
+    return _agent("drrl-nominal-now", ctx, "rollout", 0)
+
+
+@register("drrl-nominal-hold", "drrl-nominal with one LSTM step per arrival, held in between "
+          "(a single-step predictor; ablation)")  # fmt: skip
+def _drrl_nominal_hold(ctx: AgentContext):
+    return _agent("drrl-nominal-hold", ctx, "hold", None)

@@ -1,0 +1,129 @@
+"""Training of the LSTM estimator: data, a tiny smoke run, checkpoints, presets, shipping."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from drrl_core.estimator_training import (
+    TrainCfg,
+    anchor_stream,
+    build_bank,
+    normaliser_from_bank,
+    random_lissajous,
+    ship,
+    train,
+)
+from drrl_core.estimators.lstm import LSTMNetCfg, load_weights
+
+
+def _tiny(**kw) -> TrainCfg:
+    base = dict(
+        net=LSTMNetCfg(hidden=8, head_hidden=8),
+        window_steps=8,
+        rollout_steps=10,
+        batch=4,
+        updates=20,
+        bank_figure8=1,
+        bank_lissajous=1,
+        bank_duration_s=0.8,
+        streams=3,
+        refresh_every=5,
+        val_every=10,
+        val_duration_s=0.3,
+    )
+    base.update(kw)
+    return TrainCfg(**base)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+def test_presets():
+    paper = TrainCfg.preset("paper")
+    assert (paper.net.hidden, paper.net.layers) == (256, 3)
+    assert (paper.window_steps, paper.rollout_steps, paper.batch) == (150, 245, 256)
+    assert (paper.lr, paper.updates, paper.teacher_decay) == (5e-4, 500_000, 0.99995)
+    cpu = TrainCfg.preset("cpu")
+    assert cpu.max_wall_min <= 60 and cpu.rollout_steps >= 73
+    with pytest.raises(ValueError, match="preset"):
+        TrainCfg.preset("gpu")
+
+
+def test_bad_train_configs_are_refused():
+    with pytest.raises(ValueError, match="batch"):
+        _tiny(batch=0)
+    with pytest.raises(ValueError, match="teacher_decay"):
+        _tiny(teacher_decay=1.5)
+    with pytest.raises(ValueError, match="too short"):
+        _tiny(bank_duration_s=0.1)
+
+
+def test_config_round_trips_through_a_dict():
+    cfg = _tiny()
+    assert TrainCfg.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def test_random_lissajous_is_reproducible_and_bounded():
+    a = random_lissajous(np.random.default_rng(5)).position_m(np.linspace(0, 20, 200))
+    b = random_lissajous(np.random.default_rng(5)).position_m(np.linspace(0, 20, 200))
+    np.testing.assert_array_equal(a, b)
+    assert np.all(np.abs(a[:, 1]) < 0.31) and np.all(a[:, 2] > 0.3)
+
+
+def test_anchor_stream_is_the_newest_sample(cache):
+    bank = build_bank(_tiny(), cache)
+    q, qd = bank["q"][0], bank["qd"][0]
+    for receiver in ("resample", "newest"):
+        newest = anchor_stream(q, qd, "paper-var", receiver, seed=11)
+        assert np.all(np.diff(newest) >= 0)  # the anchor never goes back in time
+        ages = np.arange(len(q)) - newest
+        assert ages[20:].min() >= 10 and ages[20:].max() <= 60  # 40..240 ms, rounded up
+    norm = normaliser_from_bank(bank)
+    assert np.all(norm.delta_std < norm.state_std)
+
+
+def test_smoke_training_and_checkpoint_round_trip(tmp_path, cache):
+    out = tmp_path / "run"
+    cfg = _tiny()
+    summary = train(cfg, out, cache_dir=cache, log=lambda *a: None)
+    assert summary["updates"] == 20 and summary["best"]["update"] in (10, 20)
+    rows = (out / "log.csv").read_text().splitlines()
+    assert rows[0].startswith("update,loss") and len(rows) >= 3
+    last = torch.load(out / "last.pt", weights_only=False)
+    assert last["update"] == 20
+    sd, net_cfg, meta = load_weights(out / "best.pt")
+    assert net_cfg == cfg.net and meta["training"]["seed"] == cfg.seed
+    # Resume: the saved state is loaded and training continues to the new budget.
+    before = {k: v.clone() for k, v in last["model"].items()}
+    summary = train(_tiny(updates=25), out, resume=True, cache_dir=cache, log=lambda *a: None)
+    assert summary["updates"] == 25
+    after = torch.load(out / "last.pt", weights_only=False)
+    assert after["update"] == 25
+    assert any(not torch.equal(before[k], after["model"][k]) for k in before)
+    assert TrainCfg.from_dict(json.loads((out / "config.json").read_text())).updates == 25
+    # Shipping copies a loadable file with the run's summary.
+    wdir = tmp_path / "weights"
+    ship(out, wdir)
+    _, _, meta = load_weights(wdir / "estimator.pt")
+    assert meta["training"]["run_summary"]["updates"] == 25
+
+
+def test_resume_without_a_checkpoint_is_refused(tmp_path, cache):
+    with pytest.raises(FileNotFoundError, match="last.pt"):
+        train(_tiny(), tmp_path / "empty", resume=True, cache_dir=cache)
+
+
+def test_cli_train_estimator_smoke(tmp_path, monkeypatch):
+    from app.cli import build_parser
+
+    args = build_parser().parse_args(
+        ["train-estimator", "--out", str(tmp_path), "--seed", "3", "--updates", "5"]
+    )
+    assert args.command == "train-estimator" and args.seed == 3 and args.preset == "cpu"
+    bad = build_parser()
+    with pytest.raises(SystemExit):
+        bad.parse_args(["train-estimator", "--preset", "huge"])
