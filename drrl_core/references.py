@@ -176,3 +176,23 @@ def parse_trajectory(spec: str, seed: int = 0) -> Reference:
     raise ReferenceError(
         f"unknown trajectory {spec!r}: use lissajous, figure8, circle:RADIUS_M:HZ or csv:PATH"
     )
+
+
+def random_lissajous(rng: np.random.Generator) -> Reference:
+    """A randomized Lissajous-type curve for training: x(s) = c + a sin(w s + phi) per axis,
+    centre x in [0.33, 0.47], y in [-0.08, 0.08], z in [0.35, 0.5] m; amplitudes x, y in
+    [0.08, 0.22] m, z in [0, 0.04] m; angular frequencies x, y in [1.5, 4.5] rad/s, z in
+    [0.5, 1.5] rad/s; random phases. The paper's training figure-8s are far slower than its
+    evaluation Lissajous; this family covers the evaluation curve's speed (0.2 m at 3 and
+    4 rad/s) without containing it on purpose."""
+    c = np.array([rng.uniform(0.33, 0.47), rng.uniform(-0.08, 0.08), rng.uniform(0.35, 0.5)])
+    a = np.array([rng.uniform(0.08, 0.22), rng.uniform(0.08, 0.22), rng.uniform(0.0, 0.04)])
+    w = np.array([rng.uniform(1.5, 4.5), rng.uniform(1.5, 4.5), rng.uniform(0.5, 1.5)])
+    ph = rng.uniform(0, 2 * math.pi, size=3)
+
+    def path(s):
+        s = np.asarray(s, dtype=float)[..., None]
+        return c + a * np.sin(w * s + ph)
+
+    params = {"centre_m": c.tolist(), "amplitude_m": a.tolist(), "w_rad_s": w.tolist()}
+    return Reference("random-lissajous", path, params)

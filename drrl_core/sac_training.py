@@ -1,0 +1,179 @@
+"""Soft Actor-Critic training shared by the residual policy (DR-RL) and PMDC's adaptive gains.
+
+Stable-Baselines3's SAC over a :class:`~drrl_core.envs.TeleopEnv`, with what a long CPU run
+needs: a progress bar, a CSV log, checkpoints of the model and its replay buffer every
+``checkpoint_every`` steps (``--resume`` continues from the last), deterministic validation
+rollouts on non-evaluation seeds every ``validate_every`` steps, and the best policy by mean
+validation return exported as a numpy MLP (:mod:`drrl_core.policy_io`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from drrl_core.policy_io import NumpyPolicy, from_sb3_actor
+
+
+@dataclass(frozen=True)
+class SACCfg:
+    """SAC hyperparameters and the run's budget."""
+
+    total_steps: int = 60_000
+    """Environment steps (the budget; the paper used 3,000,000)."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden sizes of actor and critics (the paper: [512, 256])."""
+    lr: float = 3e-4
+    """Actor and critic learning rate (the paper: 3e-5)."""
+    alpha_lr: float = 3e-4
+    """Entropy-temperature learning rate (the paper: 3e-4)."""
+    gamma: float = 0.99
+    tau: float = 0.005
+    batch_size: int = 128
+    buffer_size: int = 1_000_000
+    learning_starts: int = 2_000
+    """Random-action steps before the first update."""
+    train_freq: int = 1
+    gradient_steps: int = 1
+    validate_every: int = 10_000
+    checkpoint_every: int = 10_000
+    seed: int = 0
+    max_wall_s: float = 5400.0
+    """A safety stop: training ends (keeping the best policy) once this much time passed."""
+    threads: int = 1
+    """Torch threads."""
+
+    def __post_init__(self) -> None:
+        for k in ("total_steps", "batch_size", "buffer_size", "validate_every",
+                  "checkpoint_every", "train_freq", "gradient_steps", "threads"):  # fmt: skip
+            if getattr(self, k) < 1:
+                raise ValueError(f"SACCfg.{k} must be >= 1, got {getattr(self, k)}")
+        for k in ("lr", "alpha_lr", "max_wall_s"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"SACCfg.{k} must be > 0, got {getattr(self, k)}")
+        if not (0 < self.gamma < 1 and 0 < self.tau <= 1):
+            raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"net_arch needs positive sizes, got {self.net_arch}")
+
+
+def _sac_class():
+    from stable_baselines3 import SAC
+
+    class SplitLRSAC(SAC):
+        """SAC with its own learning rate for the entropy temperature (Table 1 of DR-RL
+        sets 3e-5 for actor and critic but 3e-4 for alpha; SB3 uses one schedule)."""
+
+        alpha_lr: float | None = None
+
+        def _update_learning_rate(self, optimizers) -> None:
+            super()._update_learning_rate(optimizers)
+            if self.alpha_lr is not None and self.ent_coef_optimizer is not None:
+                for group in self.ent_coef_optimizer.param_groups:
+                    group["lr"] = self.alpha_lr
+
+    return SplitLRSAC
+
+
+def train_sac(
+    make_env: Callable[[], gym.Env],
+    cfg: SACCfg,
+    out: Path,
+    validate: Callable[[NumpyPolicy], float],
+    on_best: Callable[[NumpyPolicy, dict], None],
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Train; ``validate(policy)`` returns the mean deterministic validation return and
+    ``on_best(policy, info)`` ships a new best. Returns the run's summary."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+    from tqdm import tqdm
+
+    torch.set_num_threads(cfg.threads)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sac_config.json").write_text(json.dumps(asdict(cfg), indent=1) + "\n")
+    ckpt, buf, state_f = out / "checkpoint.zip", out / "replay_buffer.pkl", out / "state.json"
+    env = Monitor(make_env())
+    sac_cls = _sac_class()
+    state = {"best_return": -float("inf"), "best_step": 0, "wall_s": 0.0}
+    if resume:
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        model = sac_cls.load(ckpt, env=env, device="cpu")
+        if buf.is_file():
+            model.load_replay_buffer(buf)
+        state = json.loads(state_f.read_text())
+    else:
+        model = sac_cls(
+            "MlpPolicy",
+            env,
+            learning_rate=cfg.lr,
+            buffer_size=cfg.buffer_size,
+            learning_starts=cfg.learning_starts,
+            batch_size=cfg.batch_size,
+            tau=cfg.tau,
+            gamma=cfg.gamma,
+            train_freq=cfg.train_freq,
+            gradient_steps=cfg.gradient_steps,
+            policy_kwargs={"net_arch": list(cfg.net_arch)},
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+        )
+    model.alpha_lr = cfg.alpha_lr
+    log_path = out / "log.csv"
+    new_log = not (resume and log_path.is_file())
+    log_f = log_path.open("w" if new_log else "a", newline="")
+    log = csv.writer(log_f)
+    if new_log:
+        log.writerow(["step", "wall_s", "episodes", "mean_episode_return", "validation_return",
+                      "best_return"])  # fmt: skip
+    t_start = time.perf_counter() - state["wall_s"]
+    bar = tqdm(total=cfg.total_steps, initial=model.num_timesteps, desc="SAC", unit="step",
+               disable=not progress)  # fmt: skip
+
+    class Hooks(BaseCallback):
+        def _on_step(self) -> bool:
+            n = self.model.num_timesteps
+            bar.update(1)
+            if n % cfg.validate_every == 0 or n == cfg.total_steps:
+                policy = from_sb3_actor(self.model.actor)
+                ret = float(validate(policy))
+                wall = time.perf_counter() - t_start
+                eps = [e["r"] for e in list(self.model.ep_info_buffer)]
+                if ret > state["best_return"]:
+                    state.update(best_return=ret, best_step=n)
+                    on_best(policy, {"step": n, "validation_return": ret, "wall_s": wall})
+                mean_ep = round(float(np.mean(eps)), 3) if eps else ""
+                best = round(state["best_return"], 3)
+                log.writerow([n, round(wall, 1), len(eps), mean_ep, round(ret, 3), best])
+                log_f.flush()
+                bar.set_postfix_str(f"val {ret:.1f} best {state['best_return']:.1f}")
+            if n % cfg.checkpoint_every == 0:
+                self._checkpoint()
+            return time.perf_counter() - t_start < cfg.max_wall_s
+
+        def _checkpoint(self) -> None:
+            state["wall_s"] = time.perf_counter() - t_start
+            self.model.save(ckpt)
+            self.model.save_replay_buffer(buf)
+            state_f.write_text(json.dumps(state, indent=1) + "\n")
+
+    hooks = Hooks()
+    remaining = cfg.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=hooks, reset_num_timesteps=not resume)
+    hooks.model = model
+    hooks._checkpoint()
+    bar.close()
+    log_f.close()
+    return {**state, "steps": int(model.num_timesteps)}
