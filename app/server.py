@@ -7,14 +7,18 @@ benchmark results read-only; ``serve`` runs it all in one process (``drrl serve`
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from fastapi import Body, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
-from fastapi.responses import FileResponse
+import uvicorn
+from fastapi import Body, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.live import LiveCfg, LiveRunner
@@ -64,6 +68,17 @@ def _unprocessable(e: Exception) -> HTTPException:
     return HTTPException(status_code=422, detail=str(e))
 
 
+def _check_trace_path(delay: str | None, trace_root: Path) -> None:
+    """A ``trace:PATH`` from the web may only name a file inside ``trace_root``: the trace
+    reader's error messages quote the file, and no other file of the host is the web's."""
+    if delay is None or not delay.strip().startswith("trace:"):
+        return
+    path = Path(delay.strip()[len("trace:") :])
+    full = (trace_root / path).resolve()
+    if not full.is_relative_to(trace_root.resolve()):
+        raise ValueError(f"trace files must lie inside {trace_root} (the server's folder)")
+
+
 def _list_results(results_dir: Path) -> list[ResultsDir]:
     if not results_dir.is_dir():
         return []
@@ -85,8 +100,11 @@ def create_app(
     viser_port: int | None = None,
     results_dir: Path = RESULTS_DIR,
     static_dir: Path = STATIC_DIR,
+    trace_root: Path | None = None,
 ) -> FastAPI:
-    """The API over ``runner``. The runner's thread is started and stopped by the caller."""
+    """The API over ``runner``. The runner's thread is started and stopped by the caller.
+    ``trace_root`` (default: the working directory) holds the delay traces the API may use."""
+    trace_root = Path.cwd() if trace_root is None else trace_root
     app = FastAPI(
         title="drrl playground",
         description="Leader and follower Panda under stochastic delays (DR-RL), live. "
@@ -94,6 +112,18 @@ def create_app(
         version="0.1.0",
     )
     app.state.runner = runner
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # One readable message naming each bad field; the offending input is not echoed
+        # (it may hold NaN, which JSON cannot carry).
+        errors = [
+            {"loc": [str(p) for p in e.get("loc", ()) if p != "body"], "msg": e.get("msg", "")}
+            for e in exc.errors()
+        ]
+        text = "; ".join(f"{'.'.join(e['loc']) or 'body'}: {e['msg']}" for e in errors)
+        return JSONResponse(status_code=422, content={"detail": text, "errors": errors})
+
     app.state.shutdown = threading.Event()
 
     def state() -> StateOut:
@@ -124,6 +154,7 @@ def create_app(
         """Change any subset of the config. Validated completely before the running
         simulation is touched; a rejected change (422) leaves it as it was."""
         try:
+            _check_trace_path(patch.delay, trace_root)
             runner.apply(patch.as_patch())
         except ValueError as e:
             raise _unprocessable(e) from None
@@ -195,12 +226,29 @@ def create_app(
     return app
 
 
+class _Server(uvicorn.Server):
+    """uvicorn's server, minus re-raising SIGINT/SIGTERM after its graceful shutdown: the
+    playground still has the simulation thread and viser to stop, and a stop by signal is a
+    normal exit (status 0)."""
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield  # signals reach only the main thread; stop() ends a threaded server
+            return
+        sigs = (signal.SIGINT, signal.SIGTERM)
+        original = {sig: signal.signal(sig, self.handle_exit) for sig in sigs}
+        try:
+            yield
+        finally:
+            for sig, handler in original.items():
+                signal.signal(sig, handler)
+
+
 class Playground:
     """The simulation thread, viser and FastAPI in one process (``drrl serve``)."""
 
     def __init__(self, cfg: ServeCfg, live_cfg: LiveCfg | None = None):
-        import uvicorn
-
         from app.viewer import Viewer
 
         self.cfg = cfg
@@ -212,7 +260,7 @@ class Playground:
                 f"viser port {cfg.viser_port} was taken, using {self.viewer.port}", file=sys.stderr
             )
         self.app = create_app(self.runner, viser_port=self.viewer.port, results_dir=cfg.results_dir)
-        self.server = uvicorn.Server(
+        self.server = _Server(
             uvicorn.Config(
                 self.app,
                 host=cfg.host,

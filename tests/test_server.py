@@ -1,0 +1,304 @@
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+from app.bench_serve import free_port
+from app.live import LiveRunner
+from app.server import create_app
+from drrl_core.controllers import controller_names
+
+
+@pytest.fixture
+def runner():
+    r = LiveRunner()
+    yield r
+    r.stop()
+
+
+@pytest.fixture
+def results_dir(tmp_path):
+    d = tmp_path / "results"
+    (d / "resample").mkdir(parents=True)
+    (d / "resample" / "results.md").write_text("| controller | delay |\n")
+    (tmp_path / "secret.txt").write_text("not for the web")
+    (d / "resample" / "link.txt").symlink_to(tmp_path / "secret.txt")
+    return d
+
+
+@pytest.fixture
+def client(runner, results_dir):
+    with TestClient(create_app(runner, viser_port=18080, results_dir=results_dir)) as c:
+        yield c
+
+
+def test_health_index_docs(client):
+    assert client.get("/api/health").json() == {
+        "status": "ok",
+        "viser_port": 18080,
+        "sim_running": False,
+    }
+    page = client.get("/")
+    assert page.status_code == 200 and "text/html" in page.headers["content-type"]
+    assert "<iframe" in page.text and "/docs" in page.text and "/results/" in page.text
+    assert client.get("/docs").status_code == 200
+    paths = client.get("/openapi.json").json()["paths"]
+    for p in ("/api/state", "/api/config", "/api/target", "/api/reset", "/api/pause",
+              "/api/controllers", "/api/metrics", "/api/health"):  # fmt: skip
+        assert p in paths
+
+
+def test_state_has_the_documented_fields(client):
+    client.post("/api/step", json={"n": 50})
+    s = client.get("/api/state").json()
+    assert s["t"] == pytest.approx(0.2) and s["step"] == 50
+    for robot in ("leader", "follower"):
+        assert len(s[robot]["q"]) == 7 and len(s[robot]["qd"]) == 7 and len(s[robot]["ee_m"]) == 3
+    assert s["error_m"] >= 0 and s["sample_age_ms"] > 0 and "realtime_factor" in s
+    assert len(s["sample_ee_m"]) == 3 and len(s["target_m"]) == 3
+    assert s["divergences"] == 0 and s["last_divergence"] is None
+
+
+def test_config_get_and_partial_put(client):
+    cfg = client.get("/api/config").json()
+    assert cfg["controller"] == "extrapolate" and cfg["delay"] == "paper-var"
+    new = client.put("/api/config", json={"state_delay_ms": [100, 300], "receiver": "newest"})
+    assert new.status_code == 200
+    body = new.json()
+    assert body["delay"] == "uniform:100:300" and body["state_delay_ms"] == [100.0, 300.0]
+    assert body["receiver"] == "newest" and body["controller"] == "extrapolate"
+    assert client.put("/api/config", json={"delay": "paper-high"}).json()["delay_preset"] == (
+        "paper-high"
+    )
+    assert client.get("/api/config").json()["delay"] == "paper-high"
+
+
+BAD_CONFIGS = [
+    ({"state_delay_ms": [300, 100]}, "must not exceed"),
+    ({"state_delay_ms": [-5, 100]}, "negative"),
+    ({"state_delay_ms": [0, 5000]}, "at most 1000"),
+    ({"state_delay_ms": [1, 2, 3]}, "state_delay_ms"),
+    ({"delay": "uniform:300:100"}, "must not exceed"),
+    ({"delay": "constant:-4"}, "negative"),
+    ({"delay": "banana"}, "unknown delay spec"),
+    ({"delay": "paper-var", "state_delay_ms": [0, 10]}, "not both"),
+    ({"controller": "nope"}, "unknown controller"),
+    ({"obs_delay_ms": -1}, "obs_delay_ms"),
+    ({"action_delay_ms": 1e6}, "action_delay_ms"),
+    ({"loss": 1.5}, "loss"),
+    ({"receiver": "oldest"}, "receiver"),
+    ({"leader_mode": "spiral"}, "leader_mode"),
+    ({"speed": -1}, "speed"),
+    ({"colour": "red"}, "colour"),
+]
+
+
+@pytest.mark.parametrize("patch, message", BAD_CONFIGS)
+def test_bad_config_is_422_naming_the_problem_and_changes_nothing(client, runner, patch, message):
+    before, loop = client.get("/api/config").json(), runner.loop
+    r = client.put("/api/config", json=patch)
+    assert r.status_code == 422
+    assert message in json.dumps(r.json())
+    assert client.get("/api/config").json() == before and runner.loop is loop
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        ('{"loss": NaN}', "loss"),
+        ('{"state_delay_ms": [NaN, 100]}', "state_delay_ms"),
+        ('{"obs_delay_ms": Infinity}', "obs_delay_ms"),
+        ("not json", "json"),
+    ],
+)
+def test_non_finite_and_malformed_json_are_refused(client, runner, raw, message):
+    before = runner.cfg
+    r = client.put("/api/config", content=raw, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and message in json.dumps(r.json()).lower()
+    assert runner.cfg == before
+
+
+def test_trace_files_outside_the_trace_root_are_refused(client, runner, tmp_path):
+    r = client.put("/api/config", json={"delay": "trace:/etc/passwd"})
+    assert r.status_code == 422 and "trace" in r.json()["detail"]
+    assert "root" not in r.json()["detail"]  # no file content is echoed back
+    assert runner.cfg.delay == "paper-var"
+
+
+def test_bad_requests_leave_the_running_simulation_stepping(client, runner):
+    runner.start()
+    time.sleep(0.3)
+    cfg, loop, k = runner.cfg, runner.loop, runner.total_steps
+    for patch, _ in BAD_CONFIGS:
+        assert client.put("/api/config", json=patch).status_code == 422
+    assert client.post("/api/target", json={"position": [9, 9, 9]}).status_code == 422
+    time.sleep(0.3)
+    assert runner.cfg == cfg and runner.loop is loop and runner.total_steps > k
+    assert runner.divergences == 0
+
+
+def test_target_moves_the_leader(client):
+    goal = [0.45, -0.2, 0.3]
+    r = client.post("/api/target", json={"position": goal})
+    assert r.status_code == 200 and r.json()["target_m"] == pytest.approx(goal)
+    assert client.get("/api/config").json()["leader_mode"] == "drag"
+    client.post("/api/step", json={"n": 400})
+    ee = client.get("/api/state").json()["leader"]["ee_m"]
+    assert sum((a - b) ** 2 for a, b in zip(ee, goal, strict=True)) ** 0.5 < 0.01
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ({"position": [5.0, 0.0, 0.4]}, "reach"),
+        ({"position": [0.4, 0.0, -0.5]}, "workspace"),
+        ({"position": [0.0, 0.0, 0.5]}, "base axis"),
+        ({"position": [0.4, 0.0]}, "position"),
+        ({"position": "up"}, "position"),
+        ({}, "position"),
+    ],
+)
+def test_bad_targets_are_refused(client, runner, body, message):
+    before = runner.target.goal_m.copy()
+    r = client.post("/api/target", json=body)
+    assert r.status_code == 422 and message in json.dumps(r.json())
+    assert (runner.target.goal_m == before).all() and runner.cfg.leader_mode == "lissajous"
+    r = client.post(
+        "/api/target",
+        content='{"position": [NaN, 0, 0.4]}',
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 422
+
+
+def test_pause_step_reset(client, runner):
+    assert client.post("/api/pause", json={"paused": True}).json()["paused"] is True
+    assert client.post("/api/pause").json()["paused"] is False  # no body: toggle
+    assert client.post("/api/pause").json()["paused"] is True
+    assert client.post("/api/step", json={"n": 7}).json()["step"] == 7
+    assert client.post("/api/step", json={"n": 0}).status_code == 422
+    loop = runner.loop
+    s = client.post("/api/reset").json()
+    assert runner.loop is not loop and s["step"] == 7 and s["divergences"] == 0
+
+
+def test_controllers_lists_the_registry(client):
+    got = client.get("/api/controllers").json()
+    assert [c["name"] for c in got] == controller_names()
+    oracle = next(c for c in got if c["name"] == "oracle-ahead")
+    assert oracle["privileged"] is True and oracle["description"]
+
+
+def test_metrics_cover_the_window(client):
+    client.post("/api/step", json={"n": 250})
+    m = client.get("/api/metrics").json()
+    assert m["samples"] == 250 and m["window_s"] == pytest.approx(1.0)
+    assert m["p95_error_m"] >= m["mean_error_m"] >= 0 and m["divergences"] == 0
+
+
+def test_divergence_is_reported_in_state_and_metrics(client, runner):
+    runner.loop.data.qpos[:] = float("nan")
+    client.post("/api/step", json={"n": 3})
+    s = client.get("/api/state").json()
+    assert s["divergences"] == 1 and "non-finite" in s["last_divergence"]["reason"]
+    assert client.get("/api/metrics").json()["divergences"] == 1
+
+
+def test_stream_sends_state(client, runner):
+    runner.start()
+    with client.websocket_connect("/api/stream") as ws:
+        a = json.loads(ws.receive_text())
+        b = json.loads(ws.receive_text())
+    assert set(a) >= {"t", "leader", "follower", "error_m", "sample_age_ms", "realtime_factor"}
+    assert b["t"] >= a["t"]
+
+
+def test_results_are_served_read_only_inside_the_folder(client):
+    r = client.get("/results/resample/results.md")
+    assert r.status_code == 200 and "controller" in r.text
+    listing = client.get("/api/results").json()
+    assert listing[0]["name"] == "resample" and "resample/results.md" in listing[0]["files"]
+    assert "resample/link.txt" not in listing[0]["files"]
+    for bad in ("/results/%2e%2e/secret.txt", "/results/../secret.txt",
+                "/results/resample/link.txt", "/results/resample/nope.md"):  # fmt: skip
+        r = client.get(bad)
+        assert r.status_code == 404 and "not for the web" not in r.text
+    assert client.put("/results/resample/results.md", content="x").status_code == 405
+
+
+def test_gui_and_api_change_the_same_state(client, runner):
+    from app.viewer import Viewer
+
+    viewer = Viewer(runner, port=free_port())
+    try:
+        client.put("/api/config", json={"controller": "hold", "state_delay_ms": [200, 400]})
+        assert viewer.controller.value == "hold"
+        assert viewer.delay_preset.value == "custom"
+        assert tuple(viewer.delay_range.value) == (200, 400)
+        viewer.obs_delay.value = 80.0  # as a user moving the slider
+        viewer.delay_preset.value = "paper-low"
+        cfg = client.get("/api/config").json()
+        assert cfg["obs_delay_ms"] == 80.0 and cfg["delay"] == "paper-low"
+        assert tuple(viewer.delay_range.value) == (120, 160)
+        viewer.paused_box.value = True
+        assert client.get("/api/config").json()["paused"] is True
+        client.post("/api/step", json={"n": 30})
+        for _ in range(4):
+            viewer._draw()  # the view's frame: robots, ghosts, trails, charts, stats
+        assert viewer._error_msg == "" and viewer.frames == 4
+        client.post("/api/target", json={"position": [0.5, 0.1, 0.3]})
+        assert viewer.leader_mode.value == "drag"
+    finally:
+        viewer.stop()
+
+
+def _can_bind(port: int) -> bool:
+    """As a server binds: SO_REUSEADDR lets closed connections linger in TIME_WAIT, but a
+    socket still listening on the port makes the bind fail."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+            s.listen()
+        except OSError:
+            return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
+    port, vport = free_port(), free_port()
+    exe = os.path.join(os.path.dirname(sys.executable), "drrl")
+    proc = subprocess.Popen(
+        [exe, "serve", "--port", str(port), "--viser-port", str(vport)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                h = httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).json()
+                break
+            except httpx.HTTPError:
+                assert proc.poll() is None, proc.stderr.read()
+                assert time.monotonic() < deadline, "drrl serve did not come up"
+                time.sleep(0.2)
+        assert h["viser_port"] == vport and h["sim_running"]
+        assert httpx.get(f"http://127.0.0.1:{vport}/", timeout=5).status_code == 200
+        assert not _can_bind(port) and not _can_bind(vport)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert _can_bind(port) and _can_bind(vport)
