@@ -1,0 +1,305 @@
+"""Training of PMDC (``drrl train-pmdc``): the SBSP predictor first, then the SAC gain policy.
+
+1. The predictor. The one-step ensemble of :mod:`drrl_core.estimators.sbsp` is fit in torch
+   on the true leader states of the training bank (:class:`drrl_core.envs.PathBank`: the
+   paper's figure-8s and the randomized Lissajous family, the same bank DR-RL's residual
+   trains on): input windows of ``window_steps`` consecutive states, target the next one,
+   Huber loss in normalised units, Adam with a cosine schedule. Every member draws its own
+   mini-batches (a bootstrap of the data) from its own initialisation. PMDC trains one-step
+   models; the state buffer then rolls them forward.
+2. The gains. SAC (:func:`drrl_core.sac_training.train_sac`) on :class:`~drrl_core.envs.TeleopEnv`
+   with the PMDC agent over the trained predictor: the same environment, references and
+   delay settings as DR-RL's residual. Validation: deterministic episodes on a bank of other
+   references (bank seed 4000) with channel seeds 100-102, never the evaluation's lissajous
+   with seeds 0-2; the best policy by mean validation return is kept.
+
+Budget (measured, see the README): the default fits well under an hour on this 2-core CPU with
+one torch thread. Both stages are deterministic for a seed (up to torch's CPU kernels).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drrl_core.channel import ChannelCfg, StateChannel
+from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv
+from drrl_core.estimators.base import EstimatorInput
+from drrl_core.estimators.sbsp import (
+    STATE_DIM,
+    FastSBSP,
+    SBSPEstimator,
+    SBSPNetCfg,
+    load_sbsp,
+    save_sbsp,
+    window_features,
+)
+from drrl_core.pmdc import PMDCAgent, PMDCCfg
+from drrl_core.policy_io import WEIGHTS_DIR, NumpyPolicy, save_policy
+from drrl_core.sac_training import SACCfg, train_sac
+
+VALIDATION_SEEDS = (100, 101, 102)  # never the evaluation seeds 0, 1, 2
+VALIDATION_BANK_SEED = 4000
+
+
+@dataclass(frozen=True)
+class SBSPTrainCfg:
+    """Fit of the one-step ensemble."""
+
+    updates: int = 3000
+    """Adam updates (every member one per update)."""
+    batch: int = 256
+    """Windows per member per update."""
+    lr: float = 1e-3
+    """Initial learning rate, cosine-decayed to 5 % of it."""
+    huber_delta: float = 1.0
+    """Huber loss threshold, in normalised units of the one-step difference."""
+
+    def __post_init__(self) -> None:
+        if self.updates < 1 or self.batch < 1:
+            raise ValueError("SBSPTrainCfg.updates and .batch must be >= 1")
+        if not (self.lr > 0 and self.huber_delta > 0):
+            raise ValueError("SBSPTrainCfg.lr and .huber_delta must be > 0")
+
+
+def _default_sac() -> SACCfg:
+    return SACCfg(total_steps=60_000, validate_every=5_000, checkpoint_every=5_000,
+                  learning_starts=2_000, max_wall_s=3000.0)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PMDCTrainCfg:
+    """One ``drrl train-pmdc`` run: predictor then gains."""
+
+    seed: int = 0
+    """Seed of both stages (the SAC seed is ``sac.seed``, set from this)."""
+    net: SBSPNetCfg = field(default_factory=SBSPNetCfg)
+    sbsp: SBSPTrainCfg = field(default_factory=SBSPTrainCfg)
+    pmdc: PMDCCfg = field(default_factory=PMDCCfg)
+    sac: SACCfg = field(default_factory=_default_sac)
+    episode: EpisodeCfg = field(default_factory=EpisodeCfg)
+    validation_episodes: int = 3
+    """Deterministic validation episodes per validation (seeds from ``VALIDATION_SEEDS``)."""
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.validation_episodes <= len(VALIDATION_SEEDS)):
+            raise ValueError(f"validation_episodes must be in 1..{len(VALIDATION_SEEDS)}")
+        if self.sac.seed != self.seed:
+            raise ValueError("sac.seed must equal seed (build with PMDCTrainCfg.make)")
+
+    @classmethod
+    def make(cls, seed: int = 0, **kw) -> PMDCTrainCfg:
+        sac = kw.pop("sac", _default_sac())
+        return cls(seed=seed, sac=SACCfg(**{**asdict(sac), "seed": seed}), **kw)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------------------------
+# Stage 1: the one-step ensemble
+
+
+def one_step_data(paths, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """All (window, next state) pairs of the leader paths: (n, L, 14) and (n, 14)."""
+    wins, nxt = [], []
+    for p in paths:
+        x = np.concatenate([p.q, p.qd], axis=1)
+        idx = np.arange(window - 1, len(x) - 1)
+        wins.append(np.stack([x[idx - window + 1 + i] for i in range(window)], axis=1))
+        nxt.append(x[idx + 1])
+    return np.concatenate(wins), np.concatenate(nxt)
+
+
+def train_sbsp(paths, net: SBSPNetCfg, cfg: SBSPTrainCfg, seed: int, progress: bool = True):
+    """Fit the ensemble; returns its numpy state (the weights file's content) and the loss."""
+    import torch
+    from tqdm import tqdm
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 0x5B5B])
+    wins, nxt = one_step_data(paths, net.window_steps)
+    x_all = np.concatenate([np.concatenate([p.q, p.qd], axis=1) for p in paths])
+    x_mean, x_std = x_all.mean(0), np.maximum(x_all.std(0), 1e-3)
+    d_std = np.maximum(np.diff(wins, axis=1).reshape(-1, STATE_DIM).std(0), 1e-6)
+    if net.window_steps == 1:
+        d_std = np.maximum((nxt - wins[:, -1]).std(0), 1e-6)
+    feats = torch.from_numpy(window_features(wins, x_mean, x_std, d_std).astype(np.float32))
+    target = torch.from_numpy(((nxt - wins[:, -1]) / d_std).astype(np.float32))
+    m, dims = net.members, [net.input_dim, *net.hidden, STATE_DIM]
+    params = []
+    for i in range(len(dims) - 1):
+        bound = 1.0 / math.sqrt(dims[i])
+        params.append(torch.empty(m, dims[i + 1], dims[i]).uniform_(-bound, bound))
+        params.append(torch.empty(m, dims[i + 1]).uniform_(-bound, bound))
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda u: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(u / cfg.updates, 1.0)))
+    )
+    huber = torch.nn.HuberLoss(delta=cfg.huber_delta)
+    n = len(feats)
+    bar = tqdm(range(cfg.updates), desc="SBSP", unit="upd", disable=not progress)
+    loss_v = float("nan")
+    for u in bar:
+        idx = torch.from_numpy(rng.integers(0, n, size=(m, cfg.batch)))  # per member
+        h = feats[idx]  # (M, B, in)
+        for i in range(0, len(params), 2):
+            h = torch.baddbmm(params[i + 1][:, None, :], h, params[i].transpose(1, 2))
+            if i + 2 < len(params):
+                h = torch.relu(h)
+        loss = huber(h, target[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        loss_v = float(loss.detach())
+        if u % 100 == 0:
+            bar.set_postfix_str(f"huber {loss_v:.4f}")
+    bar.close()
+    state = {"x_mean": x_mean, "x_std": x_std, "d_std": d_std}
+    for i in range(0, len(params), 2):
+        state[f"w{i // 2}"] = params[i].detach().double().numpy()
+        state[f"b{i // 2}"] = params[i + 1].detach().double().numpy()
+    return state, loss_v
+
+
+def validate_sbsp(model: FastSBSP, paths, seeds=VALIDATION_SEEDS, lead: int = 13) -> dict:
+    """Open-loop RMS joint error (rad) of the SBSP output against the true leader at now +
+    lead, through the real channel, under each paper delay with ``resample``."""
+    out = {}
+    for delay in ("paper-low", "paper-high", "paper-var"):
+        errs = []
+        for p, seed in zip(paths, seeds, strict=False):
+            ch = StateChannel(ChannelCfg(delay=delay, receiver="resample"))
+            ch.reset(p.q[0], seed)
+            est = SBSPEstimator(model)
+            est.reset(p.q[0])
+            steps = len(p.q) - lead
+            for k in range(steps):
+                s = ch.step(p.q[k], p.qd[k])
+                e = est.estimate(EstimatorInput(k, s, lead))
+                if k >= 500:  # after the ramp-in
+                    errs.append(np.sum((e.q - p.q[k + lead]) ** 2))
+        out[delay] = float(np.sqrt(np.mean(errs)))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Stage 2: the SAC gain policy
+
+
+def _env(model: FastSBSP, cfg: PMDCTrainCfg, bank: PathBank) -> TeleopEnv:
+    def make_agent(ctx):
+        return PMDCAgent(SBSPEstimator(model), ctx.nominal, ctx.dyn(), cfg.pmdc)
+
+    return TeleopEnv(make_agent, cfg.episode, bank)
+
+
+def validation_bank(cfg: PMDCTrainCfg) -> PathBank:
+    e = cfg.episode
+    vcfg = EpisodeCfg(e.episode_steps, e.warmup_steps, e.delays, e.receivers, 1, 3,
+                      VALIDATION_BANK_SEED, e.cache_dir)  # fmt: skip
+    return PathBank(vcfg)
+
+
+def validate_policy(env: TeleopEnv, policy: NumpyPolicy, episodes: int) -> float:
+    """Mean return of deterministic episodes on the validation bank."""
+    rets = []
+    for seed in VALIDATION_SEEDS[:episodes]:
+        obs, _ = env.reset(seed=seed)
+        ret, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            ret += r
+            done = term or trunc
+        rets.append(ret)
+    return float(np.mean(rets))
+
+
+def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
+    import torch
+
+    torch.set_num_threads(cfg.sac.threads)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+    t0 = time.perf_counter()
+    bank = PathBank(cfg.episode)
+    vbank = validation_bank(cfg)
+    sbsp_f = out / "pmdc_sbsp.pt"
+    if resume and sbsp_f.is_file():
+        model, sbsp_meta = load_sbsp(sbsp_f)
+    else:
+        state, loss = train_sbsp(bank.paths, cfg.net, cfg.sbsp, cfg.seed, progress)
+        model = FastSBSP(state, cfg.net)
+        val = validate_sbsp(model, vbank.paths)
+        sbsp_meta = {
+            "train": asdict(cfg.sbsp),
+            "seed": cfg.seed,
+            "final_huber": loss,
+            "validation_rmse_rad": val,
+            "train_wall_s": time.perf_counter() - t0,
+        }
+        save_sbsp(state, cfg.net, sbsp_f, sbsp_meta)
+    t_sbsp = time.perf_counter() - t0
+    venv = _env(model, cfg, vbank)
+    pol_f = out / "pmdc_policy.pt"
+
+    def on_best(policy: NumpyPolicy, info: dict) -> None:
+        meta = {"pmdc": asdict(cfg.pmdc), "sac": asdict(cfg.sac), "seed": cfg.seed,
+                "sbsp_file": sbsp_f.name, **info}  # fmt: skip
+        save_policy(policy, pol_f, meta)
+
+    summary = train_sac(
+        lambda: _env(model, cfg, bank),
+        cfg.sac,
+        out,
+        lambda pol: validate_policy(venv, pol, cfg.validation_episodes),
+        on_best,
+        resume=resume,
+        progress=progress,
+    )
+    summary = {**summary, "sbsp_wall_s": t_sbsp, "sbsp": sbsp_meta,
+               "total_wall_s_this_session": time.perf_counter() - t0}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def ship(run_dir: Path, weights_dir: Path = WEIGHTS_DIR) -> list[Path]:
+    """Copy the run's predictor and best policy (with their .json) to ``weights_dir``."""
+    shipped = []
+    for name in ("pmdc_sbsp", "pmdc_policy"):
+        for ext in (".pt", ".json"):
+            src = run_dir / f"{name}{ext}"
+            if not src.is_file():
+                raise FileNotFoundError(f"nothing to ship: {src} is missing")
+            weights_dir.mkdir(parents=True, exist_ok=True)
+            shipped.append(Path(shutil.copy2(src, weights_dir / src.name)))
+    return shipped
+
+
+def cli_train(args) -> int:
+    import sys
+
+    sac = _default_sac()
+    over = {}
+    if args.steps is not None:
+        over["total_steps"] = args.steps
+    if args.max_wall_min is not None:
+        over["max_wall_s"] = 60.0 * args.max_wall_min
+    sac = SACCfg(**{**asdict(sac), **over})
+    sbsp = SBSPTrainCfg(**({} if args.sbsp_updates is None else {"updates": args.sbsp_updates}))
+    cfg = PMDCTrainCfg.make(seed=args.seed, sac=sac, sbsp=sbsp)
+    summary = train_pmdc(cfg, args.out, resume=args.resume)
+    print(json.dumps(summary, indent=1))
+    if args.ship:
+        for p in ship(args.out):
+            print(f"shipped {p}", file=sys.stderr)
+    return 0
