@@ -124,6 +124,37 @@ def _cmd_train_estimator(args, parser) -> int:
         parser.error(str(e))
 
 
+def _train_residual_parser(sub) -> None:
+    p = sub.add_parser("train-residual", help="train DR-RL's residual SAC policy (Sec. 3.2)")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                   help="cpu: fits the CPU budget here (default); paper: Table 1")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("runs/residual"), metavar="DIR")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="override the preset's budget")
+    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.zip")
+    p.add_argument("--ship", action="store_true",
+                   help="copy the best policy to drrl_core/weights/ when done")  # fmt: skip
+    p.set_defaults(func=_cmd_train_residual)
+
+
+def _cmd_train_residual(args, parser) -> int:
+    from dataclasses import replace
+
+    from drrl_core.residual_training import ResidualTrainCfg, ship, train
+
+    try:
+        cfg = ResidualTrainCfg.from_preset(args.preset, seed=args.seed)
+        if args.steps is not None:
+            cfg = replace(cfg, sac=replace(cfg.sac, total_steps=args.steps))
+        summary = train(cfg, args.out, resume=args.resume)
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
+    print(json.dumps(summary, indent=1))
+    if args.ship:
+        print(f"shipped {ship(args.out)}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="drrl", description="DR-RL teleoperation under stochastic delays"
@@ -133,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     _bench_parser(sub)
     _serve_parser(sub)
     _train_estimator_parser(sub)
+    _train_residual_parser(sub)
     return parser
 
 

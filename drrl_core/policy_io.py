@@ -84,14 +84,20 @@ def load_policy(path: Path, obs_dim: int, act_dim: int) -> tuple[NumpyPolicy, di
                               f"{e}") from None  # fmt: skip
     meta_path = path.with_suffix(".json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    n = len(state) // 2 if isinstance(state, dict) else 0
+    expected = {f"layer{i}.{p}" for i in range(n) for p in ("weight", "bias")}
+    if n < 1 or set(state) != expected:
+        raise PolicyFileError(
+            f"policy weights file {path} has an unexpected layout: keys "
+            f"{sorted(state)[:6] if isinstance(state, dict) else type(state).__name__}"
+        )
     try:
-        n = len(state) // 2
         ws = [state[f"layer{i}.weight"].double().numpy() for i in range(n)]
         bs = [state[f"layer{i}.bias"].double().numpy() for i in range(n)]
-    except (KeyError, AttributeError, TypeError) as e:
+    except (AttributeError, TypeError) as e:
         raise PolicyFileError(f"policy weights file {path} has an unexpected layout: {e}") from None
-    if n < 1 or ws[0].shape[1] != obs_dim or ws[-1].shape[0] != act_dim:
-        got = (ws[0].shape[1], ws[-1].shape[0]) if n else None
+    if ws[0].ndim != 2 or ws[0].shape[1] != obs_dim or ws[-1].shape[0] != act_dim:
+        got = (ws[0].shape[-1], ws[-1].shape[0])
         raise PolicyFileError(
             f"policy weights file {path} fits (obs, act) = {got}, expected {(obs_dim, act_dim)}"
         )

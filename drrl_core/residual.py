@@ -172,3 +172,48 @@ def residual_reward(
     terms = {"track": r_track, "reg": r_reg, "joint": p_joint, "track_pen": p_track,
              "est_pen": p_est}  # fmt: skip
     return float(np.clip(total, *rcfg.reward_clip)), terms
+
+
+def make_estimator(kind: str, ctx) -> Estimator:
+    """The estimator the residual is trained and deployed with: the shipped LSTM (DR-RL) or,
+    for quick smoke runs, the Kalman ``extrapolate``."""
+    if kind == "extrapolate":
+        from drrl_core.estimators import KalmanExtrapolator
+
+        return KalmanExtrapolator(period_s=ctx.period_s)
+    if kind != "lstm":
+        raise ValueError(f"estimator must be 'lstm' or 'extrapolate', got {kind!r}")
+    from drrl_core.controllers.learned import shipped_net
+    from drrl_core.estimators.lstm import LSTMEstimator, LSTMEstimatorCfg
+
+    lead = ctx.nominal.action_delay_steps
+    # The rollout cap: the largest paper delay (60 steps) plus the lead, as drrl-nominal.
+    return LSTMEstimator(shipped_net(), LSTMEstimatorCfg(max_horizon_steps=60 + lead), "lstm")
+
+
+_POLICIES: dict = {}
+
+
+def shipped_policy(rcfg: ResidualCfg = ResidualCfg(), path=RESIDUAL_POLICY_FILE) -> NumpyPolicy:
+    """The shipped residual policy, loaded once per process."""
+    from drrl_core.policy_io import load_policy
+
+    key = str(path)
+    if key not in _POLICIES:
+        _POLICIES[key] = load_policy(path, rcfg.obs_dim, rcfg.act_dim)[0]
+    return _POLICIES[key]
+
+
+def _register() -> None:
+    from drrl_core.controllers.registry import register
+
+    @register("drrl", "DR-RL: the LSTM estimator, the nominal law with the follower-side "
+              "predictor, and the learned SAC residual torque (Eq. 5)")  # fmt: skip
+    def _drrl(ctx):
+        rcfg = ResidualCfg()
+        policy = shipped_policy(rcfg)
+        return ResidualAgent("drrl", make_estimator("lstm", ctx), ctx.nominal, ctx.dyn(), rcfg,
+                             policy)  # fmt: skip
+
+
+_register()

@@ -1,0 +1,155 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from drrl_core import panda
+from drrl_core.channel import Received
+from drrl_core.controllers.base import AgentInfo
+from drrl_core.envs import EpisodeCfg
+from drrl_core.estimators import LeaderEstimate
+from drrl_core.loop import StepRecord
+from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy, save_policy
+from drrl_core.residual import ResidualAgent, ResidualCfg, make_estimator, residual_reward
+from drrl_core.residual_training import ResidualTrainCfg, ship, train
+from drrl_core.sac_training import SACCfg
+
+N = panda.NUM_JOINTS
+
+
+def test_action_bound_and_joint7():
+    cfg = ResidualCfg()
+    res = cfg.residual_nm(np.array([2.0, -3.0, 0.5, 0.0, 1.0, -1.0]))
+    np.testing.assert_allclose(res, [1.0, -1.0, 0.5, 0.0, 1.0, -1.0, 0.0])
+    with pytest.raises(ValueError, match="torque limits"):
+        ResidualCfg(bound_nm=(100.0,) * 6)
+    with pytest.raises(ValueError, match="6 positive"):
+        ResidualCfg(bound_nm=(1.0,) * 7)
+
+
+class Truth:
+    def __init__(self, q):
+        self.q = q
+
+    def state(self, step):
+        return self.q, np.zeros(N), np.zeros(N)
+
+
+def record(lq, fq, lqd=None, fqd=None):
+    z = np.zeros(N)
+    s = Received(z, z, 0, 0, True)
+    return StepRecord(0, 0.0, lq, z if lqd is None else lqd, z[:3], fq,
+                      z if fqd is None else fqd, z[:3], 0.0, z, s, False)  # fmt: skip
+
+
+def info_with(est_q):
+    return AgentInfo(leader=LeaderEstimate(est_q, np.zeros(N), np.zeros(N)), target_step=13)
+
+
+def test_reward_terms_by_hand():
+    cfg = ResidualCfg()
+    q = panda.HOME_Q_RAD
+    e = np.array([0.1, 0, 0, 0, 0, 0, 0])
+    ed = np.array([0, 0.2, 0, 0, 0, 0, 0])
+    rec = record(q + e, q, lqd=ed)
+    a = np.array([1.0, 0, 0, 0, 0, 0, 0])
+    r, terms = residual_reward(cfg, rec, a, info_with(q), Truth(q))
+    assert terms["track"] == pytest.approx(-10 * 0.01 - 5 * 0.04)
+    assert terms["reg"] == pytest.approx(-0.01 * 1 / 6)
+    assert terms["joint"] == terms["track_pen"] == terms["est_pen"] == 0.0
+    assert r == pytest.approx(terms["track"] + terms["reg"])
+    # Every safety condition at once: 3 x rho, and the clip at -20.
+    far = q.copy()
+    far[0] = 3.5  # outside joint 1's range
+    rec = record(q, far)
+    r, terms = residual_reward(cfg, rec, a, info_with(q + 0.5), Truth(q))
+    assert terms["joint"] == terms["track_pen"] == terms["est_pen"] == -5.0
+    assert r == -20.0
+
+
+def test_observation_layout_and_bounds():
+    def make(ctx):
+        return ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal, ctx.dyn())
+
+    from drrl_core.evaluate import agent_context
+    from drrl_core.loop import LoopCfg
+
+    agent = make(agent_context(LoopCfg()))
+    q0 = panda.HOME_Q_RAD
+    agent.reset(q0)
+    from drrl_core.controllers import AgentObservation
+
+    s = Received(q0 + 0.01, np.zeros(N), 0, 5, True)
+    agent.prepare(AgentObservation(5, s, q0, np.zeros(N)))
+    o = agent.policy_observation()
+    assert o.shape == (agent.rcfg.obs_dim,) and o.dtype == np.float32
+    assert agent.observation_space.contains(o)
+    np.testing.assert_allclose(o[:N], agent.info.follower_q, atol=1e-6)  # follower q first
+    np.testing.assert_allclose(o[4 * N : 5 * N], 10 * (agent.info.leader.q - agent.info.follower_q),
+                               atol=1e-5)  # fmt: skip
+    tau = agent.command_from_action(np.ones(6))
+    assert np.all(np.abs(tau) <= panda.TORQUE_LIMIT_NM)
+    np.testing.assert_allclose(agent.last_residual_nm, [1, 1, 1, 1, 1, 1, 0])
+    # The history now holds this step's follower prediction.
+    o2 = agent.policy_observation()
+    np.testing.assert_allclose(o2[6 * N : 7 * N], agent.info.follower_q, atol=1e-6)
+
+
+def test_policy_file_round_trip_and_errors(tmp_path):
+    rng = np.random.default_rng(0)
+    pol = NumpyPolicy([rng.normal(size=(8, 5)), rng.normal(size=(3, 8))],
+                      [rng.normal(size=8), rng.normal(size=3)], 5, 3)  # fmt: skip
+    f = tmp_path / "p.pt"
+    save_policy(pol, f, {"seed": 1})
+    back, meta = load_policy(f, 5, 3)
+    x = rng.normal(size=5)
+    np.testing.assert_allclose(back(x), pol(x), atol=1e-5)
+    assert meta["seed"] == 1 and json.loads(f.with_suffix(".json").read_text())["obs_dim"] == 5
+    with pytest.raises(PolicyFileError, match="expected"):
+        load_policy(f, 6, 3)
+    with pytest.raises(PolicyFileError, match="not found"):
+        load_policy(tmp_path / "none.pt", 5, 3)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(PolicyFileError, match="bad.pt"):
+        load_policy(bad, 5, 3)
+    torch.save({"w": torch.zeros(2)}, tmp_path / "odd.pt")
+    with pytest.raises(PolicyFileError, match="layout"):
+        load_policy(tmp_path / "odd.pt", 5, 3)
+
+
+def test_numpy_export_matches_the_sb3_actor():
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from drrl_core.policy_io import from_sb3_actor
+
+    env = gym.make("Pendulum-v1")
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [16, 8]}, device="cpu")
+    pol = from_sb3_actor(model.actor)
+    obs = np.array([0.3, -0.2, 0.5], dtype=np.float32)
+    with torch.no_grad():
+        ref = model.actor(torch.as_tensor(obs)[None], deterministic=True).numpy()[0]
+    np.testing.assert_allclose(pol(obs), ref, atol=1e-5)
+
+
+def test_training_smoke_run_resume_and_ship(tmp_path):
+    episode = EpisodeCfg(episode_steps=100, warmup_steps=20, bank_figure8=1, bank_lissajous=1,
+                         cache_dir=str(tmp_path / "cache"))  # fmt: skip
+    sac = SACCfg(total_steps=300, net_arch=(16, 16), learning_starts=100, batch_size=32,
+                 validate_every=150, checkpoint_every=150, buffer_size=1000)  # fmt: skip
+    cfg = ResidualTrainCfg(sac=sac, episode=episode, estimator="extrapolate",
+                           validation_episodes=1)  # fmt: skip
+    out = tmp_path / "run"
+    s = train(cfg, out, progress=False)
+    assert s["steps"] == 300 and (out / "checkpoint.zip").is_file()
+    assert (out / "best_policy.pt").is_file() and (out / "log.csv").read_text().count("\n") == 3
+    # Resume continues to a larger budget from the checkpoint and its replay buffer.
+    from dataclasses import replace
+
+    s2 = train(replace(cfg, sac=replace(sac, total_steps=500)), out, resume=True, progress=False)
+    assert s2["steps"] == 500
+    dest = ship(out, tmp_path / "weights" / "residual_policy.pt")
+    pol, meta = load_policy(dest, cfg.residual.obs_dim, cfg.residual.act_dim)
+    assert meta["estimator"] == "extrapolate" and "run" in meta
