@@ -24,7 +24,7 @@ CHROMIUM_ARGS = (
     "--disable-sync",
     "--no-first-run",
 )
-VIEWPORT = {"width": 1280, "height": 760}
+VIEWPORT = {"width": 1280, "height": 900}
 
 
 def chromium_path() -> str | None:
@@ -101,3 +101,13 @@ def save_screenshot(page, path: Path) -> Path:
     img = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
     img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
     return path
+
+
+def dismiss_notifications(page) -> int:
+    """Close viser's toasts (e.g. "software WebGL rendering") so a screenshot shows the
+    scene; returns how many were closed."""
+    buttons = page.frame_locator("#view").locator(".mantine-Notification-root button")
+    n = buttons.count()
+    for i in reversed(range(n)):
+        buttons.nth(i).click()
+    return n

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -29,6 +30,8 @@ DELAY_PRESETS = ("paper-low", "paper-high", "paper-var", "none")
 RECEIVERS = ("resample", "newest")
 MAX_DELAY_MS = 1000.0
 SPEED_RANGE = (0.05, 3.0)
+RTF_WINDOW_MARKS = 5
+"""The real-time factor spans the last 4 marks, 0.5 s apart: about 2 s of wall time."""
 STATS_WINDOW_S = 10.0
 """Mean / P95 error and the charts cover the last 10 s of simulated time."""
 TARGET_SPEED_LIMIT_M_S = 1.5
@@ -350,7 +353,7 @@ class LiveRunner:
         self.divergences = 0
         self.last_divergence: dict | None = None
         self.realtime_factor = 0.0
-        self._rtf_mark: tuple[float, int] | None = None
+        self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._build(self.cfg, self._make_controller(self.cfg))
@@ -368,7 +371,7 @@ class LiveRunner:
         self.loop = TeleopLoop(loop_cfg, controller, leader)
         self._last = None
         self.history.clear()
-        self._rtf_mark = None
+        self._rtf_marks.clear()
         self._record_initial()
 
     def _record_initial(self) -> None:
@@ -427,7 +430,7 @@ class LiveRunner:
         next_t = time.perf_counter()
         while not self._stop.is_set():
             if self.paused:
-                self._rtf_mark = None
+                self._rtf_marks.clear()
                 time.sleep(0.01)
                 next_t = time.perf_counter()
                 continue
@@ -442,14 +445,14 @@ class LiveRunner:
                 next_t = now
 
     def _update_rtf(self) -> None:
+        """Simulated over wall time across the last ~2 s (marks every 0.5 s)."""
         now = time.perf_counter()
-        if self._rtf_mark is None:
-            self._rtf_mark = (now, self.total_steps)
-            return
-        t0, k0 = self._rtf_mark
-        if now - t0 >= 0.5:
-            self.realtime_factor = (self.total_steps - k0) * self.period_s / (now - t0)
-            self._rtf_mark = (now, self.total_steps)
+        marks = self._rtf_marks
+        if not marks or now - marks[-1][0] >= 0.5:
+            marks.append((now, self.total_steps))
+            t0, k0 = marks[0]
+            if now > t0:
+                self.realtime_factor = (self.total_steps - k0) * self.period_s / (now - t0)
 
     def start(self) -> None:
         if self._thread is not None:

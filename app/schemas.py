@@ -119,7 +119,7 @@ class StateOut(BaseModel):
     sample_ee_m: Vec3 = Field(description="TCP of the held (delayed) sample, leader frame, m")
     estimate_ee_m: Vec3 | None = Field(description="TCP of the estimator's prediction, m")
     target_m: Vec3 = Field(description="the leader's target, leader frame, m")
-    realtime_factor: float = Field(description="simulated s per wall s over the last 0.5 s")
+    realtime_factor: float = Field(description="simulated s per wall s over the last ~2 s")
     divergences: int = Field(description="resets after a diverged or non-finite simulation")
     last_divergence: Divergence | None
 

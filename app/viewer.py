@@ -231,9 +231,8 @@ class Viewer:
                 "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset
             )
             self.delay_range = gui.add_multi_slider(
-                "State delay (ms)", 0, int(MAX_DELAY_MS), 5, self._slider_range(cfg),
-                min_range=0, marks=((0, "0"), (250, "250"), (500, "500"), (1000, "1000")),
-            )  # fmt: skip
+                "State delay (ms)", 0, int(MAX_DELAY_MS), 5, self._slider_range(cfg), min_range=0
+            )
             self.obs_delay = gui.add_slider(
                 "Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.obs_delay_ms
             )

@@ -1,0 +1,113 @@
+"""The playground in a real headless Chromium (Debian's package, driven by Playwright).
+
+With ``DRRL_SCREENSHOT_DIR`` set, the scene test also writes ``playground.png`` there (the
+README's screenshot: ``DRRL_SCREENSHOT_DIR=docs pytest tests/test_browser.py``).
+"""
+
+import os
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from app.bench_serve import free_port
+from app.browser import (
+    chromium_path,
+    dismiss_notifications,
+    open_page,
+    save_screenshot,
+    scene_colours,
+    wait_for_robots,
+)
+from app.server import Playground, ServeCfg
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        chromium_path() is None,
+        reason="Debian's chromium is not installed at /usr/bin/chromium (apt-get install chromium)",
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def playground():
+    pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
+    pg.start_in_thread()
+    yield pg
+    pg.stop()
+
+
+@pytest.fixture(scope="module")
+def page(playground):
+    with open_page(playground.url) as p:
+        yield p
+
+
+def _api(pg: Playground, method: str, path: str, **kw):
+    r = httpx.request(method, f"http://127.0.0.1:{pg.cfg.port}{path}", timeout=10, **kw)
+    r.raise_for_status()
+    return r.json()
+
+
+def _wait_for(pred, timeout_s: float = 10.0):
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < deadline, "condition not reached in time"
+        time.sleep(0.1)
+
+
+def test_the_page_shows_both_robots(page, playground):
+    assert "drrl playground" in page.title()
+    assert page.locator("a[href='/docs']").count() == 1
+    rgb = wait_for_robots(page)
+    c = scene_colours(rgb)
+    assert c["reddish"] > 400 and c["bluish"] > 400 and c["distinct"] > 30
+    assert rgb.reshape(-1, 3).std(axis=0).mean() > 10  # not a blank canvas
+    # The leader stands at +y, right of the follower from the initial camera.
+    cols_red = np.nonzero(((rgb[..., 0].astype(int) - rgb[..., 2]) > 60).any(axis=0))[0]
+    cols_blue = np.nonzero(((rgb[..., 2].astype(int) - rgb[..., 0]) > 60).any(axis=0))[0]
+    assert np.median(cols_red) > np.median(cols_blue)
+    out = os.environ.get("DRRL_SCREENSHOT_DIR")
+    if out:
+        page.wait_for_timeout(4000)  # let the trails grow
+        dismiss_notifications(page)
+        path = save_screenshot(page, Path(out) / "playground.png")
+        assert 10_000 < path.stat().st_size < 500_000
+
+
+def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
+    frame = page.frame_locator("#view")
+    frame.get_by_label("State delay", exact=True).click()
+    frame.get_by_role("option", name="paper-high", exact=True).click()
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-high")
+    # paper-high is U(200, 240) ms: once the channel has filled, every sample is that old.
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["sample_age_ms"] >= 200)
+    ages = []
+    for _ in range(5):
+        ages.append(_api(playground, "GET", "/api/state")["sample_age_ms"])
+        time.sleep(0.1)
+    assert all(200 <= a <= 244 for a in ages), ages
+
+
+def test_an_api_change_shows_in_the_browser_gui(page, playground):
+    _api(playground, "PUT", "/api/config", json={"controller": "oracle-ahead"})
+    box = page.frame_locator("#view").get_by_label("Controller", exact=True)
+    _wait_for(lambda: box.input_value() == "oracle-ahead")
+
+
+def test_moving_the_target_moves_the_leader(page, playground):
+    goal = [0.35, -0.25, 0.25]
+    before = np.array(_api(playground, "GET", "/api/state")["leader"]["ee_m"])
+    _api(playground, "POST", "/api/target", json={"position": goal})
+
+    def near():
+        ee = np.array(_api(playground, "GET", "/api/state")["leader"]["ee_m"])
+        return np.linalg.norm(ee - goal) < 0.01
+
+    _wait_for(near, timeout_s=15)
+    assert np.linalg.norm(before - goal) > 0.05  # it really moved there
+    mode = page.frame_locator("#view").get_by_label("Mode", exact=True)
+    _wait_for(lambda: mode.input_value() == "drag")
