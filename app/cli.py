@@ -55,6 +55,13 @@ def _eval_parser(sub) -> None:
         metavar="RAD_S",
         help="gains of the nominal law: Kp = w^2, Kd = 2w (default 30 rad/s)",
     )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="network fault, repeatable: outage:T:D, burst:T:D:P, spike:P:MS",
+    )
     p.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_eval)
@@ -155,6 +162,30 @@ def _cmd_train_residual(args, parser) -> int:
     return 0
 
 
+def _train_pmdc_parser(sub) -> None:
+    p = sub.add_parser("train-pmdc", help="train the PMDC baseline: SBSP predictor, then SAC gains")
+    p.add_argument("--out", type=Path, default=Path("runs/pmdc"), metavar="DIR")
+    p.add_argument("--seed", type=int, default=10)
+    p.add_argument("--steps", type=int, default=None, help="SAC environment steps (budget)")
+    p.add_argument("--sbsp-updates", type=int, default=None, help="predictor fit updates")
+    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN",
+                   help="stop SAC (keeping the best policy) after this long")  # fmt: skip
+    p.add_argument("--resume", action="store_true",
+                   help="reuse DIR/pmdc_sbsp.pt, continue SAC from DIR/checkpoint.zip")  # fmt: skip
+    p.add_argument("--ship", action="store_true",
+                   help="copy predictor and best policy to drrl_core/weights/")  # fmt: skip
+    p.set_defaults(func=_cmd_train_pmdc)
+
+
+def _cmd_train_pmdc(args, parser) -> int:
+    from drrl_core.pmdc_training import cli_train
+
+    try:
+        return cli_train(args)
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="drrl", description="DR-RL teleoperation under stochastic delays"
@@ -165,6 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     _serve_parser(sub)
     _train_estimator_parser(sub)
     _train_residual_parser(sub)
+    _train_pmdc_parser(sub)
     return parser
 
 
@@ -195,6 +227,7 @@ def _cmd_eval(args, parser) -> int:
             action_delay_ms=args.action_delay,
             loss=args.loss,
             natural_freq_rad_s=args.natural_freq,
+            faults=tuple(args.fault),
         )
         # Refuse a bad trajectory before any run starts.
         from drrl_core import references

@@ -73,7 +73,7 @@ def make_controller(name: str, ctx: AgentContext) -> Controller:
     return get_spec(name).factory(ctx)
 
 
-_PLUGINS: tuple[str, ...] = ("drrl_core.controllers.learned",)  # learned controllers
+_PLUGINS: tuple[str, ...] = ("drrl_core.controllers.learned", "drrl_core.pmdc")  # learned
 _loaded = False
 
 
