@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from drrl_core.faults import FaultSchedule, parse_fault
+
 RECEIVERS = ("resample", "newest")
 MAX_TRACE_BYTES = 5_000_000
 PAPER_DELAYS = {
@@ -162,6 +164,8 @@ class ChannelCfg:
     """Control period."""
     history_steps: int = 2048
     """Leader states kept for delayed delivery (8.2 s at 4 ms); older packets are dropped."""
+    faults: tuple[str, ...] = ()
+    """Network faults (:mod:`drrl_core.faults`): outage:T:D, burst:T:D:P, spike:P:MS."""
 
     def __post_init__(self) -> None:
         if self.receiver not in RECEIVERS:
@@ -171,6 +175,8 @@ class ChannelCfg:
         if self.history_steps < 2:
             raise ValueError(f"history_steps must be >= 2, got {self.history_steps}")
         parse_delay(self.delay)  # refuse a bad spec when the setting is made, not mid-run
+        for f in self.faults:
+            parse_fault(f)
 
 
 @dataclass
@@ -193,6 +199,7 @@ class StateChannel:
     def __init__(self, cfg: ChannelCfg, dim: int = 7):
         self.cfg = cfg
         self.spec = parse_delay(cfg.delay)
+        self.faults = FaultSchedule(cfg.faults, cfg.period_s)
         self.dim = dim
         self.step_index = 0
         self.reset(np.zeros(dim), seed=0)
@@ -201,6 +208,7 @@ class StateChannel:
         """Pre-fill the history with the start state (sent at every step before 0)."""
         n = self.cfg.history_steps
         self.rng = np.random.default_rng([seed, 0xDE1A])
+        self.faults.reset(seed)
         self._q = np.tile(np.asarray(q0, float), (n, 1))
         qd0 = np.zeros(self.dim) if qd0 is None else np.asarray(qd0, float)
         self._qd = np.tile(qd0, (n, 1))
@@ -230,12 +238,18 @@ class StateChannel:
         self._q[k % n] = q
         self._qd[k % n] = qd
         delay, lost = self._next_draw()
+        faults = self.faults
+        if faults:
+            delay += int(delay_steps(faults.extra_delay_ms(), self.cfg.period_s))
+            lost = faults.lost(k) or lost
         prev = self._held
         if self.cfg.receiver == "resample":
             # The paper's omega_s(t): a fresh age each step; a lost draw keeps the old sample.
-            if not lost:
+            if not lost and not (faults and faults.blocked(k)):
                 self._held = max(k - min(delay, n - 1), -1)
         else:
+            if faults and faults.blocked(k + delay):
+                lost = True  # it would arrive during an outage
             if not lost and delay < n:
                 slot = (k + delay) % n
                 self._arrivals[slot] = max(self._arrivals[slot], k)

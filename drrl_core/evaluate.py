@@ -23,6 +23,7 @@ from drrl_core import ik, references
 from drrl_core.channel import parse_delay
 from drrl_core.controllers import AgentContext, NominalCfg, get_spec, make_controller
 from drrl_core.dynamics import ArmDynamics
+from drrl_core.faults import recovery_time_s
 from drrl_core.leader import PathLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
 from drrl_core.metrics import estimate_rmse_rad, summarise, tracking_metrics
@@ -46,6 +47,8 @@ class EvalCfg:
     action_delay_ms: float = 50.0
     loss: float = 0.0
     natural_freq_rad_s: float = 30.0
+    faults: tuple[str, ...] = ()
+    """Network faults (``--fault``, repeatable): outage:T:D, burst:T:D:P, spike:P:MS."""
 
     def __post_init__(self) -> None:
         if not self.controllers:
@@ -71,6 +74,7 @@ class EvalCfg:
             action_delay_ms=self.action_delay_ms,
             follower_predictor=self.follower_predictor,
             natural_freq_rad_s=self.natural_freq_rad_s,
+            faults=tuple(self.faults),
         )
 
     @property
@@ -148,6 +152,11 @@ def simulate(
     if track_est:
         m["est_rmse_rad"] = estimate_rmse_rad(est_q[:steps], true_q[:steps])
     m["steps"] = steps
+    windows = loop.channel.faults.windows_s()
+    if cfg.faults:
+        # Recovery counts only for a run that stayed stable through the faults.
+        rec = None if loop.diverged else recovery_time_s(err[:steps], cfg.period_s, windows)
+        m["recovery_s"] = rec
     trace = Trace(
         np.arange(steps) * cfg.period_s,
         err[:steps],
@@ -257,8 +266,11 @@ def results_markdown(results: dict) -> str:
     """The summary table (means over seeds)."""
     rows = results["summary"]
     has_est = any("est_rmse_rad" in r for r in rows)
+    has_rec = any("recovery_s" in r for r in rows)
     head = ["controller", "delay", "receiver", "mean_m", "p95_m", "max_m", "std_m", "chatter_nm"]
-    head += (["est_rmse_rad"] if has_est else []) + ["mean_m_seed_std", "diverged_runs"]
+    head += ["est_rmse_rad"] if has_est else []
+    head += ["recovery_s", "recovered_runs"] if has_rec else []
+    head += ["mean_m_seed_std", "diverged_runs"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["controller"], r["delay"], r["receiver"]]
@@ -267,6 +279,10 @@ def results_markdown(results: dict) -> str:
         cells.append(f"{r['chatter_nm']:.3f}")
         if has_est:
             cells.append(f"{r['est_rmse_rad']:.4f}" if "est_rmse_rad" in r else "-")
+        if has_rec:
+            rec = r.get("recovery_s")
+            cells.append("-" if rec is None else f"{rec:.2f}")
+            cells.append(f"{r.get('recovered_runs', 0)}/{r['runs']}")
         cells.append(f"{r['mean_m_seed_std']:.4f}")
         cells.append(f"{r['diverged_runs']}/{r['runs']}")
         lines.append("| " + " | ".join(cells) + " |")

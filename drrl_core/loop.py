@@ -48,6 +48,8 @@ class LoopCfg:
     """``model`` (roll the nominal model over the in-flight torques) or ``none``."""
     natural_freq_rad_s: float = 30.0
     """Gains of the nominal law: Kp = w^2, Kd = 2w."""
+    faults: tuple[str, ...] = ()
+    """Network faults of the state channel (:mod:`drrl_core.faults`)."""
 
     def __post_init__(self) -> None:
         if not (0 < self.period_s <= 0.1):
@@ -67,7 +69,12 @@ class LoopCfg:
                 f"follower_predictor must be one of {FOLLOWER_PREDICTORS}, "
                 f"got {self.follower_predictor!r}"
             )
-        ChannelCfg(self.delay, self.receiver, self.loss, self.period_s)  # validates
+        self.channel_cfg()  # validates the delay spec, the loss and the faults
+
+    def channel_cfg(self) -> ChannelCfg:
+        return ChannelCfg(
+            self.delay, self.receiver, self.loss, self.period_s, faults=tuple(self.faults)
+        )
 
     @property
     def obs_delay_steps(self) -> int:
@@ -115,9 +122,7 @@ class TeleopLoop:
         )
         self.data = mujoco.MjData(self.model)
         self._site = self.model.site(panda.TCP_SITE).id
-        self.channel = StateChannel(
-            ChannelCfg(cfg.delay, cfg.receiver, cfg.loss, cfg.period_s), dim=panda.NUM_JOINTS
-        )
+        self.channel = StateChannel(cfg.channel_cfg(), dim=panda.NUM_JOINTS)
         self.timing_s: dict[str, float] = {}
         self.reset(seed=0)
 

@@ -58,6 +58,10 @@ def summarise(runs: list[dict]) -> list[dict]:
             row[k] = float(np.mean([x[k] for x in m]))
         if all("est_rmse_rad" in x for x in m):
             row["est_rmse_rad"] = float(np.mean([x["est_rmse_rad"] for x in m]))
+        if all("recovery_s" in x for x in m):
+            rec = [x["recovery_s"] for x in m if x["recovery_s"] is not None]
+            row["recovery_s"] = float(np.mean(rec)) if rec else None
+            row["recovered_runs"] = len(rec)
         row["mean_m_seed_std"] = float(np.std([x["mean_m"] for x in m]))
         row["diverged_runs"] = int(sum(x["diverged"] for x in m))
         row["runs"] = len(m)

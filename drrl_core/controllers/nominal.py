@@ -130,7 +130,10 @@ class NominalAgent:
         t0 = time.perf_counter()
         info = self._info
         est = info.leader
-        tau = self.nominal_torque(est.q, est.qd, est.qdd, info.follower_q, info.follower_qd, kp, kd)
+        # A safety layer for every estimator: never pull the follower past its joint range
+        # (an extrapolation during an outage can point there).
+        lq = np.clip(est.q, panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1])
+        tau = self.nominal_torque(lq, est.qd, est.qdd, info.follower_q, info.follower_qd, kp, kd)
         if residual is not None:
             tau = tau + residual
         tau = np.clip(tau, -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM)

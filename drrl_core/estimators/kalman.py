@@ -36,8 +36,9 @@ class KalmanCfg:
     """Standard deviation of a position measurement."""
     meas_std_rad_s: float = 1e-3
     """Standard deviation of a velocity measurement."""
-    max_horizon_s: float = 0.5
-    """Cap of the extrapolation horizon; past it the estimate holds (an outage stays safe)."""
+    max_horizon_s: float = 0.3
+    """Cap of the extrapolation horizon (the largest paper delay, 240 ms, plus the 52 ms
+    lead); past it the estimate holds at rest (an outage stays safe)."""
 
     def __post_init__(self) -> None:
         for k in ("jerk_psd", "meas_std_rad", "meas_std_rad_s", "max_horizon_s"):
@@ -98,8 +99,13 @@ class KalmanExtrapolator:
         s = inp.sample
         if s.sent_step > self.t_step:
             self._fuse(s.sent_step, s.q, s.qd)
-        h = min(inp.step + inp.lead_steps - self.t_step, self._max_h)
+        h = inp.step + inp.lead_steps - self.t_step
         if h <= 0:
             return LeaderEstimate(self.x[:, 0].copy(), self.x[:, 1].copy(), self.x[:, 2].copy())
+        if h > self._max_h:
+            # Past the cap (an outage): hold the capped position at rest, so the follower
+            # settles instead of chasing an extrapolation.
+            x = self.x @ self._FQ(self._max_h)[0].T
+            return LeaderEstimate(x[:, 0], np.zeros(len(x)), np.zeros(len(x)))
         x = self.x @ self._FQ(h)[0].T
         return LeaderEstimate(x[:, 0], x[:, 1], x[:, 2])
