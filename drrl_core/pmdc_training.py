@@ -183,10 +183,11 @@ def validate_sbsp(model: FastSBSP, paths, seeds=VALIDATION_SEEDS, lead: int = 13
             est = SBSPEstimator(model)
             est.reset(p.q[0])
             steps = len(p.q) - lead
+            skip = min(500, steps // 2)  # the ramp-in
             for k in range(steps):
                 s = ch.step(p.q[k], p.qd[k])
                 e = est.estimate(EstimatorInput(k, s, lead))
-                if k >= 500:  # after the ramp-in
+                if k >= skip:
                     errs.append(np.sum((e.q - p.q[k + lead]) ** 2))
         out[delay] = float(np.sqrt(np.mean(errs)))
     return out
