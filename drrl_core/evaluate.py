@@ -22,6 +22,7 @@ import drrl_core
 from drrl_core import ik, references
 from drrl_core.channel import parse_delay
 from drrl_core.controllers import AgentContext, NominalCfg, get_spec, make_controller
+from drrl_core.controllers.registry import probe_controllers
 from drrl_core.dynamics import ArmDynamics
 from drrl_core.faults import recovery_time_s
 from drrl_core.leader import PathLeader
@@ -59,8 +60,9 @@ class EvalCfg:
             raise ValueError("give at least one seed")
         if not (math.isfinite(self.duration_s) and 0 < self.duration_s <= 3600):
             raise ValueError(f"duration must be in (0, 3600] s, got {self.duration_s}")
-        for c in self.controllers:
-            get_spec(c)  # raises naming the unknown controller
+        _, failed = probe_controllers(list(self.controllers))  # unknown names raise here
+        if failed:
+            raise ValueError("cannot build " + "; ".join(f"{n}: {e}" for n, e in failed.items()))
         for d in self.delays:
             parse_delay(d)
         self.loop_cfg(self.delays[0])  # validates the rest

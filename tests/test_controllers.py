@@ -57,3 +57,25 @@ def test_every_controller_runs_5s_without_nan(name, lissajous_path_10s):
     if name != "pd":  # the paper's vanilla baseline diverges here (see README)
         assert not res.metrics["diverged"], res.diverged_reason
         assert res.metrics["steps"] == 1250
+
+
+def test_probe_reports_a_controller_whose_weights_fail(tmp_path):
+    from drrl_core.controllers import REGISTRY, probe_controllers, register
+    from drrl_core.evaluate import EvalCfg
+    from drrl_core.policy_io import load_policy
+
+    bad = tmp_path / "truncated.pt"
+    bad.write_bytes(b"\x80\x02trunc")
+
+    @register("test-broken", "a controller whose weights file is corrupt")
+    def _broken(ctx):
+        load_policy(bad, 3, 1)
+
+    try:
+        ok, failed = probe_controllers(["hold", "test-broken"])
+        assert ok == ["hold"]
+        assert "truncated.pt" in failed["test-broken"]
+        with pytest.raises(ValueError, match="cannot build test-broken: .*truncated.pt"):
+            EvalCfg(controllers=("hold", "test-broken"))
+    finally:
+        del REGISTRY["test-broken"]

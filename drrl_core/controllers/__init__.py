@@ -9,6 +9,7 @@ from drrl_core.controllers.registry import (
     controller_names,
     get_spec,
     make_controller,
+    probe_controllers,
     register,
 )
 
@@ -24,5 +25,6 @@ __all__ = [
     "controller_names",
     "get_spec",
     "make_controller",
+    "probe_controllers",
     "register",
 ]

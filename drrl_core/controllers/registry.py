@@ -73,6 +73,30 @@ def make_controller(name: str, ctx: AgentContext) -> Controller:
     return get_spec(name).factory(ctx)
 
 
+def probe_controllers(
+    names: list[str] | None = None, ctx: AgentContext | None = None
+) -> tuple[list[str], dict[str, str]]:
+    """Build each controller once: (the ones that work, {name: why not} for the rest).
+
+    A learned controller whose weights file is missing, truncated or from another
+    architecture fails here with its loader's message naming the file, so the server can
+    offer the controllers that remain and the benchmark can refuse before any run starts.
+    """
+    names = controller_names() if names is None else names
+    ctx = ctx or AgentContext(NominalCfg())
+    ok, failed = [], {}
+    for name in names:
+        try:
+            make_controller(name, ctx)
+        except UnknownControllerError:
+            raise
+        except (RuntimeError, ValueError, OSError, KeyError) as e:
+            failed[name] = f"{type(e).__name__}: {e}"
+        else:
+            ok.append(name)
+    return ok, failed
+
+
 _PLUGINS: tuple[str, ...] = ("drrl_core.controllers.learned", "drrl_core.pmdc")  # learned
 _loaded = False
 
