@@ -44,7 +44,11 @@ def run_serve_bench(
                 # Measure only once the client really draws the scene (shaders compiled).
                 wait_for_robots(stack.enter_context(open_page(pg.url)))
             for name in names:
-                pg.runner.apply({"controller": name})
+                try:
+                    pg.runner.apply({"controller": name})
+                except ValueError as e:  # e.g. a learned controller without its weights
+                    results[name] = {"error": str(e)}
+                    continue
                 time.sleep(settle_s)
                 k0, d0, w0 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
                 time.sleep(duration_s)

@@ -60,7 +60,10 @@ def view_pixels(page) -> np.ndarray:
 
     from PIL import Image
 
-    png = page.locator("#view").screenshot()
+    # A clip of the page rather than an element screenshot: that one waits for the element
+    # to be "stable", which a live canvas under a software renderer can take long to be.
+    box = page.locator("#view").bounding_box()
+    png = page.screenshot(clip=box, timeout=30_000)
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 

@@ -361,7 +361,14 @@ class LiveRunner:
     # -- building -------------------------------------------------------------------------
 
     def _make_controller(self, cfg: LiveCfg) -> Controller:
-        return make_controller(cfg.controller, agent_context(cfg.loop_cfg(), self._dyn))
+        """Raises ``ValueError`` when the factory fails (e.g. a learned controller whose
+        weights are missing), so the caller refuses the change like any bad input."""
+        try:
+            return make_controller(cfg.controller, agent_context(cfg.loop_cfg(), self._dyn))
+        except Exception as e:
+            raise ValueError(
+                f"controller {cfg.controller!r} could not be built: {type(e).__name__}: {e}"
+            ) from e
 
     def _build(self, cfg: LiveCfg, controller: Controller) -> None:
         """A new loop, the follower at rest in the leader's current configuration. Oracles

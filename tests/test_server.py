@@ -302,3 +302,18 @@ def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
         if proc.poll() is None:
             proc.kill()
     assert _can_bind(port) and _can_bind(vport)
+
+
+def test_a_controller_that_cannot_be_built_is_422(client, runner, monkeypatch):
+    from drrl_core.controllers import registry
+
+    def broken(ctx):
+        raise FileNotFoundError("weights.pt")
+
+    monkeypatch.setitem(
+        registry.REGISTRY, "broken", registry.ControllerSpec("broken", "test", broken)
+    )
+    before, loop = runner.cfg, runner.loop
+    r = client.put("/api/config", json={"controller": "broken"})
+    assert r.status_code == 422 and "could not be built" in r.json()["detail"]
+    assert runner.cfg == before and runner.loop is loop

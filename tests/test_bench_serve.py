@@ -1,0 +1,32 @@
+import json
+
+import pytest
+
+from app.browser import chromium_path
+from app.cli import main
+from drrl_core.controllers import controller_names
+
+
+@pytest.mark.slow
+def test_bench_serve_reports_every_controller(tmp_path, capsys):
+    out = tmp_path / "serve.json"
+    assert main(["bench", "--serve", "--duration", "0.2", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res == json.loads(capsys.readouterr().out)
+    assert res["duration_s"] == 0.2
+    assert (res["browser"] is not None) == (chromium_path() is not None)
+    assert list(res["controllers"]) == controller_names()
+    measured = [row for row in res["controllers"].values() if "error" not in row]
+    assert len(measured) >= 5  # pd, hold, oracle, oracle-ahead, extrapolate at least
+    for row in measured:
+        assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms"}
+        assert row["steps"] > 0 and 0 < row["realtime_factor"] < 2
+    for row in res["controllers"].values():
+        assert "error" not in row or "could not be built" in row["error"]
+    assert res["view_frames"] > 0
+
+
+def test_bench_serve_refuses_a_bad_duration(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--serve", "--duration", "-1"])
+    assert e.value.code == 2 and "--duration" in capsys.readouterr().err
