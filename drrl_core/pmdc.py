@@ -191,15 +191,23 @@ def using(model: FastSBSP, policy: NumpyPolicy | None, pcfg: PMDCCfg = PMDCCfg()
         _OVERRIDE.pop()
 
 
-def make_pmdc(ctx: AgentContext) -> PMDCAgent:
+def make_pmdc(ctx: AgentContext, adaptive: bool = True) -> PMDCAgent:
     model, policy, pcfg = _OVERRIDE[-1] if _OVERRIDE else load_pmdc()
-    return PMDCAgent(SBSPEstimator(model), ctx.nominal, ctx.dyn(), pcfg, policy)
+    name = "pmdc" if adaptive else "pmdc-fixed"
+    return PMDCAgent(SBSPEstimator(model), ctx.nominal, ctx.dyn(), pcfg,
+                     policy if adaptive else None, name)  # fmt: skip
 
 
 @register("pmdc", "PMDC (IROS 2023), the paper's SOTA baseline: PD on the SBSP state-buffer "
           "prediction with per-joint gains adapted every step by a SAC policy")  # fmt: skip
 def _pmdc(ctx: AgentContext) -> PMDCAgent:
     return make_pmdc(ctx)
+
+
+@register("pmdc-fixed", "pmdc without the gain policy: PD on the SBSP prediction with the "
+          "fixed gains of a = 0 (w = 32.5 rad/s, zeta = 1; ablation)")  # fmt: skip
+def _pmdc_fixed(ctx: AgentContext) -> PMDCAgent:
+    return make_pmdc(ctx, adaptive=False)
 
 
 def config_dict(pcfg: PMDCCfg) -> dict:

@@ -178,3 +178,13 @@ def test_registered_and_runs_in_the_loop(lissajous_path_10s):
     assert all(np.isfinite(v) for k, v in res.metrics.items() if k != "diverged")
     ctx = agent_context(replace(LoopCfg()))
     assert ctx.nominal.follower_predictor
+
+
+def test_fixed_gain_ablation_has_no_policy():
+    from drrl_core.controllers import make_controller
+
+    with using(_model(), _policy(), PMDCCfg()):
+        adaptive = make_controller("pmdc", agent_context(LoopCfg()))
+        fixed = make_controller("pmdc-fixed", agent_context(LoopCfg()))
+    assert adaptive.policy is not None and fixed.policy is None
+    assert fixed.name == "pmdc-fixed"
