@@ -34,11 +34,11 @@ PRESETS = {
         validate_every=50_000,
         checkpoint_every=50_000,
         max_wall_s=7 * 86400.0,
-    ),  # fmt: skip
+    ),
     # What fits a CPU session here (see README): smaller nets, a larger learning rate.
     "cpu": SACCfg(
-        total_steps=150_000,
-        net_arch=(256, 256),
+        total_steps=120_000,
+        net_arch=(128, 128),
         lr=3e-4,
         alpha_lr=3e-4,
         batch_size=128,
@@ -47,7 +47,7 @@ PRESETS = {
         validate_every=10_000,
         checkpoint_every=10_000,
         max_wall_s=5400.0,
-    ),  # fmt: skip
+    ),
 }
 
 
@@ -116,11 +116,17 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
     make = _agent_factory(cfg)
     val_env = TeleopEnv(make, cfg.episode, val_bank)
     best_file = out / "best_policy.pt"
+    # The nominal law alone (a zero residual) on the same validation rollouts: the bar a
+    # learned residual has to clear.
+    n_obs, n_act = cfg.residual.obs_dim, cfg.residual.act_dim
+    zero = NumpyPolicy([np.zeros((n_act, n_obs))], [np.zeros(n_act)], n_obs, n_act)
+    zero_return = validation_return(cfg, zero, val_env)
 
     def on_best(policy: NumpyPolicy, info: dict) -> None:
         meta = {"what": "DR-RL residual SAC actor (deterministic)", "preset": cfg.preset,
                 "seed": cfg.sac.seed, "budget_steps": cfg.sac.total_steps,
-                "estimator": cfg.estimator, "residual": asdict(cfg.residual), **info}  # fmt: skip
+                "estimator": cfg.estimator, "residual": asdict(cfg.residual),
+                "zero_residual_validation_return": zero_return, **info}  # fmt: skip
         save_policy(policy, best_file, meta)
 
     summary = train_sac(
@@ -133,6 +139,7 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
         progress=progress,
     )
     summary["total_wall_s"] = time.perf_counter() - t0
+    summary["zero_residual_validation_return"] = zero_return
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 
