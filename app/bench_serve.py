@@ -8,8 +8,9 @@ the simulated time it covered is divided by the wall time.
 from __future__ import annotations
 
 import socket
+import sys
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, redirect_stdout
 
 from app.browser import chromium_path, open_page, wait_for_robots
 from app.server import Playground, ServeCfg
@@ -34,12 +35,15 @@ def run_serve_bench(
         raise ValueError(f"duration_s must be positive, got {duration_s}")
     names = tuple(controllers or controller_names())
     use_browser = browser and chromium_path() is not None
-    pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
+    with redirect_stdout(sys.stderr):
+        pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
     results: dict[str, dict] = {}
     t_start = time.perf_counter()
     try:
         pg.start_in_thread()
         with ExitStack() as stack:
+            # viser prints to stdout; the benchmark's stdout is its JSON alone.
+            stack.enter_context(redirect_stdout(sys.stderr))
             if use_browser:
                 # Measure only once the client really draws the scene (shaders compiled).
                 wait_for_robots(stack.enter_context(open_page(pg.url)))
@@ -62,7 +66,8 @@ def run_serve_bench(
                     "step_cost_p99_ms": m["step_cost_p99_ms"],
                 }
     finally:
-        pg.stop()
+        with redirect_stdout(sys.stderr):
+            pg.stop()
     return {
         "duration_s": duration_s,
         "browser": "chromium (headless, swiftshader)" if use_browser else None,

@@ -2,19 +2,23 @@ import json
 
 import pytest
 
-from app.browser import chromium_path
 from app.cli import main
 from drrl_core.controllers import controller_names
 
 
 @pytest.mark.slow
-def test_bench_serve_reports_every_controller(tmp_path, capsys):
+def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
+    # Without the browser here (tests/test_browser.py drives the same page helpers): this
+    # checks the report's form, and a headless Chromium's start-up would triple its time.
+    import app.bench_serve
+
+    monkeypatch.setattr(app.bench_serve, "chromium_path", lambda: None)
     out = tmp_path / "serve.json"
     assert main(["bench", "--serve", "--duration", "0.2", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert res == json.loads(capsys.readouterr().out)
     assert res["duration_s"] == 0.2
-    assert (res["browser"] is not None) == (chromium_path() is not None)
+    assert res["browser"] is None
     assert list(res["controllers"]) == controller_names()
     measured = [row for row in res["controllers"].values() if "error" not in row]
     assert len(measured) >= 5  # pd, hold, oracle, oracle-ahead, extrapolate at least
