@@ -47,6 +47,7 @@ def run_serve_bench(
             if use_browser:
                 # Measure only once the client really draws the scene (shaders compiled).
                 wait_for_robots(stack.enter_context(open_page(pg.url)))
+                time.sleep(2.0)  # the client's first frames after the scene appears are slow
             for name in names:
                 try:
                     pg.runner.apply({"controller": name})

@@ -252,6 +252,9 @@ class Playground:
         from app.viewer import Viewer
 
         self.cfg = cfg
+        # A shorter GIL switch interval (default 5 ms, longer than a control period) lets the
+        # simulation thread in on time while the view and the web threads work.
+        sys.setswitchinterval(0.001)
         self.runner = LiveRunner(live_cfg)
         self.viewer = Viewer(self.runner, host=cfg.host, port=cfg.viser_port)
         if cfg.viser_port and self.viewer.port != cfg.viser_port:

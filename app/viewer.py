@@ -39,6 +39,7 @@ FOLLOWER_TRAIL_RGB = (30, 80, 230)
 SAMPLE_RGB = (255, 150, 0)
 ESTIMATE_RGB = (20, 190, 90)
 VIEW_HZ = 30.0
+SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
 CHART_EVERY = 6  # frames: charts at 5 Hz
 STATS_EVERY = 10  # frames: stats at 3 Hz
@@ -345,9 +346,12 @@ class Viewer:
     # -- thread ---------------------------------------------------------------------------
 
     def _run(self) -> None:
-        period = 1.0 / VIEW_HZ
         next_t = time.perf_counter()
         while not self._stop.is_set():
+            # When the simulation falls behind real time, the view steps down to 10 Hz and
+            # leaves it the CPU: motion matters more than frame rate.
+            behind = 0 < self.runner.realtime_factor < 0.97 and not self.runner.paused
+            period = 1.0 / (SLOW_VIEW_HZ if behind else VIEW_HZ)
             try:
                 self._draw()
             except Exception as e:  # a drawing glitch must not stop the view
