@@ -14,12 +14,16 @@ to the nominal law's w = 30, critically damped.
 
 Observation (scaled to order one): the follower state the predictor gives, the SBSP
 estimate, their differences, the held sample's age and the steps since the SBSP output was
-last refreshed (the policy can see how stale its prediction is), all over 60 steps.
+last refreshed (the policy can see how stale its prediction is), both over 60 steps, and the
+previous action (so that the smoothness term below stays Markov).
 
-Reward. r = clip(1 - ||x_l - x_f|| / e0, -1, 1) with e0 = 0.1 m: the negative task-space
-tracking error (``record.error_m``) scaled, plus a constant 1 so that every step the arm stays
-on the track is worth more than ending the episode; a diverged step (which ends it) costs
-``diverge_penalty``. The true leader is known in simulation, so the error is the true one.
+Reward. r = clip(1 - ||x_l - x_f|| / e0, -1, 1) - lambda_da mean((a - a_prev)^2), e0 =
+0.05 m: the negative task-space tracking error (``record.error_m``) scaled, plus a constant 1
+so that every step the arm stays on the track is worth more than ending the episode, minus a
+small price on switching gains from one step to the next; a diverged step (which ends it)
+costs ``diverge_penalty``. The true leader is known in simulation, so the error is the true
+one. The smoothness term is ours: a first run without it (60k-step budget) learned gains that
+flipped between their bounds step to step and drove the arm out of its joint limits.
 
 The shipped files (``weights/pmdc_sbsp.pt`` and ``weights/pmdc_policy.pt``, each with its
 ``.json``) are loaded once per process; training swaps in its own with :func:`using`.
@@ -58,8 +62,10 @@ class PMDCCfg:
     """Bounds of each joint's natural frequency w: Kp = w^2."""
     zeta_range: tuple[float, float] = (0.5, 1.5)
     """Bounds of each joint's damping ratio: Kd = 2 zeta w."""
-    error_scale_m: float = 0.1
-    """e0 of the reward r = clip(1 - error / e0, -1, 1)."""
+    error_scale_m: float = 0.05
+    """e0 of the reward's tracking term clip(1 - error / e0, -1, 1)."""
+    smooth_penalty: float = 0.25
+    """lambda_da: price of mean((a - a_prev)^2), the step-to-step change of the action."""
     diverge_penalty: float = -100.0
     """Reward of the step at which the arm diverges (the episode ends there)."""
 
@@ -72,10 +78,12 @@ class PMDCCfg:
             raise ValueError(f"PMDCCfg.zeta_range must be 0 < lo < hi, got {self.zeta_range}")
         if not self.error_scale_m > 0:
             raise ValueError(f"PMDCCfg.error_scale_m must be > 0, got {self.error_scale_m}")
+        if self.smooth_penalty < 0:
+            raise ValueError("PMDCCfg.smooth_penalty must be >= 0")
         if self.diverge_penalty > 0:
             raise ValueError("PMDCCfg.diverge_penalty must be <= 0")
 
-    obs_dim = 6 * N + 2
+    obs_dim = 6 * N + 2 + 2 * N
     act_dim = 2 * N
 
     def gains(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,6 +121,8 @@ class PMDCAgent(NominalAgent):
 
     def reset(self, q0: np.ndarray) -> np.ndarray:
         self.last_kp, self.last_kd = self.pcfg.gains(np.zeros(self.pcfg.act_dim))
+        self.prev_action = np.zeros(self.pcfg.act_dim)
+        self._da = np.zeros(self.pcfg.act_dim)
         return super().reset(q0)
 
     def policy_observation(self) -> np.ndarray:
@@ -128,12 +138,16 @@ class PMDCAgent(NominalAgent):
             _EQ_SCALE * (lq - fq),
             _EQD_SCALE * (lqd - fqd),
             [_STEP_SCALE * obs.sample.age_steps, _STEP_SCALE * stale],
+            self.prev_action,
         ]
         return np.clip(np.concatenate(parts), -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
-        kp, kd = self.pcfg.gains(action)
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        kp, kd = self.pcfg.gains(a)
         self.last_kp, self.last_kd = kp, kd
+        self._da = a - self.prev_action
+        self.prev_action = a
         return self.command(kp=kp, kd=kd)
 
     def act(self, obs) -> np.ndarray:
@@ -143,14 +157,16 @@ class PMDCAgent(NominalAgent):
         return self.command_from_action(self.policy(self.policy_observation()))
 
     def reward(self, record: StepRecord, action: np.ndarray, leader: LeaderSource) -> float:
-        return pmdc_reward(self.pcfg, record)
+        return pmdc_reward(self.pcfg, record, self._da)
 
 
-def pmdc_reward(pcfg: PMDCCfg, record: StepRecord) -> float:
-    """The reward of the step ``record`` describes (module docstring)."""
+def pmdc_reward(pcfg: PMDCCfg, record: StepRecord, da: np.ndarray) -> float:
+    """The reward of the step ``record`` describes, ``da`` the action's change (module
+    docstring)."""
     if record.diverged or not np.isfinite(record.error_m):
         return pcfg.diverge_penalty
-    return float(np.clip(1.0 - record.error_m / pcfg.error_scale_m, -1.0, 1.0))
+    track = float(np.clip(1.0 - record.error_m / pcfg.error_scale_m, -1.0, 1.0))
+    return track - pcfg.smooth_penalty * float(np.mean(np.square(da)))
 
 
 # ---------------------------------------------------------------------------------------

@@ -69,8 +69,8 @@ class SBSPTrainCfg:
 
 
 def _default_sac() -> SACCfg:
-    return SACCfg(total_steps=60_000, validate_every=5_000, checkpoint_every=5_000,
-                  learning_starts=2_000, max_wall_s=3000.0)  # fmt: skip
+    return SACCfg(total_steps=50_000, validate_every=5_000, checkpoint_every=5_000,
+                  learning_starts=2_000, max_wall_s=2400.0)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -63,11 +63,13 @@ def _record(err, diverged=False):
 
 def test_reward():
     cfg = PMDCCfg()
-    assert pmdc_reward(cfg, _record(0.0)) == 1.0
-    assert pmdc_reward(cfg, _record(0.05)) == pytest.approx(0.5)
-    assert pmdc_reward(cfg, _record(0.15)) == pytest.approx(-0.5)
-    assert pmdc_reward(cfg, _record(5.0)) == -1.0
-    assert pmdc_reward(cfg, _record(0.01, diverged=True)) == cfg.diverge_penalty
+    z = np.zeros(14)
+    assert pmdc_reward(cfg, _record(0.0), z) == 1.0
+    assert pmdc_reward(cfg, _record(0.025), z) == pytest.approx(0.5)
+    assert pmdc_reward(cfg, _record(0.075), z) == pytest.approx(-0.5)
+    assert pmdc_reward(cfg, _record(5.0), z) == -1.0
+    assert pmdc_reward(cfg, _record(0.0), np.full(14, 2.0)) == pytest.approx(1.0 - 0.25 * 4)
+    assert pmdc_reward(cfg, _record(0.01, diverged=True), z) == cfg.diverge_penalty
 
 
 def _model():
@@ -94,6 +96,10 @@ def test_command_is_pd_with_the_policy_gains(tmp_path):
     want = agent.dyn.computed_torque(info.follower_q, info.follower_qd, qdd_ref)
     np.testing.assert_allclose(tau, np.clip(want, -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM))
     np.testing.assert_allclose(agent.last_kp, kp)
+    # The previous action is observed and its change priced.
+    np.testing.assert_allclose(agent.policy_observation()[-14:], a, rtol=1e-6)
+    agent.command_from_action(np.zeros(14))
+    np.testing.assert_allclose(agent._da, -a)
 
 
 def test_env_passes_the_gymnasium_checker(tmp_path):
