@@ -47,6 +47,7 @@ from drrl_core.estimators.lstm import (
 
 PERIOD_S = 0.004
 VALIDATION_SEEDS = (100, 101)  # never the evaluation seeds 0, 1, 2
+VALIDATION_PROTOCOL = 2  # bumped when the validation's meaning changes (resume resets best)
 
 
 @dataclass(frozen=True)
@@ -55,8 +56,6 @@ class TrainCfg:
 
     net: LSTMNetCfg = field(default_factory=LSTMNetCfg)
     """Network shape."""
-    window_steps: int = 64
-    """Stream inputs encoded before the anchor (paper: 150)."""
     rollout_steps: int = 80
     """Autoregressive horizon trained (paper: 245); covers the estimator's cap of 73."""
     batch: int = 64
@@ -89,7 +88,7 @@ class TrainCfg:
     """Seed of the bank, the streams, the batches and the initial weights."""
 
     def __post_init__(self) -> None:
-        ints = ("window_steps", "rollout_steps", "batch", "updates", "streams", "refresh_every")
+        ints = ("rollout_steps", "batch", "updates", "streams", "refresh_every")
         for k in ints + ("val_every", "bank_figure8", "bank_lissajous"):
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= (0 if k.startswith("bank") else 1)):
@@ -102,7 +101,7 @@ class TrainCfg:
                 raise ValueError(f"TrainCfg.{k} must be > 0, got {v}")
         if not (0 < self.teacher_decay <= 1):
             raise ValueError(f"TrainCfg.teacher_decay must be in (0, 1], got {self.teacher_decay}")
-        min_steps = self.window_steps + self.rollout_steps + 80
+        min_steps = self.net.window_steps + self.net.window_jitter_steps + self.rollout_steps + 80
         if self.bank_duration_s / PERIOD_S < min_steps:
             raise ValueError(f"bank_duration_s too short for window + rollout ({min_steps} steps)")
         if self.net.period_s != PERIOD_S:
@@ -115,8 +114,7 @@ class TrainCfg:
         decay 0.99995; days on a CPU)."""
         if name == "paper":
             base = dict(
-                net=LSTMNetCfg(hidden=256, layers=3, head_hidden=256),
-                window_steps=150,
+                net=LSTMNetCfg(hidden=256, layers=3, head_hidden=256, window_steps=150),
                 rollout_steps=245,
                 batch=256,
                 lr=5e-4,
@@ -138,7 +136,10 @@ class TrainCfg:
     @classmethod
     def from_dict(cls, d: dict) -> TrainCfg:
         d = dict(d)
-        d["net"] = LSTMNetCfg(**d["net"])
+        net = dict(d["net"])
+        if "window_steps" in d:  # configs written before the window moved into the net
+            net["window_steps"] = d.pop("window_steps")
+        d["net"] = LSTMNetCfg(**net)
         return cls(**d)
 
 
@@ -247,7 +248,8 @@ class StreamBuffer:
         self._count += 1
         newest = anchor_stream(self.q[p], self.qd[p], delay, receiver, seed)
         k = np.arange(self.T)
-        lo, hi = self.cfg.window_steps - 1, self.T - self.cfg.rollout_steps - 1
+        lo = self.cfg.net.window_steps + self.cfg.net.window_jitter_steps - 2
+        hi = self.T - self.cfg.rollout_steps - 1
         event = np.nonzero((np.diff(newest, prepend=-2) > 0) & (k >= lo) & (k < hi))[0]
         item = (p, newest, event)
         if len(self.items) < self.cfg.streams:
@@ -256,9 +258,9 @@ class StreamBuffer:
             self.items[self._next] = item
             self._next = (self._next + 1) % self.cfg.streams
 
-    def sample(self, batch: int):
+    def sample(self, batch: int, window_steps: int):
         """(window (B, W, 15), omega_roll (B, H), target (B, H, 14)) as float32 arrays."""
-        W, H = self.cfg.window_steps, self.cfg.rollout_steps
+        W, H = window_steps, self.cfg.rollout_steps
         idx = self.rng.integers(len(self.items), size=batch)
         win = np.empty((batch, W, INPUT_DIM), np.float32)
         omega = np.empty((batch, H), np.float32)
@@ -373,6 +375,8 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         opt.load_state_dict(ck["opt"])
         update, best, wall_prev = ck["update"], ck["best"], ck["wall_s"]
         best_info = ck.get("best_info", {})
+        if ck.get("val_protocol") != VALIDATION_PROTOCOL:
+            best, best_info = math.inf, {}  # scored by an older validation: not comparable
         rng = np.random.default_rng([cfg.seed, 0x7A1, update])
         torch.manual_seed(cfg.seed + update)
     buf = StreamBuffer(bank, norm, cfg, rng)
@@ -391,7 +395,8 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
     def checkpoint() -> None:
         tmp = ckpt_file.with_suffix(".tmp")
         torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "update": update,
-                    "best": best, "best_info": best_info, "wall_s": wall()}, tmp)  # fmt: skip
+                    "best": best, "best_info": best_info, "wall_s": wall(),
+                    "val_protocol": VALIDATION_PROTOCOL}, tmp)  # fmt: skip
         tmp.replace(ckpt_file)
 
     def run_validation() -> None:
@@ -419,7 +424,9 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         for g in opt.param_groups:
             g["lr"] = _lr(cfg, update)
         p_tf = cfg.teacher_decay**update
-        win, om, tgt = (torch.from_numpy(a) for a in buf.sample(cfg.batch))
+        # Window lengths jitter as the run-time staggered encoders' do.
+        w_len = cfg.net.window_steps + int(rng.integers(cfg.net.window_jitter_steps))
+        win, om, tgt = (torch.from_numpy(a) for a in buf.sample(cfg.batch, w_len))
         pred = net(win, om, tgt, p_tf)
         loss = torch.mean((pred - tgt) ** 2)
         opt.zero_grad(set_to_none=True)

@@ -37,7 +37,7 @@ def _norm():
 def net_cfg(request):
     torch.manual_seed(0)
     h, layers = request.param
-    cfg = LSTMNetCfg(hidden=h, layers=layers, head_hidden=10)
+    cfg = LSTMNetCfg(hidden=h, layers=layers, head_hidden=10, window_steps=6, window_jitter_steps=3)
     net = build_torch_net(cfg, _norm())
     with torch.no_grad():  # make the increment large enough to see in comparisons
         net.log_alpha.fill_(math.log(3.0))
@@ -114,9 +114,10 @@ def _stream(n, rng):
     return q, qd, sent
 
 
-def test_estimator_equals_the_torch_rollout_from_the_stream(net_cfg):
-    """At a re-anchor the estimate is the torch model's rollout from the stream encoded
-    so far, ``age + lead`` steps from the anchor (Sec. 3.1.2)."""
+def test_estimator_equals_the_torch_rollout_from_the_window(net_cfg):
+    """At a re-anchor the estimate is the torch model's rollout from the window of the
+    stream ending there (W to W + d - 1 ticks, as in training), ``age + lead`` steps from
+    the anchor (Sec. 3.1.2)."""
     net, cfg = net_cfg
     net = net.double()
     fast = FastARLSTM(net.state_dict(), cfg)
@@ -125,27 +126,47 @@ def test_estimator_equals_the_torch_rollout_from_the_stream(net_cfg):
     rng = np.random.default_rng(0)
     q, qd, sent = _stream(25, rng)
     lead = 5
-    window = []
+    # Before step 0 the stream is the rest state (the estimator pre-fills its encoders).
+    window = [np.concatenate([fast.normalise(Q0, np.zeros(7)), [cfg.omega_per_step]])] * 9
     anchor = -1
+    checked = set()
     for k in range(25):
         j = int(sent[k])
-        if j > anchor:
+        fresh = j > anchor
+        if fresh:
             anchor = j
         qa, qda = (Q0, np.zeros(7)) if anchor < 0 else (q[anchor], qd[anchor])
         e = est.estimate(EstimatorInput(k, _sample(qa, qda, anchor, k), lead))
         x = np.concatenate([fast.normalise(qa, qda), [(k - anchor) * cfg.omega_per_step]])
         window.append(x)
-        if j == anchor and k > 10:  # a re-anchor this step
+        if fresh and k > 3:  # a re-anchor this step
             age = k - anchor
             h = age + lead
             om = (age - 1 - np.arange(h)) * cfg.omega_per_step
+            w_len = est.last_window_steps
+            assert 6 <= w_len <= 8
+            win = torch.tensor(np.array(window[-w_len:]))[None]
             with torch.no_grad():
-                ref = net(torch.tensor(np.array(window))[None], torch.tensor(om)[None])[0]
+                ref = net(win, torch.tensor(om)[None])[0]
             ref = fast.denormalise(ref[-1].numpy())
             np.testing.assert_allclose(e.q, ref[:7], atol=1e-9)
             np.testing.assert_allclose(e.qd, ref[7:], atol=1e-9)
-            return
-    pytest.fail("no re-anchor in the stream")
+            checked.add(w_len)
+    assert len(checked) >= 2  # several window lengths, i.e. several encoders, were used
+
+
+def test_batched_cell_equals_single_cells(net_cfg):
+    net, cfg = net_cfg
+    fast = FastARLSTM(net.state_dict(), cfg)
+    rng = np.random.default_rng(2)
+    h, c = rng.normal(size=(2, cfg.layers, 4, cfg.hidden))
+    x = rng.normal(size=INPUT_DIM)
+    hb, cb = h.copy(), c.copy()
+    fast.cell_batch(x, hb, cb)
+    for m in range(4):
+        h1, c1 = fast.cell(x, h[:, m], c[:, m])
+        np.testing.assert_allclose(hb[:, m], h1, atol=1e-12)
+        np.testing.assert_allclose(cb[:, m], c1, atol=1e-12)
 
 
 def test_reanchoring_discards_the_old_rollout(net_cfg):

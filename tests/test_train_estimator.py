@@ -20,8 +20,7 @@ from drrl_core.estimators.lstm import LSTMNetCfg, load_weights
 
 def _tiny(**kw) -> TrainCfg:
     base = dict(
-        net=LSTMNetCfg(hidden=8, head_hidden=8),
-        window_steps=8,
+        net=LSTMNetCfg(hidden=8, head_hidden=8, window_steps=8),
         rollout_steps=10,
         batch=4,
         updates=20,
@@ -45,7 +44,7 @@ def cache(tmp_path_factory):
 def test_presets():
     paper = TrainCfg.preset("paper")
     assert (paper.net.hidden, paper.net.layers) == (256, 3)
-    assert (paper.window_steps, paper.rollout_steps, paper.batch) == (150, 245, 256)
+    assert (paper.net.window_steps, paper.rollout_steps, paper.batch) == (150, 245, 256)
     assert (paper.lr, paper.updates, paper.teacher_decay) == (5e-4, 500_000, 0.99995)
     cpu = TrainCfg.preset("cpu")
     assert cpu.max_wall_min <= 60 and cpu.rollout_steps >= 73

@@ -74,9 +74,14 @@ class LSTMNetCfg:
     """Initial value of the learnable step scale alpha of Eq. (8)."""
     period_s: float = 0.004
     """Control period the rollout runs at."""
+    window_steps: int = 64
+    """Shortest encoded window of stream inputs before an anchor (paper: 150)."""
+    window_jitter_steps: int = 4
+    """Windows are ``window_steps`` to ``window_steps + window_jitter_steps - 1`` long, in
+    training and at run time (the staggered encoders of :class:`LSTMEstimator`)."""
 
     def __post_init__(self) -> None:
-        for k in ("hidden", "layers", "head_hidden"):
+        for k in ("hidden", "layers", "head_hidden", "window_steps", "window_jitter_steps"):
             v = getattr(self, k)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"LSTMNetCfg.{k} must be an integer >= 1, got {v!r}")
@@ -89,6 +94,12 @@ class LSTMNetCfg:
     def omega_per_step(self) -> float:
         """One control period in omega's unit (100 ms)."""
         return self.period_s / OMEGA_UNIT_S
+
+    @property
+    def encoders(self) -> int:
+        """Staggered encoders needed so that one always holds a window in range."""
+        d = self.window_jitter_steps
+        return -(-(self.window_steps + d) // d)
 
 
 @dataclass
@@ -233,6 +244,9 @@ class FastARLSTM:
             b = sd[f"lstm.bias_ih_l{layer}"] + sd[f"lstm.bias_hh_l{layer}"]
             self.W.append(np.ascontiguousarray(w * gate_scale[:, None]))
             self.b.append(b * gate_scale)
+        n_in = [INPUT_DIM] + [H] * (cfg.layers - 1)
+        self._Wx = [w[:, :n] for w, n in zip(self.W, n_in, strict=True)]
+        self._WhT = [np.ascontiguousarray(w[:, n:].T) for w, n in zip(self.W, n_in, strict=True)]
         self.W1, self.b1 = sd["head.0.weight"], sd["head.0.bias"]
         scale = math.exp(float(sd["log_alpha"])) * sd["delta_scale"]
         self.W2 = sd["head.2.weight"] * scale[:, None]
@@ -262,6 +276,17 @@ class FastARLSTM:
             h_new[layer], c_new[layer] = hl, cl
             inp = hl
         return h_new, c_new
+
+    def cell_batch(self, x: np.ndarray, h: np.ndarray, c: np.ndarray) -> None:
+        """One LSTM step of M encoders that read the same input ``x`` (15,); ``h`` and ``c``
+        are (layers, M, hidden), updated in place. One matrix product for all of them."""
+        H = self.cfg.hidden
+        for layer in range(self.cfg.layers):
+            zx = self._Wx[layer] @ x if layer == 0 else h[layer - 1] @ self._Wx[layer].T
+            t = np.tanh(h[layer] @ self._WhT[layer] + zx + self.b[layer])
+            g = 0.5 * t + 0.5
+            c[layer] = g[:, H : 2 * H] * c[layer] + g[:, :H] * t[:, 2 * H : 3 * H]
+            h[layer] = g[:, 3 * H :] * np.tanh(c[layer])
 
     def increment(self, h_top: np.ndarray, x: np.ndarray) -> np.ndarray:
         """alpha * v (Eq. 8) in normalised state units."""
@@ -328,17 +353,43 @@ class LSTMEstimator:
 
     def reset(self, q0: np.ndarray) -> None:
         q0 = np.asarray(q0, float)
+        nc = self.net.cfg
         self._dof = len(q0)
-        self._h, self._c = self.net.zero_state()
+        self._d, self._win = nc.window_jitter_steps, nc.window_steps
+        self._period = nc.encoders * self._d
+        shape = (nc.layers, nc.encoders, nc.hidden)
+        self._eh, self._ec = np.zeros(shape), np.zeros(shape)
         self._anchor_step = -1  # the pre-filled start state counts as sent at step -1
         self._anchor = self.net.normalise(q0, np.zeros_like(q0))
         self._anchor_q, self._anchor_qd = q0.copy(), np.zeros_like(q0)
+        # Before step 0 the leader rests in q0: fill the encoders with that stream.
+        x_rest = np.concatenate((self._anchor, [self._w]))
+        for t in range(-self._period, 0):
+            self._encode(t, x_rest)
         self._start_rollout(0)
         self.rollouts = 0  # re-anchors so far (for tests and diagnostics)
 
+    def _encode(self, k: int, x: np.ndarray) -> None:
+        """Staggered encoders: encoder m restarts from a zero state at the ticks k with
+        (k - m d) mod P = 0, so at every tick one of them has read a window of W to W + d - 1
+        ticks, the lengths training used (an LSTM run over the whole stream drifts away
+        from the windowed states it was trained on)."""
+        m = (k % self._period) // self._d
+        if k % self._d == 0:
+            self._eh[:, m] = 0.0
+            self._ec[:, m] = 0.0
+        self.net.cell_batch(x, self._eh, self._ec)
+
+    def _window_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(h, c) of the encoder whose window ending at tick k is W to W + d - 1 long."""
+        u = (k - self._win + 1) % self._period
+        m = u // self._d
+        self.last_window_steps = self._win + u % self._d
+        return self._eh[:, m].copy(), self._ec[:, m].copy()
+
     def _start_rollout(self, step: int) -> None:
         """Discard the old rollout and restart it at the anchor (Sec. 3.1.2)."""
-        self._r_h, self._r_c = self._h, self._c  # the encoder state of the stream at the anchor
+        self._r_h, self._r_c = self._window_state(step)  # the window ending at the anchor
         self._r_x = np.concatenate((self._anchor, [(step - self._anchor_step) * self._w]))
         self._r_s = self._anchor
         self._r_prev = self._anchor
@@ -367,8 +418,7 @@ class LSTMEstimator:
             self._anchor_q, self._anchor_qd = np.asarray(s.q, float), np.asarray(s.qd, float)
             self._anchor = self.net.normalise(self._anchor_q, self._anchor_qd)
         # The stream: the newest sample with its age now, one LSTM step per tick.
-        x = np.concatenate((self._anchor, [(k - self._anchor_step) * self._w]))
-        self._h, self._c = self.net.cell(x, self._h, self._c)
+        self._encode(k, np.concatenate((self._anchor, [(k - self._anchor_step) * self._w])))
         if new:
             self._start_rollout(k)
             self.rollouts += 1
