@@ -25,6 +25,7 @@ CHROMIUM_ARGS = (
     "--no-first-run",
 )
 VIEWPORT = {"width": 1280, "height": 900}
+GUI_PANEL_PX = 360
 
 
 def chromium_path() -> str | None:
@@ -67,10 +68,16 @@ def view_pixels(page) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
+def scene_region(rgb: np.ndarray) -> np.ndarray:
+    """The 3D area of the view: without viser's control panel on the right (its sliders are
+    blue too)."""
+    return rgb[:, : max(1, rgb.shape[1] - GUI_PANEL_PX)]
+
+
 def scene_colours(rgb: np.ndarray) -> dict[str, int]:
     """Pixel counts of the leader's reddish and follower's bluish tints (robots and trails)
-    and the number of distinct colours: a blank or unlit canvas has few of each."""
-    x = rgb.astype(int)
+    and the number of distinct colours in the 3D area: a blank or unlit canvas has few."""
+    x = scene_region(rgb).astype(int)
     r, g, b = x[..., 0], x[..., 1], x[..., 2]
     reddish = int(np.sum((r > b + 25) & (r > g + 15)))
     bluish = int(np.sum((b > r + 25) & (b > g + 5)))

@@ -188,14 +188,18 @@ class Viewer:
         return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
 
     def _stats_text(self) -> str:
+        # Always the same five lines: a readout that changes height moves the controls
+        # below it under the user's pointer.
         m = self.runner.metrics()
         s = self.runner.snapshot()
         rtf = m["realtime_factor"]
-        lines = [f"**t** {m['t']:.1f} s · **real-time factor** {rtf:.2f}"]
         if m["paused"]:
-            lines.append("**paused**")
+            pace = "**paused**"
         elif rtf < 0.95 and m["samples"] > 250:
-            lines.append("**slower than real time**: this machine cannot keep up at 250 Hz")
+            pace = f"**slower than real time** ({rtf:.2f}): this machine cannot keep up"
+        else:
+            pace = f"real-time factor {rtf:.2f}"
+        lines = [f"**t** {m['t']:.1f} s · {pace}"]
         if m["mean_error_m"] is not None:
             lines.append(
                 f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "
@@ -203,14 +207,17 @@ class Viewer:
             )
             lines.append(f"sample age: now {s.sample_age_ms:.0f} ms, "
                          f"mean {m['mean_sample_age_ms']:.0f} ms")  # fmt: skip
-        if m["divergences"]:
-            d = m["last_divergence"]
+        else:
+            lines += ["error (last 10 s): -", "sample age: -"]
+        d = m["last_divergence"]
+        if d:
             lines.append(
-                f"**reset after divergence: {m['divergences']}x** (last at t = {d['t']:.1f} s, "
+                f"**resets after divergence: {m['divergences']}** (last at t = {d['t']:.1f} s, "
                 f"{d['controller']}: {d['reason']})"
             )
-        if self._error_msg:
-            lines.append(f"refused: {self._error_msg}")
+        else:
+            lines.append("resets after divergence: 0")
+        lines.append(f"refused: {self._error_msg}" if self._error_msg else "&nbsp;")
         return "  \n".join(lines)
 
     # -- GUI ------------------------------------------------------------------------------
@@ -223,7 +230,6 @@ class Viewer:
             "the **follower** (blue) through a delayed network. Orange: the delayed sample "
             "the agent holds; green: its estimator's prediction."
         )
-        self.stats = gui.add_markdown("starting...")
         with gui.add_folder("Agent and network"):
             self.controller = gui.add_dropdown(
                 "Controller", tuple(controller_names()), initial_value=cfg.controller
@@ -250,6 +256,9 @@ class Viewer:
             self.paused_box = gui.add_checkbox("Paused", self.runner.paused)
             self.step_button = gui.add_button("Step (4 ms)")
             self.reset_button = gui.add_button("Reset")
+        # The readout and charts change size as they update: below the controls, so that
+        # nothing moves under the user's pointer.
+        self.stats = gui.add_markdown("starting...")
         empty = (np.zeros(2), np.zeros(2))
         self.error_plot = gui.add_uplot(
             empty,

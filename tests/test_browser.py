@@ -19,6 +19,7 @@ from app.browser import (
     open_page,
     save_screenshot,
     scene_colours,
+    scene_region,
     wait_for_robots,
 )
 from app.server import Playground, ServeCfg
@@ -62,8 +63,9 @@ def _wait_for(pred, timeout_s: float = 10.0):
 def test_the_page_shows_both_robots(page, playground):
     assert "drrl playground" in page.title()
     assert page.locator("a[href='/docs']").count() == 1
-    rgb = wait_for_robots(page)
-    c = scene_colours(rgb)
+    full = wait_for_robots(page)
+    c = scene_colours(full)
+    rgb = scene_region(full)
     assert c["reddish"] > 400 and c["bluish"] > 400 and c["distinct"] > 30
     assert rgb.reshape(-1, 3).std(axis=0).mean() > 10  # not a blank canvas
     # The leader stands at +y, right of the follower from the initial camera.
@@ -79,9 +81,15 @@ def test_the_page_shows_both_robots(page, playground):
 
 
 def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
-    frame = page.frame_locator("#view")
-    frame.get_by_label("State delay", exact=True).click()
-    frame.get_by_role("option", name="paper-high", exact=True).click()
+    wait_for_robots(page)  # the viewer's loading overlay is gone
+    box = page.frame_locator("#view").get_by_label("State delay", exact=True)
+    assert box.input_value() == "paper-var"
+    # The keyboard, as a user could: open the list, one up from paper-var (the options are
+    # paper-low, paper-high, paper-var, ...), Enter. Clicking an option is flaky here: the
+    # list's opening transition keeps its items overlapping under a software renderer.
+    box.click()
+    box.press("ArrowUp")
+    box.press("Enter")
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-high")
     # paper-high is U(200, 240) ms: once the channel has filled, every sample is that old.
     _wait_for(lambda: _api(playground, "GET", "/api/state")["sample_age_ms"] >= 200)
