@@ -220,10 +220,6 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
     return ARLSTM()
 
 
-def _sigmoid(x):
-    return 0.5 * np.tanh(0.5 * x) + 0.5
-
-
 class FastARLSTM:
     """The trained network as fused float64 numpy matrix-vector products, batch 1.
 
@@ -247,35 +243,58 @@ class FastARLSTM:
         n_in = [INPUT_DIM] + [H] * (cfg.layers - 1)
         self._Wx = [w[:, :n] for w, n in zip(self.W, n_in, strict=True)]
         self._WhT = [np.ascontiguousarray(w[:, n:].T) for w, n in zip(self.W, n_in, strict=True)]
-        self.W1, self.b1 = sd["head.0.weight"], sd["head.0.bias"]
+        W1, self.b1 = sd["head.0.weight"], sd["head.0.bias"]
         scale = math.exp(float(sd["log_alpha"])) * sd["delta_scale"]
         self.W2 = sd["head.2.weight"] * scale[:, None]
         self.b2 = sd["head.2.bias"] * scale
-        self.Wskip = sd["skip.weight"] * scale[:, None]
+        wskip = sd["skip.weight"] * scale[:, None]
         self.state_mean, self.state_std = sd["state_mean"], sd["state_std"]
-        self._in = [INPUT_DIM] + [H] * (cfg.layers - 1)
+        self._Wh = [np.ascontiguousarray(w[:, n:]) for w, n in zip(self.W, n_in, strict=True)]
+        self._W1h = np.ascontiguousarray(W1[:, :H])
+        # Every matrix that reads an input x (layer 0's gates, the head's first layer, the
+        # skip) stacked: one matrix-vector product per input.
+        self._P = np.ascontiguousarray(np.vstack([self._Wx[0], W1[:, H:], wskip]))
+        self._n_gate, self._n_head = 4 * H, 4 * H + cfg.head_hidden
 
     def zero_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(h, c), each (layers, hidden)."""
         L, H = self.cfg.layers, self.cfg.hidden
         return np.zeros((L, H)), np.zeros((L, H))
 
-    def cell(self, x: np.ndarray, h: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One LSTM step of every layer; returns new (h, c) arrays (inputs are not changed)."""
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """The input's projections: (layer-0 gates, head layer 1, skip)."""
+        return self._P @ x
+
+    def cell_p(self, px: np.ndarray, h: np.ndarray, c: np.ndarray):
+        """One LSTM step of every layer from ``px = project(x)``; new (h, c) arrays."""
         H = self.cfg.hidden
         h_new, c_new = np.empty_like(h), np.empty_like(c)
-        inp = x
+        zx = px[: self._n_gate]
         for layer in range(self.cfg.layers):
-            z = self.W[layer] @ np.concatenate((inp, h[layer])) + self.b[layer]
-            t = np.tanh(z)
-            gi = 0.5 * t[:H] + 0.5
-            gf = 0.5 * t[H : 2 * H] + 0.5
-            go = 0.5 * t[3 * H :] + 0.5
-            cl = gf * c[layer] + gi * t[2 * H : 3 * H]
-            hl = go * np.tanh(cl)
-            h_new[layer], c_new[layer] = hl, cl
-            inp = hl
+            if layer:
+                zx = self._Wx[layer] @ h_new[layer - 1]
+            t = np.tanh(zx + self._Wh[layer] @ h[layer] + self.b[layer])
+            g = 0.5 * t + 0.5  # sigmoid of the i, f, o gates (rows pre-scaled by 1/2)
+            c_new[layer] = g[H : 2 * H] * c[layer] + g[:H] * t[2 * H : 3 * H]
+            h_new[layer] = g[3 * H :] * np.tanh(c_new[layer])
         return h_new, c_new
+
+    def increment_p(self, h_top: np.ndarray, px: np.ndarray) -> np.ndarray:
+        """alpha * v (Eq. 8) in normalised state units, from ``px = project(x)``."""
+        a = self._W1h @ h_top + px[self._n_gate : self._n_head] + self.b1
+        # Mish(a) = a tanh(softplus(a)) = a n / (n + 2) with n = e^a (e^a + 2); past a = 20
+        # the ratio is 1 to double precision (torch's softplus is linear there too).
+        e = np.exp(np.minimum(a, 20.0))
+        n = e * (e + 2.0)
+        return self.W2 @ (a * n / (n + 2.0)) + self.b2 + px[self._n_head :]
+
+    def cell(self, x: np.ndarray, h: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One LSTM step of every layer; returns new (h, c) arrays (inputs are not changed)."""
+        return self.cell_p(self.project(x), h, c)
+
+    def increment(self, h_top: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """alpha * v (Eq. 8) in normalised state units."""
+        return self.increment_p(h_top, self.project(x))
 
     def cell_batch(self, x: np.ndarray, h: np.ndarray, c: np.ndarray) -> None:
         """One LSTM step of M encoders that read the same input ``x`` (15,); ``h`` and ``c``
@@ -287,13 +306,6 @@ class FastARLSTM:
             g = 0.5 * t + 0.5
             c[layer] = g[:, H : 2 * H] * c[layer] + g[:, :H] * t[:, 2 * H : 3 * H]
             h[layer] = g[:, 3 * H :] * np.tanh(c[layer])
-
-    def increment(self, h_top: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """alpha * v (Eq. 8) in normalised state units."""
-        a = self.W1 @ np.concatenate((h_top, x)) + self.b1
-        # Mish(a) = a tanh(softplus(a)); logaddexp(0, a) is a softplus that cannot overflow.
-        m = a * np.tanh(np.logaddexp(0.0, a))
-        return self.W2 @ m + self.b2 + self.Wskip @ x
 
     def normalise(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return (np.concatenate((q, qd)) - self.state_mean) / self.state_std
@@ -404,9 +416,12 @@ class LSTMEstimator:
             # The input of step i is the predicted state i with its age at the anchor tick.
             age = self._r_origin - (self._anchor_step + self._r_len)
             self._r_x = np.concatenate((self._r_s, [age * self._w]))
-            self._r_h, self._r_c = self.net.cell(self._r_x, self._r_h, self._r_c)
+            px = self.net.project(self._r_x)
+            self._r_h, self._r_c = self.net.cell_p(px, self._r_h, self._r_c)
+        else:
+            px = self.net.project(self._r_x)
         self._r_prev = self._r_s
-        self._r_s = self._r_s + self.net.increment(self._r_h[-1], self._r_x)
+        self._r_s = self._r_s + self.net.increment_p(self._r_h[-1], px)
         self._r_len += 1
 
     def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
