@@ -30,6 +30,10 @@ DELAY_PRESETS = ("paper-low", "paper-high", "paper-var", "none")
 RECEIVERS = ("resample", "newest")
 MAX_DELAY_MS = 1000.0
 SPEED_RANGE = (0.05, 3.0)
+CATCH_UP_S = 0.5
+"""Up to this far behind the wall clock, missed steps are made up at once (a busy machine
+deschedules the thread for a few ms now and then); further behind, the schedule restarts
+from now and the loss shows as a real-time factor below 1."""
 RTF_WINDOW_MARKS = 5
 """The real-time factor spans the last 4 marks, 0.5 s apart: about 2 s of wall time."""
 STATS_WINDOW_S = 10.0
@@ -431,8 +435,8 @@ class LiveRunner:
                 self._step_locked()
 
     def _run(self) -> None:
-        """Step at 250 Hz against the wall clock. A step that ends late is caught up with at
-        once; more than 100 ms behind, the schedule restarts from now (slower than real time,
+        """Step at 250 Hz against the wall clock. Late steps are caught up with at once; more
+        than ``CATCH_UP_S`` behind, the schedule restarts from now (slower than real time,
         visible in ``realtime_factor``)."""
         next_t = time.perf_counter()
         while not self._stop.is_set():
@@ -448,7 +452,7 @@ class LiveRunner:
             now = time.perf_counter()
             if next_t > now:
                 time.sleep(next_t - now)
-            elif now - next_t > 0.1:
+            elif now - next_t > CATCH_UP_S:
                 next_t = now
 
     def _update_rtf(self) -> None:
