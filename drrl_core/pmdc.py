@@ -7,23 +7,29 @@ gains: tau = M(q_f) (Kp e + Kd e_dot) + C qd_f + D qd_f + g(q_f), e = q_hat_l - 
 no acceleration feed-forward (a PD law; SBSP predicts none). For a fair comparison the
 follower state is the follower-side predictor's, as for every controller but ``pd``.
 
-Action. a in [-1, 1]^14: the first 7 set each joint's natural frequency w, the last 7 its
-damping ratio zeta, both mapped linearly onto their bounds (``PMDCCfg``: w in [5, 60] rad/s,
-zeta in [0.5, 1.5]); Kp = w^2, Kd = 2 zeta w. a = 0 gives w = 32.5 rad/s and zeta = 1, close
-to the nominal law's w = 30, critically damped.
+Action. a in [-1, 1]^14, every control step: the first 7 set each joint's natural frequency
+w, the last 7 its damping ratio zeta, both mapped linearly onto their bounds (``PMDCCfg``: w
+in [5, 60] rad/s, zeta in [0.5, 1.5]); Kp = w^2, Kd = 2 zeta w. a = 0 gives w = 32.5 rad/s
+and zeta = 1, close to the nominal law's w = 30, critically damped. The gains follow the
+action through a first-order filter, u_k = u_(k-1) + beta (a_k - u_(k-1)), beta = 0.1 (a
+40 ms time constant): measured on validation references, gains switched at random every step
+between their bounds drive the arm out of its joint limits within 2 s (time-varying gains
+behind a 104 ms loop), while the same random actions filtered stay on track; without the
+filter SAC's exploration kept ending its episodes that way (two 60k/50k-step runs whose
+validation return fell after 5k steps). Every gain the filter produces is a convex
+combination of in-bound actions, so it stays within the bounds.
 
 Observation (scaled to order one): the follower state the predictor gives, the SBSP
 estimate, their differences, the held sample's age and the steps since the SBSP output was
 last refreshed (the policy can see how stale its prediction is), both over 60 steps, and the
-previous action (so that the smoothness term below stays Markov).
+filter state u (so that the filter and the smoothness term below stay Markov).
 
 Reward. r = clip(1 - ||x_l - x_f|| / e0, -1, 1) - lambda_da mean((a - a_prev)^2), e0 =
 0.05 m: the negative task-space tracking error (``record.error_m``) scaled, plus a constant 1
 so that every step the arm stays on the track is worth more than ending the episode, minus a
 small price on switching gains from one step to the next; a diverged step (which ends it)
 costs ``diverge_penalty``. The true leader is known in simulation, so the error is the true
-one. The smoothness term is ours: a first run without it (60k-step budget) learned gains that
-flipped between their bounds step to step and drove the arm out of its joint limits.
+one. The smoothness term and the filter are ours (see Action).
 
 The shipped files (``weights/pmdc_sbsp.pt`` and ``weights/pmdc_policy.pt``, each with its
 ``.json``) are loaded once per process; training swaps in its own with :func:`using`.
@@ -64,6 +70,9 @@ class PMDCCfg:
     """Bounds of each joint's damping ratio: Kd = 2 zeta w."""
     error_scale_m: float = 0.05
     """e0 of the reward's tracking term clip(1 - error / e0, -1, 1)."""
+    gain_filter: float = 0.1
+    """beta of the first-order filter u_k = u_(k-1) + beta (a_k - u_(k-1)) the gains follow
+    (1: the raw action every step)."""
     smooth_penalty: float = 0.25
     """lambda_da: price of mean((a - a_prev)^2), the step-to-step change of the action."""
     diverge_penalty: float = -100.0
@@ -78,6 +87,8 @@ class PMDCCfg:
             raise ValueError(f"PMDCCfg.zeta_range must be 0 < lo < hi, got {self.zeta_range}")
         if not self.error_scale_m > 0:
             raise ValueError(f"PMDCCfg.error_scale_m must be > 0, got {self.error_scale_m}")
+        if not (0 < self.gain_filter <= 1):
+            raise ValueError(f"PMDCCfg.gain_filter must be in (0, 1], got {self.gain_filter}")
         if self.smooth_penalty < 0:
             raise ValueError("PMDCCfg.smooth_penalty must be >= 0")
         if self.diverge_penalty > 0:
@@ -122,6 +133,7 @@ class PMDCAgent(NominalAgent):
     def reset(self, q0: np.ndarray) -> np.ndarray:
         self.last_kp, self.last_kd = self.pcfg.gains(np.zeros(self.pcfg.act_dim))
         self.prev_action = np.zeros(self.pcfg.act_dim)
+        self.gain_state = np.zeros(self.pcfg.act_dim)
         self._da = np.zeros(self.pcfg.act_dim)
         return super().reset(q0)
 
@@ -138,13 +150,14 @@ class PMDCAgent(NominalAgent):
             _EQ_SCALE * (lq - fq),
             _EQD_SCALE * (lqd - fqd),
             [_STEP_SCALE * obs.sample.age_steps, _STEP_SCALE * stale],
-            self.prev_action,
+            self.gain_state,
         ]
         return np.clip(np.concatenate(parts), -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        kp, kd = self.pcfg.gains(a)
+        self.gain_state = self.gain_state + self.pcfg.gain_filter * (a - self.gain_state)
+        kp, kd = self.pcfg.gains(self.gain_state)
         self.last_kp, self.last_kd = kp, kd
         self._da = a - self.prev_action
         self.prev_action = a

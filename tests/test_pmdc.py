@@ -50,6 +50,8 @@ def test_cfg_validation():
         PMDCCfg(w_range_rad_s=(10.0, 5.0))
     with pytest.raises(ValueError, match="zeta_range"):
         PMDCCfg(zeta_range=(0.0, 1.0))
+    with pytest.raises(ValueError, match="gain_filter"):
+        PMDCCfg(gain_filter=0.0)
     with pytest.raises(ValueError, match="diverge_penalty"):
         PMDCCfg(diverge_penalty=1.0)
     assert PMDCCfg.from_dict(json.loads(json.dumps(PMDCCfg().__dict__))) == PMDCCfg()
@@ -88,7 +90,8 @@ def test_command_is_pd_with_the_policy_gains(tmp_path):
     agent = env.agent
     assert agent.cfg.acceleration_feedforward is False and agent.cfg.follower_predictor
     a = np.linspace(-1, 1, 14)
-    kp, kd = PMDCCfg().gains(a)
+    beta = PMDCCfg().gain_filter
+    kp, kd = PMDCCfg().gains(beta * a)  # the gains follow the filtered action
     info = agent.info
     tau = agent.command_from_action(a)
     est = info.leader
@@ -97,9 +100,13 @@ def test_command_is_pd_with_the_policy_gains(tmp_path):
     np.testing.assert_allclose(tau, np.clip(want, -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM))
     np.testing.assert_allclose(agent.last_kp, kp)
     # The previous action is observed and its change priced.
-    np.testing.assert_allclose(agent.policy_observation()[-14:], a, rtol=1e-6)
+    np.testing.assert_allclose(agent.policy_observation()[-14:], beta * a, rtol=1e-6)
     agent.command_from_action(np.zeros(14))
     np.testing.assert_allclose(agent._da, -a)
+    for _ in range(200):
+        agent.command_from_action(a)
+    np.testing.assert_allclose(agent.gain_state, a, atol=1e-6)  # converges to the action
+    np.testing.assert_allclose(agent.last_kp, PMDCCfg().gains(a)[0], rtol=1e-5)
 
 
 def test_env_passes_the_gymnasium_checker(tmp_path):
