@@ -253,6 +253,15 @@ def test_gui_and_api_change_the_same_state(client, runner):
         for _ in range(4):
             viewer._draw()  # the view's frame: robots, ghosts, trails, charts, stats
         assert viewer._error_msg == "" and viewer.frames == 4
+        assert viewer.trail_l is not None and viewer.trail_f is not None
+        lb, fb = viewer.base_offsets_m()
+        assert lb[1] == pytest.approx(0.5) and fb[1] == pytest.approx(-0.5)
+        viewer.overlay_box.value = True  # the overlay toggle: both arms on one base
+        viewer._draw()
+        assert all((b == 0).all() for b in viewer.base_offsets_m())
+        leader_base = viewer.model.body("leader_base").id
+        follower_base = viewer.model.body("follower_base").id
+        assert viewer.data.xpos[leader_base] == pytest.approx(viewer.data.xpos[follower_base])
         client.post("/api/target", json={"position": [0.5, 0.1, 0.3]})
         assert viewer.leader_mode.value == "drag"
     finally:
