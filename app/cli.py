@@ -186,6 +186,18 @@ def _cmd_train_pmdc(args, parser) -> int:
         parser.error(str(e))
 
 
+def _loadtest_parser(sub) -> None:
+    p = sub.add_parser("loadtest", help="the playground under load (loopback only), see README",
+                       add_help=False)  # fmt: skip
+    p.set_defaults(func=_cmd_loadtest)
+
+
+def _cmd_loadtest(args, parser) -> int:
+    from app.loadtest import main as loadtest_main
+
+    return loadtest_main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="drrl", description="DR-RL teleoperation under stochastic delays"
@@ -197,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     _train_estimator_parser(sub)
     _train_residual_parser(sub)
     _train_pmdc_parser(sub)
+    _loadtest_parser(sub)
     return parser
 
 
@@ -295,7 +308,10 @@ def _cmd_bench_serve(args, parser) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)
+    if rest and args.command != "loadtest":
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.rest = rest
     return args.func(args, parser)
 
 

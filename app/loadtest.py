@@ -1,0 +1,229 @@
+"""``drrl loadtest``: the playground under load, on loopback only, bounded in count and time.
+
+It starts ``drrl serve`` in a child process on free loopback ports (so the clients' work does
+not share the server's interpreter), measures the simulation's real-time factor unloaded,
+then runs ``clients`` concurrent pollers of ``GET /api/state``, ``streams`` WebSocket readers
+of ``/api/stream`` and one client changing the config every ``config_period_s`` for
+``duration_s``, and reports status counts, latency percentiles, the loaded real-time factor
+and any traceback the server printed. Every request loop is bounded by the duration and a
+per-request timeout; no address other than 127.0.0.1 is ever contacted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+HOST = "127.0.0.1"
+CONFIG_CYCLE = (
+    {"delay": "paper-low"},
+    {"state_delay_ms": [40.0, 240.0]},
+    {"receiver": "newest"},
+    {"receiver": "resample"},
+    {"obs_delay_ms": 40.0},
+    {"obs_delay_ms": 50.0},
+    {"delay": "paper-var"},
+    {"loss": 0.1},
+    {"loss": 0.0},
+)
+
+
+@dataclass(frozen=True)
+class LoadCfg:
+    """Size of one load test."""
+
+    clients: int = 50
+    """Concurrent pollers of /api/state."""
+    streams: int = 5
+    """Concurrent WebSocket readers of /api/stream."""
+    duration_s: float = 30.0
+    config_period_s: float = 0.1
+    """One PUT /api/config every this many seconds."""
+    unloaded_s: float = 5.0
+    """How long the unloaded real-time factor is measured."""
+    controller: str = "pd"
+    request_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.clients <= 200 and 0 <= self.streams <= 50):
+            raise ValueError("clients must be in [1, 200] and streams in [0, 50]")
+        if not (0.5 <= self.duration_s <= 600 and 0.5 <= self.unloaded_s <= 120):
+            raise ValueError("duration_s must be in [0.5, 600] and unloaded_s in [0.5, 120]")
+        if not self.config_period_s >= 0.01:
+            raise ValueError("config_period_s must be >= 0.01")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return s.getsockname()[1]
+
+
+def _pct(xs: list[float]) -> dict:
+    if not xs:
+        return {"n": 0}
+    a = np.asarray(xs) * 1000.0
+    return {"n": len(xs), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}  # fmt: skip
+
+
+async def _rtf(client, base: str, seconds: float) -> float:
+    """Real-time factor over ``seconds`` from the simulation clock in /api/state."""
+    s0 = (await client.get(f"{base}/api/state")).json()
+    t0 = time.perf_counter()
+    await asyncio.sleep(seconds)
+    s1 = (await client.get(f"{base}/api/state")).json()
+    return (s1["t"] - s0["t"]) / (time.perf_counter() - t0)
+
+
+async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
+    import httpx
+    import websockets
+
+    limits = httpx.Limits(max_connections=cfg.clients + 10)
+    status: dict[str, int] = {}
+    lat_state, lat_config, ws_msgs, errors = [], [], [0], []
+    async with httpx.AsyncClient(timeout=cfg.request_timeout_s, limits=limits) as client:
+        r = await client.put(f"{base}/api/config", json={"controller": cfg.controller})
+        r.raise_for_status()
+        await asyncio.sleep(1.0)
+        unloaded = await _rtf(client, base, cfg.unloaded_s)
+        end = time.perf_counter() + cfg.duration_s
+
+        def count(code: int) -> None:
+            key = f"{code // 100}xx"
+            status[key] = status.get(key, 0) + 1
+
+        async def poller():
+            while time.perf_counter() < end:
+                t = time.perf_counter()
+                try:
+                    resp = await client.get(f"{base}/api/state")
+                    count(resp.status_code)
+                    lat_state.append(time.perf_counter() - t)
+                except httpx.HTTPError as e:
+                    errors.append(f"state: {type(e).__name__}")
+
+        async def streamer():
+            try:
+                async with websockets.connect(ws_url, open_timeout=cfg.request_timeout_s) as ws:
+                    while time.perf_counter() < end:
+                        try:
+                            await asyncio.wait_for(ws.recv(), timeout=cfg.request_timeout_s)
+                            ws_msgs[0] += 1
+                        except asyncio.TimeoutError:
+                            errors.append("stream: no message within the timeout")
+            except (OSError, websockets.WebSocketException) as e:
+                errors.append(f"stream: {type(e).__name__}: {e}")
+
+        async def configurer():
+            i = 0
+            while time.perf_counter() < end:
+                t = time.perf_counter()
+                try:
+                    resp = await client.put(
+                        f"{base}/api/config", json=CONFIG_CYCLE[i % len(CONFIG_CYCLE)]
+                    )
+                    count(resp.status_code)
+                    lat_config.append(time.perf_counter() - t)
+                except httpx.HTTPError as e:
+                    errors.append(f"config: {type(e).__name__}")
+                i += 1
+                await asyncio.sleep(max(0.0, cfg.config_period_s - (time.perf_counter() - t)))
+
+        async def loaded_rtf():
+            await asyncio.sleep(min(2.0, cfg.duration_s / 4))
+            return await _rtf(
+                client, base, max(0.5, cfg.duration_s - 2 * min(2.0, cfg.duration_s / 4))
+            )
+
+        tasks = [poller() for _ in range(cfg.clients)] + [streamer() for _ in range(cfg.streams)]
+        results = await asyncio.gather(loaded_rtf(), configurer(), *tasks)
+        loaded = results[0]
+    return {
+        "rtf_unloaded": unloaded,
+        "rtf_loaded": loaded,
+        "rtf_ratio": loaded / unloaded if unloaded > 0 else 0.0,
+        "status": status,
+        "state_latency": _pct(lat_state),
+        "config_latency": _pct(lat_config),
+        "stream_messages": ws_msgs[0],
+        "client_errors": errors[:20],
+        "client_error_count": len(errors),
+    }
+
+
+def run_loadtest(cfg: LoadCfg) -> dict:
+    """Start a server, load it, stop it; return the report (``ok`` says whether it passed)."""
+    port, vport = free_port(), free_port()
+    log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--host", HOST, "--port", str(port),
+           "--viser-port", str(vport), "--controller", cfg.controller]  # fmt: skip
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+    base = f"http://{HOST}:{port}"
+    try:
+        import httpx
+
+        deadline = time.monotonic() + 60
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"drrl serve exited with {proc.returncode}; log {log.name}")
+            try:
+                if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"drrl serve did not answer within 60 s; log {log.name}")
+            time.sleep(0.3)
+        report = asyncio.run(_run(cfg, base, f"ws://{HOST}:{port}/api/stream"))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    log.seek(0)
+    server_log = log.read()
+    tracebacks = server_log.count("Traceback (most recent call last)")
+    report.update(cfg=asdict(cfg), server_tracebacks=tracebacks, server_log=log.name)
+    report["ok"] = bool(
+        report["status"].get("5xx", 0) == 0
+        and tracebacks == 0
+        and report["client_error_count"] == 0
+        and report["rtf_ratio"] >= 0.9
+    )
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="drrl loadtest", description=__doc__.splitlines()[0])
+    p.add_argument("--clients", type=int, default=50)
+    p.add_argument("--streams", type=int, default=5)
+    p.add_argument("--duration", type=float, default=30.0, metavar="S")
+    p.add_argument("--controller", default="pd")
+    p.add_argument("--json", default=None, metavar="FILE")
+    args = p.parse_args(argv)
+    try:
+        cfg = LoadCfg(args.clients, args.streams, args.duration, controller=args.controller)
+    except ValueError as e:
+        p.error(str(e))
+    report = run_loadtest(cfg)
+    text = json.dumps(report, indent=1)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    print(text)
+    return 0 if report["ok"] else 1
