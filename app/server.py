@@ -125,6 +125,7 @@ def create_app(
         return JSONResponse(status_code=422, content={"detail": text, "errors": errors})
 
     app.state.shutdown = threading.Event()
+    app.state.exiting = lambda: False  # Playground points this at uvicorn's should_exit
 
     def state() -> StateOut:
         return StateOut.of(runner.snapshot(), runner.cfg, runner.fk.tcp_m)
@@ -214,7 +215,9 @@ def create_app(
         """The state (as ``GET /api/state``) at 30 Hz."""
         await ws.accept()
         try:
-            while not app.state.shutdown.is_set():
+            # Leave as soon as the server begins to stop, so a connected page never holds
+            # up Ctrl-C until uvicorn's graceful-shutdown timeout.
+            while not (app.state.shutdown.is_set() or app.state.exiting()):
                 await ws.send_text(state().model_dump_json())
                 await asyncio.sleep(1.0 / STREAM_HZ)
         except (WebSocketDisconnect, RuntimeError):
@@ -272,6 +275,7 @@ class Playground:
                 timeout_graceful_shutdown=2,
             )
         )
+        self.app.state.exiting = lambda: self.server.should_exit
         self._thread: threading.Thread | None = None
         self._closed = False
 

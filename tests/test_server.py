@@ -305,8 +305,13 @@ def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
         assert h["viser_port"] == vport and h["sim_running"]
         assert httpx.get(f"http://127.0.0.1:{vport}/", timeout=5).status_code == 200
         assert not _can_bind(port) and not _can_bind(vport)
-        proc.send_signal(sig)
-        assert proc.wait(timeout=20) == 0
+        # A page still streaming must not hold the stop up.
+        from websockets.sync.client import connect
+
+        with connect(f"ws://127.0.0.1:{port}/api/stream") as ws:
+            assert "leader" in json.loads(ws.recv())
+            proc.send_signal(sig)
+            assert proc.wait(timeout=20) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
