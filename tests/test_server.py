@@ -7,6 +7,7 @@ import sys
 import time
 
 import httpx
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -264,6 +265,16 @@ def test_gui_and_api_change_the_same_state(client, runner):
         assert viewer.data.xpos[leader_base] == pytest.approx(viewer.data.xpos[follower_base])
         client.post("/api/target", json={"position": [0.5, 0.1, 0.3]})
         assert viewer.leader_mode.value == "drag"
+        # The gizmo, as a drag would leave it (world frame; overlaid, the leader's base is 0).
+        from types import SimpleNamespace
+
+        viewer.gizmo.position = (0.45, -0.1, 0.35)
+        viewer._on_gizmo(SimpleNamespace(phase="end"))
+        assert runner.target.goal_m == pytest.approx([0.45, -0.1, 0.35])
+        viewer.gizmo.position = (3.0, 0.0, 3.0)  # far outside: clamped, never refused
+        viewer._on_gizmo(SimpleNamespace(phase="end"))
+        goal = runner.target.goal_m
+        assert goal[2] <= 0.8 and np.linalg.norm(goal - [0, 0, 0.333]) <= 0.7 + 1e-9
     finally:
         viewer.stop()
 
