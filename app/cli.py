@@ -90,6 +90,12 @@ def _serve_parser(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback)")
     p.add_argument("--port", type=int, default=8000, help="web page and API port")
     p.add_argument("--viser-port", type=int, default=8080, help="3D view port")
+    p.add_argument(
+        "--token",
+        default=None,
+        help="required (>= 8 characters) to bind beyond "
+        "loopback; every mutating API call must then send it as a Bearer token",
+    )
     p.add_argument("--controller", default=None, metavar="NAME", help="initial controller")
     p.add_argument("--delay", default=None, metavar="SPEC", help="initial state delay spec")
     p.set_defaults(func=_cmd_serve)
@@ -100,7 +106,8 @@ def _cmd_serve(args, parser) -> int:
     from app.server import ServeCfg, serve
 
     try:
-        cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port)
+        cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port,
+                       token=args.token)  # fmt: skip
         patch = {k: v for k, v in (("controller", args.controller), ("delay", args.delay)) if v}
         live = LiveCfg().patched(patch)
     except ValueError as e:

@@ -18,12 +18,15 @@ import numpy as np
 
 from drrl_core import panda, references
 from drrl_core.channel import parse_delay
-from drrl_core.controllers import get_spec, make_controller
+from drrl_core.controllers import controller_names, get_spec, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
 from drrl_core.evaluate import agent_context
 from drrl_core.leader import LiveLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
+
+# Hand-written controllers (no weights files) to start on when the configured one fails.
+FALLBACK_CONTROLLERS = ("extrapolate", "hold", "pd")
 
 LEADER_MODES = ("drag", "lissajous", "figure8", "circle")
 DELAY_PRESETS = ("paper-low", "paper-high", "paper-var", "none")
@@ -352,6 +355,9 @@ class LiveRunner:
         self.period_s = self.cfg.loop_cfg().period_s
         self.history = _History(int(round(STATS_WINDOW_S / self.period_s)))
         self._listeners: list[Callable[[LiveCfg], None]] = []
+        self.available: list[str] = []
+        self.unavailable: dict[str, str] = {}
+        self.startup_note = ""
         self.paused = False
         self.total_steps = 0
         self.divergences = 0
@@ -360,7 +366,28 @@ class LiveRunner:
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self.refresh_controllers()
+        if self.cfg.controller in self.unavailable:
+            # A learned controller whose weights fail: start on one that works and say why.
+            fallback = next(n for n in FALLBACK_CONTROLLERS if n in self.available)
+            self.startup_note = (
+                f"controller {self.cfg.controller!r} is unavailable "
+                f"({self.unavailable[self.cfg.controller]}); started with {fallback!r}"
+            )
+            self.cfg = replace(self.cfg, controller=fallback)
         self._build(self.cfg, self._make_controller(self.cfg))
+
+    def refresh_controllers(self) -> list[str]:
+        """Build every registered controller once (cached by name): the ones that work are
+        offered, the rest are listed with the reason (a missing or corrupt weights file)."""
+        names = controller_names()
+        known = set(self.available) | set(self.unavailable)
+        new = [n for n in names if n not in known]
+        if new:
+            ok, failed = probe_controllers(new, agent_context(self.cfg.loop_cfg(), self._dyn))
+            self.available = [n for n in names if n in set(self.available) | set(ok)]
+            self.unavailable.update(failed)
+        return self.available
 
     # -- building -------------------------------------------------------------------------
 

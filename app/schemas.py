@@ -170,6 +170,8 @@ class ControllerOut(BaseModel):
     name: str
     description: str
     privileged: bool = Field(description="reads the true leader state (an oracle bound)")
+    available: bool = Field(True, description="false when it cannot be built here")
+    error: str | None = Field(None, description="why not (e.g. a missing or corrupt weights file)")
 
 
 class HealthOut(BaseModel):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hmac
+import ipaddress
 import signal
 import sys
 import threading
@@ -16,7 +18,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import uvicorn
-from fastapi import Body, FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi import (
+    Body,
+    Depends,
+    FastAPI,
+    Header,
+    HTTPException,
+    Request,
+    WebSocket,
+    WebSocketDisconnect,
+)
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
@@ -54,14 +65,33 @@ class ServeCfg:
     """viser port (the 3D view; the page embeds it from the same host)."""
     results_dir: Path = RESULTS_DIR
     """Benchmark results served read-only under ``/results/``."""
+    token: str | None = None
+    """Required on every mutating API call when given; must be given to bind beyond
+    loopback (``drrl serve --host 0.0.0.0 --token T``)."""
 
     def __post_init__(self) -> None:
+        if not is_loopback(self.host) and not self.token:
+            raise ValueError(
+                f"binding to {self.host} exposes the playground beyond this machine: give "
+                "--token TOKEN (every mutating API call must then send it)"
+            )
+        if self.token is not None and len(self.token) < 8:
+            raise ValueError("--token must be at least 8 characters")
         for k in ("port", "viser_port"):
             v = getattr(self, k)
             if not (0 <= v <= 65535):
                 raise ValueError(f"{k} must be in [0, 65535], got {v}")
         if self.port == self.viser_port and self.port != 0:
             raise ValueError(f"--port and --viser-port must differ, both are {self.port}")
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name other than localhost: treat as exposed
 
 
 def _unprocessable(e: Exception) -> HTTPException:
@@ -101,6 +131,7 @@ def create_app(
     results_dir: Path = RESULTS_DIR,
     static_dir: Path = STATIC_DIR,
     trace_root: Path | None = None,
+    token: str | None = None,
 ) -> FastAPI:
     """The API over ``runner``. The runner's thread is started and stopped by the caller.
     ``trace_root`` (default: the working directory) holds the delay traces the API may use."""
@@ -112,6 +143,19 @@ def create_app(
         version="0.1.0",
     )
     app.state.runner = runner
+
+    def authorised(authorization: str | None = Header(None)) -> None:
+        """With a token (a server bound beyond loopback), every mutating call must carry
+        ``Authorization: Bearer <token>``."""
+        if token is None:
+            return
+        if authorization is None or not hmac.compare_digest(
+            authorization.encode(), f"Bearer {token}".encode()
+        ):
+            raise HTTPException(status_code=401, detail="this server needs its token: send "
+                                "the header 'Authorization: Bearer <token>'")  # fmt: skip
+
+    guarded = [Depends(authorised)]
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -150,7 +194,7 @@ def create_app(
     def get_config() -> ConfigOut:
         return config()
 
-    @app.put("/api/config", response_model=ConfigOut)
+    @app.put("/api/config", response_model=ConfigOut, dependencies=guarded)
     def put_config(patch: ConfigPatch) -> ConfigOut:
         """Change any subset of the config. Validated completely before the running
         simulation is touched; a rejected change (422) leaves it as it was."""
@@ -161,7 +205,7 @@ def create_app(
             raise _unprocessable(e) from None
         return config()
 
-    @app.post("/api/target", response_model=StateOut)
+    @app.post("/api/target", response_model=StateOut, dependencies=guarded)
     def post_target(target: TargetIn) -> StateOut:
         """Move the leader's target (m, leader base frame); switches the leader to drag."""
         try:
@@ -170,20 +214,20 @@ def create_app(
             raise _unprocessable(e) from None
         return state()
 
-    @app.post("/api/reset", response_model=StateOut)
+    @app.post("/api/reset", response_model=StateOut, dependencies=guarded)
     def post_reset() -> StateOut:
         """Restart the loop: the follower at rest on the leader's current configuration."""
         runner.reset()
         return state()
 
-    @app.post("/api/pause", response_model=ConfigOut)
+    @app.post("/api/pause", response_model=ConfigOut, dependencies=guarded)
     def post_pause(body: PauseIn | None = Body(None)) -> ConfigOut:
         """Pause or resume (``{"paused": true|false}``); without a body, toggle."""
         want = body.paused if body is not None and body.paused is not None else not runner.paused
         runner.set_paused(want)
         return config()
 
-    @app.post("/api/step", response_model=StateOut)
+    @app.post("/api/step", response_model=StateOut, dependencies=guarded)
     def post_step(body: StepIn | None = Body(None)) -> StateOut:
         """Advance ``n`` control steps at once (meant for a paused simulation)."""
         runner.step(body.n if body is not None else 1)
@@ -191,14 +235,19 @@ def create_app(
 
     @app.get("/api/controllers", response_model=list[ControllerOut])
     def get_controllers() -> list[ControllerOut]:
+        """Every registered controller; ``available`` is false (with the reason) for one that
+        cannot be built here, such as a learned one whose weights file is missing or corrupt."""
         from drrl_core.controllers import controller_names, get_spec
 
-        return [
-            ControllerOut(
-                name=n, description=get_spec(n).description, privileged=get_spec(n).privileged
-            )
-            for n in controller_names()
-        ]
+        runner.refresh_controllers()
+        out = []
+        for n in controller_names():
+            spec = get_spec(n)
+            err = runner.unavailable.get(n)
+            out.append(ControllerOut(name=n, description=spec.description,
+                                     privileged=spec.privileged, available=err is None,
+                                     error=err))  # fmt: skip
+        return out
 
     @app.get("/api/metrics", response_model=MetricsOut)
     def get_metrics() -> MetricsOut:
@@ -265,7 +314,12 @@ class Playground:
             print(
                 f"viser port {cfg.viser_port} was taken, using {self.viewer.port}", file=sys.stderr
             )
-        self.app = create_app(self.runner, viser_port=self.viewer.port, results_dir=cfg.results_dir)
+        self.app = create_app(self.runner, viser_port=self.viewer.port,
+                              results_dir=cfg.results_dir, token=cfg.token)  # fmt: skip
+        for name, why in self.runner.unavailable.items():
+            print(f"controller {name!r} unavailable: {why}", file=sys.stderr)
+        if self.runner.startup_note:
+            print(self.runner.startup_note, file=sys.stderr)
         self.server = _Server(
             uvicorn.Config(
                 self.app,

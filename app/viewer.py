@@ -28,7 +28,6 @@ from app.live import (
     clamp_target,
 )
 from drrl_core import panda
-from drrl_core.controllers import controller_names
 
 SEPARATION_M = 1.0
 """Distance between the two bases when side by side (leader at +y, follower at -y)."""
@@ -177,7 +176,8 @@ class Viewer:
         if self.frames % STATS_EVERY == 0:
             self.stats.content = self._stats_text()
         if self.frames % int(2 * VIEW_HZ) == 0:
-            names = tuple(controller_names())  # controllers registered later show up
+            # Controllers registered later show up; ones that cannot be built do not.
+            names = tuple(self.runner.refresh_controllers())
             if tuple(self.controller.options) != names:
                 self.controller.options = names
         self.frames += 1
@@ -232,7 +232,7 @@ class Viewer:
         )
         with gui.add_folder("Agent and network"):
             self.controller = gui.add_dropdown(
-                "Controller", tuple(controller_names()), initial_value=cfg.controller
+                "Controller", tuple(self.runner.available), initial_value=cfg.controller
             )
             self.delay_preset = gui.add_dropdown(
                 "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset
@@ -337,7 +337,7 @@ class Viewer:
         self._syncing = True
         try:
             if cfg.controller not in self.controller.options:
-                self.controller.options = tuple(controller_names())
+                self.controller.options = tuple(self.runner.refresh_controllers())
             self.controller.value = cfg.controller
             self.delay_preset.value = cfg.delay_preset
             if cfg.state_delay_ms is not None:
