@@ -145,6 +145,13 @@ def _train_residual_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/residual"), metavar="DIR")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="override the preset's budget")
+    p.add_argument(
+        "--max-wall-min",
+        type=float,
+        default=None,
+        metavar="MIN",
+        help="stop early (keeping the best policy) after this many minutes",
+    )
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.zip")
     p.add_argument("--ship", action="store_true",
                    help="copy the best policy to drrl_core/weights/ when done")  # fmt: skip
@@ -160,6 +167,8 @@ def _cmd_train_residual(args, parser) -> int:
         cfg = ResidualTrainCfg.from_preset(args.preset, seed=args.seed)
         if args.steps is not None:
             cfg = replace(cfg, sac=replace(cfg.sac, total_steps=args.steps))
+        if args.max_wall_min is not None:
+            cfg = replace(cfg, sac=replace(cfg.sac, max_wall_s=60.0 * args.max_wall_min))
         summary = train(cfg, args.out, resume=args.resume)
     except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))
