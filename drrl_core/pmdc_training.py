@@ -13,8 +13,14 @@
    references (bank seed 4000) with channel seeds 100-102, never the evaluation's lissajous
    with seeds 0-2; the best policy by mean validation return is kept.
 
-Budget (measured, see the README): the default fits well under an hour on this 2-core CPU with
-one torch thread. Both stages are deterministic for a seed (up to torch's CPU kernels).
+Budget (measured on the shared 2-core CPU, one torch thread): the environment step costs
+about 0.75 ms and SAC with [256, 256] nets ran at 23 to 68 steps/s (40 on average, the CPU
+being shared); the predictor fit (3,000 updates) takes about 20 s. The default, 50,000 SAC
+steps, is about 21 minutes at 40 steps/s, with a 40-minute safety stop (``max_wall_s``), so
+the whole run stays under an hour. The shipped run: seed 10, 40,000 steps asked, stopped by
+``--max-wall-min 15`` at 39,960 (900 s of SAC, 920 s in all); the validation-best policy
+came at step 5,000. Both stages are deterministic for a seed (up to torch's CPU kernels);
+the wall-time stop is not, which is why the budget is a step count.
 """
 
 from __future__ import annotations
@@ -229,6 +235,8 @@ def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: boo
     import torch
 
     torch.set_num_threads(cfg.sac.threads)
+    if resume and not (out / "checkpoint.zip").is_file():
+        raise FileNotFoundError(f"--resume: no checkpoint at {out / 'checkpoint.zip'}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     t0 = time.perf_counter()

@@ -201,3 +201,12 @@ def test_fixed_gain_ablation_has_no_policy():
         fixed = make_controller("pmdc-fixed", agent_context(LoopCfg()))
     assert adaptive.policy is not None and fixed.policy is None
     assert fixed.name == "pmdc-fixed"
+
+
+def test_cli_resume_without_checkpoint_is_refused(tmp_path, capsys):
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train-pmdc", "--out", str(tmp_path / "none"), "--resume"])
+    assert e.value.code == 2
+    assert "checkpoint.zip" in capsys.readouterr().err
