@@ -273,3 +273,22 @@ def test_bad_configs_are_refused():
         LSTMEstimatorCfg(mode="jump")
     with pytest.raises(ValueError, match="state_std"):
         Normaliser(np.zeros(14), np.zeros(14), np.ones(14))
+
+
+def test_learned_controllers_load_weights_once_and_name_a_missing_file(tmp_path, net_cfg):
+    from drrl_core.controllers import AgentContext, NominalCfg, learned, make_controller
+
+    with pytest.raises(WeightsError, match="absent.pt"):
+        learned.shipped_net(tmp_path / "absent.pt")
+    net, cfg = net_cfg
+    fast = FastARLSTM(net.state_dict(), cfg)
+    ctx = AgentContext(NominalCfg())
+    with learned.using_net(fast):
+        a = make_controller("drrl-nominal", ctx)
+        now = make_controller("drrl-nominal-now", ctx)
+        hold = make_controller("drrl-nominal-hold", ctx)
+    assert a.estimator.net is fast and now.lead_steps == 0 and a.lead_steps == 13
+    assert hold.estimator.cfg.mode == "hold"
+    path = tmp_path / "w.pt"
+    save_weights(net, _norm(), cfg, path)
+    assert learned.shipped_net(path) is learned.shipped_net(path)  # cached per process
