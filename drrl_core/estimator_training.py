@@ -62,11 +62,12 @@ class TrainCfg:
     """Items per update (paper: 256)."""
     lr: float = 1e-3
     """Adam learning rate at the start (paper: 5e-4); cosine-decayed to 5 % of it."""
-    updates: int = 24_000
-    """Planned updates (paper: 500,000); sets the cosine schedule."""
+    updates: int = 16_500
+    """Planned updates (paper: 500,000); sets the cosine schedule. The shipped weights are
+    this preset's best validation checkpoint (update 12,000)."""
     teacher_decay: float = 0.9997
     """Per-update factor of the teacher-forcing probability (paper: 0.99995)."""
-    max_wall_min: float = 52.0
+    max_wall_min: float = 55.0
     """Stop (and keep the best checkpoint) after this much wall time."""
     bank_figure8: int = 24
     """Figure-8 references in the IK bank (the paper's training distribution)."""
@@ -109,7 +110,17 @@ class TrainCfg:
 
     @classmethod
     def preset(cls, name: str, **overrides) -> TrainCfg:
-        """``cpu`` (default; fits one hour on 2 CPU cores, one thread) or ``paper``
+        """``cpu`` (default) or ``paper``.
+
+        ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80, batch 64,
+        lr 1e-3, 16,500 updates, teacher decay 0.9997 (teacher probability 0.01 at update
+        15,000). Measured here on one thread: about 70 ms an update on an idle core, several
+        times that on a shared machine; the 55-minute wall guard ends it in time. The size is
+        what real time allows with a re-anchor at every newer sample (``drrl bench``: 0.13 ms
+        median for the estimator) and what a CPU can train in an hour; the paper's 256 x 3
+        costs about 2 ms a step (DESIGN.md).
+
+        ``paper``
         (Table 1: 256 x 3, window 150, rollout 245, batch 256, lr 5e-4, 500k updates,
         decay 0.99995; days on a CPU)."""
         if name == "paper":

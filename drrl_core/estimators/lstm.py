@@ -18,12 +18,17 @@ The stream (our formulation of Z(t)). At every control tick the encoder reads on
 the newest leader state ever received (by send time), with its current age. Under the
 paper's ``resample`` receiver the held sample's age is redrawn each step and can jump back
 in time; an older sample carries no news (as in the ``extrapolate`` baseline), so the anchor
-is the newest one. Because the stream advances one sample per tick, the encoder's state is
-kept incrementally (one LSTM step per tick) instead of re-encoding a 150-step window at
-every anchor; training encodes windows of ``window_steps`` ticks from a zero state.
+is the newest one. The stream advances one sample per tick, so the encoder's state is kept
+incrementally instead of re-encoding a window at every anchor (64 LSTM steps, about 3 ms
+here). One LSTM run over the whole stream is not the state training produced (windows
+from a zero state): its estimate error was 3x the windowed one. So the estimator keeps
+``ceil((W + d) / d)`` staggered encoders (17 for W = 64, d = 4), each restarted from zero
+every ``P = 17 d`` ticks at offsets d apart, advanced together by one matrix product per
+tick; at any tick one of them has read exactly the last W to W + d - 1 ticks, and training
+jitters its window length over that range.
 
 Anchored rollout (Sec. 3.1.2). When a newer sample arrives, the old rollout is discarded
-and a new one starts from that anchor, with the LSTM state of the stream ending at it, and
+and a new one starts from that anchor, with the LSTM state of the window ending at it, and
 runs at the control rate to the target time (now + ``lead_steps``: the time the torque
 acts; the paper's "now" is lead 0). Between arrivals the rollout advances one step per tick.
 The horizon from the anchor is capped (``max_horizon_steps``: the maximum delay plus the
@@ -33,7 +38,9 @@ omega is the predicted state's age relative to the anchor's arrival tick (negati
 of qd.
 
 ``FastARLSTM`` is the same network as fused numpy matrix-vector products (one ``tanh`` for
-all four gates, alpha and the scales folded into the head), for real-time inference.
+all four gates, one stacked projection of each input for the gates, head and skip, alpha
+and the scales folded into the head), for real-time inference: ``drrl bench`` measures the
+estimator at 0.13 ms median per step under ``paper-var`` + ``resample``.
 """
 
 from __future__ import annotations
