@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.drrl-installed
 HOST ?= 127.0.0.1
 
-.PHONY: venv run test lint format eval bench
+.PHONY: venv run test lint format eval readme bench
 
 venv: $(STAMP)
 
@@ -30,10 +30,27 @@ format: venv
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-# The README's results table.
+# Every table of the README (about 15 minutes here); `make readme` pastes them in.
+ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
+PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 eval: venv
-	$(VENV)/bin/drrl eval --controller pd oracle oracle-ahead extrapolate \
-	  --delay paper-low paper-high paper-var --seeds 0 1 2 --out results
+	$(VENV)/bin/drrl eval --controller $(ALL) $(PAPER) --out results/resample
+	$(VENV)/bin/drrl eval --controller $(ALL) $(PAPER) --receiver newest --out results/newest
+	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-now drrl-nominal-hold \
+	  $(PAPER) --out results/estimator
+	$(VENV)/bin/drrl eval --controller pmdc pmdc-fixed $(PAPER) --out results/pmdc
+	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate drrl $(PAPER) \
+	  --follower-predictor none --out results/ablation-no-predictor
+	$(VENV)/bin/drrl eval --controller oracle-ahead drrl $(PAPER) --follower-predictor none \
+	  --obs-delay 0 --out results/ablation-obs0
+	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate $(PAPER) --natural-freq 50 \
+	  --out results/ablation-w50
+	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-now drrl-nominal-hold pmdc-fixed --delay paper-var \
+	  --seeds 0 1 2 --duration 20 --fault outage:8:2 --fault spike:0.02:500 --out results/faults
+
+readme: venv
+	$(VENV)/bin/python tools/readme_tables.py
 
 bench: venv
-	$(VENV)/bin/drrl bench --controller pd --json results/bench_pd.json
+	for c in pd oracle-ahead extrapolate pmdc drrl-nominal drrl; do \
+	  $(VENV)/bin/drrl bench --controller $$c --json results/bench_$$c.json; done

@@ -152,6 +152,8 @@ def _train_residual_parser(sub) -> None:
         metavar="MIN",
         help="stop early (keeping the best policy) after this many minutes",
     )
+    p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
+                   help="residual torque bound on joints 1-6 (default 1 Nm)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.zip")
     p.add_argument("--ship", action="store_true",
                    help="copy the best policy to drrl_core/weights/ when done")  # fmt: skip
@@ -161,6 +163,7 @@ def _train_residual_parser(sub) -> None:
 def _cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
+    from drrl_core.residual import ResidualCfg
     from drrl_core.residual_training import ResidualTrainCfg, ship, train
 
     try:
@@ -169,6 +172,8 @@ def _cmd_train_residual(args, parser) -> int:
             cfg = replace(cfg, sac=replace(cfg.sac, total_steps=args.steps))
         if args.max_wall_min is not None:
             cfg = replace(cfg, sac=replace(cfg.sac, max_wall_s=60.0 * args.max_wall_min))
+        if args.bound_nm is not None:
+            cfg = replace(cfg, residual=ResidualCfg(bound_nm=(args.bound_nm,) * 6))
         summary = train(cfg, args.out, resume=args.resume)
     except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))

@@ -22,6 +22,7 @@ correct the estimator's bias instead of learning to follow it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -194,13 +195,31 @@ def make_estimator(kind: str, ctx) -> Estimator:
 _POLICIES: dict = {}
 
 
-def shipped_policy(rcfg: ResidualCfg = ResidualCfg(), path=RESIDUAL_POLICY_FILE) -> NumpyPolicy:
-    """The shipped residual policy, loaded once per process."""
-    from drrl_core.policy_io import load_policy
+def residual_cfg_from_meta(meta: dict) -> ResidualCfg:
+    """The observation/action/reward config a policy was trained with (saved beside it)."""
+    d = dict(meta.get("residual", {}))
+    for k in ("bound_nm", "reward_clip"):
+        if k in d:
+            d[k] = tuple(d[k])
+    return ResidualCfg(**d)
+
+
+def shipped_policy(path=RESIDUAL_POLICY_FILE) -> tuple[NumpyPolicy, ResidualCfg]:
+    """The shipped residual policy and the config it was trained with, loaded once per
+    process; the file's sizes are checked against that config."""
+    import json
+
+    from drrl_core.policy_io import PolicyFileError, load_policy
 
     key = str(path)
     if key not in _POLICIES:
-        _POLICIES[key] = load_policy(path, rcfg.obs_dim, rcfg.act_dim)[0]
+        meta_path = Path(path).with_suffix(".json")
+        try:
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+            rcfg = residual_cfg_from_meta(meta)
+        except (ValueError, TypeError) as e:
+            raise PolicyFileError(f"policy config {meta_path} is unusable: {e}") from None
+        _POLICIES[key] = (load_policy(path, rcfg.obs_dim, rcfg.act_dim)[0], rcfg)
     return _POLICIES[key]
 
 
@@ -210,8 +229,7 @@ def _register() -> None:
     @register("drrl", "DR-RL: the LSTM estimator, the nominal law with the follower-side "
               "predictor, and the learned SAC residual torque (Eq. 5)")  # fmt: skip
     def _drrl(ctx):
-        rcfg = ResidualCfg()
-        policy = shipped_policy(rcfg)
+        policy, rcfg = shipped_policy()
         return ResidualAgent("drrl", make_estimator("lstm", ctx), ctx.nominal, ctx.dyn(), rcfg,
                              policy)  # fmt: skip
 

@@ -140,6 +140,7 @@ def test_training_smoke_run_resume_and_ship(tmp_path):
     sac = SACCfg(total_steps=300, net_arch=(16, 16), learning_starts=100, batch_size=32,
                  validate_every=150, checkpoint_every=150, buffer_size=1000)  # fmt: skip
     cfg = ResidualTrainCfg(sac=sac, episode=episode, estimator="extrapolate",
+                           residual=ResidualCfg(bound_nm=(0.5,) * 6),
                            validation_episodes=1)  # fmt: skip
     out = tmp_path / "run"
     s = train(cfg, out, progress=False)
@@ -153,3 +154,9 @@ def test_training_smoke_run_resume_and_ship(tmp_path):
     dest = ship(out, tmp_path / "weights" / "residual_policy.pt")
     pol, meta = load_policy(dest, cfg.residual.obs_dim, cfg.residual.act_dim)
     assert meta["estimator"] == "extrapolate" and "run" in meta
+    assert meta["zero_residual_validation_return"] < 0
+    # The deployed agent reads the bound it was trained with from the file's config.
+    from drrl_core.residual import shipped_policy
+
+    policy, rcfg = shipped_policy(dest)
+    assert rcfg.bound_nm == (0.5,) * 6 and policy.obs_dim == rcfg.obs_dim

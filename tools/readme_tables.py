@@ -17,6 +17,38 @@ ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- table:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /table -->)", re.S)
 BENCH = re.compile(r"(<!-- bench -->\n)(.*?)(<!-- /bench -->)", re.S)
 PARTS = ("leader", "channel", "estimator", "controller", "physics", "total")
+HEADLINE = re.compile(r"(<!-- headline:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /headline -->)", re.S)
+DELAYS = ("paper-low", "paper-high", "paper-var")
+# The paper's Table "Tracking error metrics in simulation" (mean / P95 / max, m): quoted, not
+# measured here.
+PAPER_ROWS = {
+    "paper: DR-RL": ("0.036 / 0.059 / 0.062", "0.050 / 0.079 / 0.083", "0.037 / 0.060 / 0.063"),
+    "paper: PMDC": ("0.099 / 0.139 / 0.142", "0.119 / 0.168 / 0.172", "0.100 / 0.140 / 0.142"),
+    "paper: PD": ("0.24 / 0.371 / 0.509", "0.618 / 1.091 / 1.409", "0.671 / 1.098 / 1.346"),
+}
+
+
+def headline_table(results_dir: Path) -> str:
+    """Ours (from results.json) beside the paper's rows: mean / P95 / max per delay."""
+    res = json.loads((results_dir / "results.json").read_text())
+    rows = {(r["controller"], r["delay"]): r for r in res["summary"]}
+    ctrls = list(dict.fromkeys(r["controller"] for r in res["summary"]))
+    lines = ["| controller | " + " | ".join(DELAYS) + " |", "|---|---|---|---|"]
+    for c in ctrls:
+        cells = []
+        for d in DELAYS:
+            r = rows.get((c, d))
+            if r is None:
+                cells.append("-")
+                continue
+            txt = f"{r['mean_m']:.4f} / {r['p95_m']:.4f} / {r['max_m']:.4f}"
+            if r["diverged_runs"]:
+                txt += f" (diverged {r['diverged_runs']}/{r['runs']})"
+            cells.append(txt)
+        lines.append(f"| `{c}` | " + " | ".join(cells) + " |")
+    for name, cells in PAPER_ROWS.items():
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def bench_table() -> str:
@@ -46,6 +78,15 @@ def main() -> int:
 
     text = BLOCK.sub(fill, text)
     text = BENCH.sub(lambda m: m.group(1) + bench_table() + m.group(3), text)
+
+    def fill_headline(m: re.Match) -> str:
+        src = ROOT / m.group("dir")
+        if not (src / "results.json").is_file():
+            missing.append(str(src / "results.json"))
+            return m.group(0)
+        return m.group(1) + headline_table(src) + m.group(4)
+
+    text = HEADLINE.sub(fill_headline, text)
     readme.write_text(text)
     if missing:
         print("missing:", *missing, file=sys.stderr)
