@@ -193,3 +193,18 @@ class TeleopEnv(gym.Env):
         if not math.isfinite(reward):
             reward, terminated = 0.0, True
         return obs, reward, terminated, truncated, info
+
+
+def mean_return(env: TeleopEnv, policy: Callable[[np.ndarray], np.ndarray], seeds) -> float:
+    """Mean return of deterministic episodes of ``policy``, one per seed: the validation
+    score both SAC trainings select their best checkpoint by."""
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            total += r
+            done = term or trunc
+        returns.append(total)
+    return float(np.mean(returns))

@@ -2,7 +2,7 @@
 
 Data. The leader simulator (IK of :mod:`drrl_core.ik`) solves a bank of references once and
 caches it (``runs/``): the paper's randomized figure-8s (:func:`references.figure8`) and
-randomized Lissajous-type curves (:func:`random_lissajous`) whose speeds cover the
+randomized Lissajous-type curves (:func:`references.random_lissajous`) whose speeds cover the
 evaluation ``lissajous`` and beyond. IK costs about 0.2 ms a step, so the bank is solved
 once; the delay realisations are cheap and drawn afresh: each stream pairs a bank path with
 one of the paper's three delay settings under one of the two receivers and a new channel
@@ -154,24 +154,8 @@ class TrainCfg:
         return cls(**d)
 
 
-def random_lissajous(rng: np.random.Generator) -> references.Reference:
-    """A randomized Lissajous-type curve: x(s) = c + a sin(w s + phi) per axis, with centre
-    x in [0.33, 0.47], y in [-0.08, 0.08], z in [0.35, 0.5] m; amplitudes x, y in [0.08,
-    0.22] m, z in [0, 0.04] m; angular frequencies x, y in [1.5, 4.5] rad/s, z in [0.5, 1.5]
-    rad/s; random phases. The evaluation curve (0.2 m at 3 and 4 rad/s) lies inside this
-    range without being drawn from it on purpose."""
-    c = np.array([rng.uniform(0.33, 0.47), rng.uniform(-0.08, 0.08), rng.uniform(0.35, 0.5)])
-    a = np.array([rng.uniform(0.08, 0.22), rng.uniform(0.08, 0.22), rng.uniform(0.0, 0.04)])
-    w = np.array([rng.uniform(1.5, 4.5), rng.uniform(1.5, 4.5), rng.uniform(0.5, 1.5)])
-    ph = rng.uniform(0, 2 * math.pi, size=3)
-    # Start where the phase puts the curve: shift so s = 0 is at c + a sin(ph) (ramped in).
-
-    def path(s):
-        s = np.asarray(s, dtype=float)[..., None]
-        return c + a * np.sin(w * s + ph)
-
-    params = {"centre_m": c.tolist(), "amplitude_m": a.tolist(), "w_rad_s": w.tolist()}
-    return references.Reference("random-lissajous", path, params)
+# The Lissajous-type family of the bank, shared with the policies' training banks.
+random_lissajous = references.random_lissajous
 
 
 # ---------------------------------------------------------------------------------------

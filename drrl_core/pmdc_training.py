@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from drrl_core.channel import ChannelCfg, StateChannel
-from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv
+from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv, mean_return
 from drrl_core.estimators.base import EstimatorInput
 from drrl_core.estimators.sbsp import (
     STATE_DIM,
@@ -219,16 +219,7 @@ def validation_bank(cfg: PMDCTrainCfg) -> PathBank:
 
 def validate_policy(env: TeleopEnv, policy: NumpyPolicy, episodes: int) -> float:
     """Mean return of deterministic episodes on the validation bank."""
-    rets = []
-    for seed in VALIDATION_SEEDS[:episodes]:
-        obs, _ = env.reset(seed=seed)
-        ret, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
-            ret += r
-            done = term or trunc
-        rets.append(ret)
-    return float(np.mean(rets))
+    return mean_return(env, policy, VALIDATION_SEEDS[:episodes])
 
 
 def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:

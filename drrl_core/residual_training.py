@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv
+from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv, mean_return
 from drrl_core.policy_io import NumpyPolicy, save_policy
 from drrl_core.residual import RESIDUAL_POLICY_FILE, ResidualAgent, ResidualCfg, make_estimator
 from drrl_core.sac_training import SACCfg, train_sac
@@ -94,16 +94,8 @@ def _agent_factory(cfg: ResidualTrainCfg, policy: NumpyPolicy | None = None):
 
 def validation_return(cfg: ResidualTrainCfg, policy: NumpyPolicy, env: TeleopEnv) -> float:
     """Mean return of deterministic episodes of ``policy`` on the validation bank."""
-    returns = []
-    for i in range(cfg.validation_episodes):
-        obs, _ = env.reset(seed=cfg.validation_seed + i)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
-            total += r
-            done = term or trunc
-        returns.append(total)
-    return float(np.mean(returns))
+    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.validation_episodes)
+    return mean_return(env, policy, seeds)
 
 
 def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
