@@ -51,13 +51,13 @@ from drrl_core.dynamics import ArmDynamics
 from drrl_core.estimators.sbsp import FastSBSP, SBSPEstimator, load_sbsp
 from drrl_core.leader import LeaderSource
 from drrl_core.loop import StepRecord
+from drrl_core.observation import OBS_LIMIT, observation, tracking_features
 from drrl_core.policy_io import WEIGHTS_DIR, NumpyPolicy, PolicyFileError, load_policy
 
 N = panda.NUM_JOINTS
 SBSP_FILE = WEIGHTS_DIR / "pmdc_sbsp.pt"
 POLICY_FILE = WEIGHTS_DIR / "pmdc_policy.pt"
-OBS_LIMIT = 50.0
-_QD_SCALE, _EQ_SCALE, _EQD_SCALE, _STEP_SCALE = 0.5, 10.0, 1.0, 1.0 / 60.0
+_STEP_SCALE = 1.0 / 60.0  # ages in steps: the largest paper delay is 60
 
 
 @dataclass(frozen=True)
@@ -138,21 +138,10 @@ class PMDCAgent(NominalAgent):
         return super().reset(q0)
 
     def policy_observation(self) -> np.ndarray:
-        info, obs = self.info, self._obs
-        fq, fqd = info.follower_q, info.follower_qd
-        lq, lqd = info.leader.q, info.leader.qd
+        obs = self._obs
         stale = obs.step - self.estimator.last_update_step
-        parts = [
-            fq,
-            _QD_SCALE * fqd,
-            lq,
-            _QD_SCALE * lqd,
-            _EQ_SCALE * (lq - fq),
-            _EQD_SCALE * (lqd - fqd),
-            [_STEP_SCALE * obs.sample.age_steps, _STEP_SCALE * stale],
-            self.gain_state,
-        ]
-        return np.clip(np.concatenate(parts), -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
+        ages = [_STEP_SCALE * obs.sample.age_steps, _STEP_SCALE * stale]
+        return observation(tracking_features(self.info) + [ages, self.gain_state])
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)

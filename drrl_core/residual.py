@@ -33,6 +33,7 @@ from drrl_core.dynamics import ArmDynamics
 from drrl_core.estimators.base import Estimator
 from drrl_core.leader import LeaderSource
 from drrl_core.loop import StepRecord
+from drrl_core.observation import OBS_LIMIT, QD_SCALE, observation, tracking_features
 from drrl_core.policy_io import WEIGHTS_DIR, NumpyPolicy
 
 N = panda.NUM_JOINTS
@@ -82,11 +83,6 @@ class ResidualCfg:
         return out
 
 
-# Velocities are of order 1-2 rad/s, errors of order 0.01-0.1 rad: scale them to order one.
-_QD_SCALE, _EQ_SCALE, _EQD_SCALE = 0.5, 10.0, 1.0
-OBS_LIMIT = 50.0  # observations are clipped here (only a diverging arm reaches it)
-
-
 class ResidualAgent(NominalAgent):
     """A nominal agent whose command adds the residual of ``policy`` (None while training:
     the environment supplies the action)."""
@@ -116,20 +112,8 @@ class ResidualAgent(NominalAgent):
         return tau0
 
     def policy_observation(self) -> np.ndarray:
-        info = self.info
-        fq, fqd = info.follower_q, info.follower_qd
-        lq, lqd = info.leader.q, info.leader.qd
-        parts = [
-            fq,
-            _QD_SCALE * fqd,
-            lq,
-            _QD_SCALE * lqd,
-            _EQ_SCALE * (lq - fq),
-            _EQD_SCALE * (lqd - fqd),
-            self._hist_q.ravel(),
-            _QD_SCALE * self._hist_qd.ravel(),
-        ]
-        return np.clip(np.concatenate(parts), -OBS_LIMIT, OBS_LIMIT).astype(np.float32)
+        hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
+        return observation(tracking_features(self.info) + hist)
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         info = self.info
