@@ -34,6 +34,9 @@ class SACCfg:
     """Actor and critic learning rate (the paper: 3e-5)."""
     alpha_lr: float = 3e-4
     """Entropy-temperature learning rate (the paper: 3e-4)."""
+    alpha_init: float = 1.0
+    """Initial entropy temperature (then tuned automatically toward -dim(action)); SB3's
+    default is 1."""
     gamma: float = 0.99
     tau: float = 0.005
     batch_size: int = 128
@@ -55,7 +58,7 @@ class SACCfg:
                   "checkpoint_every", "train_freq", "gradient_steps", "threads"):  # fmt: skip
             if getattr(self, k) < 1:
                 raise ValueError(f"SACCfg.{k} must be >= 1, got {getattr(self, k)}")
-        for k in ("lr", "alpha_lr", "max_wall_s"):
+        for k in ("lr", "alpha_lr", "alpha_init", "max_wall_s"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"SACCfg.{k} must be > 0, got {getattr(self, k)}")
         if not (0 < self.gamma < 1 and 0 < self.tau <= 1):
@@ -125,6 +128,7 @@ def train_sac(
             train_freq=cfg.train_freq,
             gradient_steps=cfg.gradient_steps,
             policy_kwargs={"net_arch": list(cfg.net_arch)},
+            ent_coef=f"auto_{cfg.alpha_init}",
             seed=cfg.seed,
             device="cpu",
             verbose=0,
