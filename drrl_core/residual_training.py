@@ -147,8 +147,8 @@ def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> Path:
     dest.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dest)
     meta = json.loads(src.with_suffix(".json").read_text())
-    summary = out / "summary.json"
-    if summary.is_file():
-        meta["run"] = json.loads(summary.read_text())
+    for key, name in (("run", "summary.json"), ("train_config", "train_config.json")):
+        if (out / name).is_file():
+            meta[key] = json.loads((out / name).read_text())
     dest.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
     return dest

@@ -97,7 +97,11 @@ def probe_controllers(
     return ok, failed
 
 
-_PLUGINS: tuple[str, ...] = ("drrl_core.controllers.learned", "drrl_core.pmdc")  # learned
+_PLUGINS: tuple[str, ...] = (
+    "drrl_core.controllers.learned",
+    "drrl_core.pmdc",
+    "drrl_core.residual",
+)  # learned
 _loaded = False
 
 
