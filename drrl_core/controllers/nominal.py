@@ -127,7 +127,6 @@ class NominalAgent:
     def command(self, kp=None, kd=None, residual: np.ndarray | None = None) -> np.ndarray:
         """The torque of this step from the prepared view: Eq. (3)-(4), plus a learned
         residual (Eq. 5) when given, clipped to the torque limits."""
-        t0 = time.perf_counter()
         info = self._info
         est = info.leader
         # A safety layer for every estimator: never pull the follower past its joint range
@@ -143,9 +142,7 @@ class NominalAgent:
         self._sent.append(tau)
         self._prev_tau = tau
         # The predictor and the law (and any policy run between them) count as "controller".
-        info.timing_s["controller"] = (
-            self._t_predict + (time.perf_counter() - t0) + (t0 - self._t_prepared)
-        )
+        info.timing_s["controller"] = self._t_predict + (time.perf_counter() - self._t_prepared)
         return tau
 
     def act(self, obs: AgentObservation) -> np.ndarray:
