@@ -129,13 +129,22 @@ def _train_estimator_parser(sub) -> None:
     p.set_defaults(func=_cmd_train_estimator)
 
 
-def _cmd_train_estimator(args, parser) -> int:
-    from drrl_core.estimator_training import cli_train
+def _trainer(module: str):
+    """A subcommand that hands its arguments to ``module.cli_train``; a bad setting or a
+    missing file exits with status 2 and the message."""
 
-    try:
-        return cli_train(args)
-    except (ValueError, FileNotFoundError) as e:
-        parser.error(str(e))
+    def run(args, parser) -> int:
+        import importlib
+
+        try:
+            return importlib.import_module(module).cli_train(args)
+        except (ValueError, FileNotFoundError) as e:
+            parser.error(str(e))
+
+    return run
+
+
+_cmd_train_estimator = _trainer("drrl_core.estimator_training")
 
 
 def _train_residual_parser(sub) -> None:
@@ -198,13 +207,7 @@ def _train_pmdc_parser(sub) -> None:
     p.set_defaults(func=_cmd_train_pmdc)
 
 
-def _cmd_train_pmdc(args, parser) -> int:
-    from drrl_core.pmdc_training import cli_train
-
-    try:
-        return cli_train(args)
-    except (ValueError, FileNotFoundError) as e:
-        parser.error(str(e))
+_cmd_train_pmdc = _trainer("drrl_core.pmdc_training")
 
 
 def _loadtest_parser(sub) -> None:
