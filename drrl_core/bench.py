@@ -1,12 +1,11 @@
-"""``drrl bench``: the cost of one control step, by part, on one thread (BENCHMARK.md)."""
+"""``drrl bench``: the cost of one control step, by part, on one thread (docs/benchmark.md)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from drrl_core import references
-from drrl_core.controllers import make_controller
-from drrl_core.evaluate import agent_context
+from drrl_core.controllers import AgentContext, make_controller
 from drrl_core.leader import LiveLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
 
@@ -36,7 +35,7 @@ def run_bench(controller: str, steps: int = 2500, warmup: int = 250, seed: int =
     cfg = LoopCfg(delay="paper-var", receiver="resample")
     ref = references.lissajous()
     leader = LiveLeader(ref.position_m, cfg.period_s, lookahead_steps=cfg.action_delay_steps)
-    loop = TeleopLoop(cfg, make_controller(controller, agent_context(cfg)), leader)
+    loop = TeleopLoop(cfg, make_controller(controller, AgentContext.for_loop(cfg)), leader)
     loop.reset(seed)
     for _ in range(warmup):
         loop.step()

@@ -1,7 +1,7 @@
 """The network between leader and agent: per-packet stochastic delays, loss, two receivers.
 
 Time is quantised to control periods and every delay is rounded up, never down: a packet sent
-at step k with delay d is usable from step k + ceil(d / period) (BENCHMARK.md). Two receiver
+at step k with delay d is usable from step k + ceil(d / period) (docs/benchmark.md). Two receiver
 models:
 
 - ``resample``: the paper's definition. At each step the agent holds the leader state of age
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from drrl_core.faults import FaultSchedule, parse_fault
+from drrl_core.timing import CONTROL_PERIOD_S
 
 RECEIVERS = ("resample", "newest")
 MAX_TRACE_BYTES = 5_000_000
@@ -42,6 +43,9 @@ class DelaySpec:
     kind: str  # "constant", "uniform", "normal" or "trace"
     params: tuple[float, ...] = ()
     trace_ms: tuple[float, ...] = ()
+
+    def __str__(self) -> str:
+        return self.text
 
     def sample_ms(self, rng: np.random.Generator, n: int, start: int = 0) -> np.ndarray:
         """``n`` delays; ``start`` is the packet index, used by traces (cycled in order)."""
@@ -114,9 +118,14 @@ def read_trace(path: str | Path) -> tuple[float, ...]:
     return tuple(out)
 
 
-def parse_delay(spec: str) -> DelaySpec:
+def parse_delay(spec: str | DelaySpec) -> DelaySpec:
     """``paper-low``, ``paper-high``, ``paper-var``, ``none``, ``constant:D``, ``uniform:LO:HI``,
-    ``normal:MEAN:STD`` (clipped at 0) or ``trace:PATH``; times in ms."""
+    ``normal:MEAN:STD`` (clipped at 0) or ``trace:PATH``; times in ms. A spec already parsed
+    is returned as it is (a trace file is read once, when the setting is made)."""
+    if isinstance(spec, DelaySpec):
+        return spec
+    if not isinstance(spec, str):
+        raise DelaySpecError(f"a delay spec must be a string, got {type(spec).__name__}")
     spec = spec.strip()
     if spec in PAPER_DELAYS:
         kind, params = PAPER_DELAYS[spec]
@@ -154,13 +163,13 @@ def delay_steps(delay_ms: np.ndarray | float, period_s: float) -> np.ndarray:
 class ChannelCfg:
     """The leader-to-agent state channel."""
 
-    delay: str = "paper-var"
-    """Per-packet delay spec (see :func:`parse_delay`)."""
+    delay: DelaySpec | str = "paper-var"
+    """Per-packet delay spec (see :func:`parse_delay`), kept parsed."""
     receiver: str = "resample"
     """``resample`` (the paper's) or ``newest`` (a packet network)."""
     loss: float = 0.0
     """Probability that a packet is lost."""
-    period_s: float = 0.004
+    period_s: float = CONTROL_PERIOD_S
     """Control period."""
     history_steps: int = 2048
     """Leader states kept for delayed delivery (8.2 s at 4 ms); older packets are dropped."""
@@ -174,7 +183,8 @@ class ChannelCfg:
             raise ValueError(f"loss must be a probability in [0, 1), got {self.loss}")
         if self.history_steps < 2:
             raise ValueError(f"history_steps must be >= 2, got {self.history_steps}")
-        parse_delay(self.delay)  # refuse a bad spec when the setting is made, not mid-run
+        # Parsed once, when the setting is made: a bad spec is refused here, not mid-run.
+        object.__setattr__(self, "delay", parse_delay(self.delay))
         for f in self.faults:
             parse_fault(f)
 
@@ -198,7 +208,7 @@ class StateChannel:
 
     def __init__(self, cfg: ChannelCfg, dim: int = 7):
         self.cfg = cfg
-        self.spec = parse_delay(cfg.delay)
+        self.spec: DelaySpec = cfg.delay
         self.faults = FaultSchedule(cfg.faults, cfg.period_s)
         self.dim = dim
         self.step_index = 0

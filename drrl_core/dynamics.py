@@ -14,13 +14,14 @@ import mujoco
 import numpy as np
 
 from drrl_core import panda
+from drrl_core.timing import CONTROL_PERIOD_S
 
 
 @dataclass(frozen=True)
 class DynamicsCfg:
     """The agent's nominal model."""
 
-    timestep_s: float = 0.004
+    timestep_s: float = CONTROL_PERIOD_S
     """Integration step of the predictor's roll-out: one step per control period."""
     law_friction: bool = False
     """Feed the identified Coulomb friction forward in the control law. Off: the paper's
@@ -28,7 +29,7 @@ class DynamicsCfg:
     predictor_friction: bool = True
     """Roll the follower-side predictor out with the identified Coulomb friction (the model
     of the plant the agent has). With it the predicted state matches the plant, and
-    ``oracle-ahead`` reproduces BENCHMARK.md's independent 0.0019 m; without it the
+    ``oracle-ahead`` reproduces the independent 0.0019 m of docs/benchmark.md; without it the
     unmodelled friction biases every prediction (about 5x the error)."""
 
     def __post_init__(self) -> None:
@@ -55,7 +56,7 @@ class ArmDynamics:
                 visual_meshes=False,
                 coulomb_friction=friction,
                 joint_limits=False,
-                timestep_s=min(self.cfg.timestep_s, 0.004),
+                timestep_s=min(self.cfg.timestep_s, CONTROL_PERIOD_S),
             )
         )
         model.opt.timestep = self.cfg.timestep_s

@@ -1,4 +1,4 @@
-"""The benchmark of BENCHMARK.md: controllers x delays x seeds on one reference.
+"""The benchmark of docs/benchmark.md: controllers x delays x seeds on one reference.
 
 ``run_eval`` is what ``drrl eval`` calls; ``simulate`` runs one trial and is reused by the
 training code and the tests.
@@ -12,7 +12,7 @@ import math
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -20,36 +20,36 @@ import numpy as np
 
 import drrl_core
 from drrl_core import ik, references
-from drrl_core.channel import parse_delay
-from drrl_core.controllers import AgentContext, NominalCfg, get_spec, make_controller
-from drrl_core.controllers.registry import probe_controllers
+from drrl_core.channel import PAPER_DELAYS, DelaySpec, parse_delay
+from drrl_core.controllers import AgentContext, get_spec, make_controller, probe_controllers
+from drrl_core.controllers.weights import WEIGHTS_DIR
 from drrl_core.dynamics import ArmDynamics
 from drrl_core.faults import recovery_time_s
 from drrl_core.leader import PathLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
 from drrl_core.metrics import estimate_rmse_rad, summarise, tracking_metrics
+from drrl_core.timing import steps_of
 
 EVAL_SEEDS = (0, 1, 2)
+PAPER_SETTINGS = tuple(PAPER_DELAYS)
+LOOKAHEAD_STEPS = 64
+"""Leader path past a trial's end, so that look-ahead oracles have a truth there."""
 
 
 @dataclass(frozen=True)
 class EvalCfg:
-    """One ``drrl eval`` invocation."""
+    """One ``drrl eval`` invocation: a grid of controllers x delays x seeds on one reference,
+    every run in the loop setting ``loop`` with its delay replaced."""
 
     controllers: tuple[str, ...] = ("pd", "oracle", "oracle-ahead", "extrapolate")
-    delays: tuple[str, ...] = ("paper-low", "paper-high", "paper-var")
+    delays: tuple[DelaySpec | str, ...] = PAPER_SETTINGS
+    """State-delay specs, parsed once here."""
     trajectory: str = "lissajous"
     seeds: tuple[int, ...] = EVAL_SEEDS
     duration_s: float = 50.0
-    """Trial length: 50 s, 12,500 control steps (BENCHMARK.md)."""
-    receiver: str = "resample"
-    follower_predictor: str = "model"
-    obs_delay_ms: float = 50.0
-    action_delay_ms: float = 50.0
-    loss: float = 0.0
-    natural_freq_rad_s: float = 30.0
-    faults: tuple[str, ...] = ()
-    """Network faults (``--fault``, repeatable): outage:T:D, burst:T:D:P, spike:P:MS."""
+    """Trial length: 50 s, 12,500 control steps (docs/benchmark.md)."""
+    loop: LoopCfg = field(default_factory=LoopCfg)
+    """Receiver, loss, observation and action delays, predictor, gains, faults."""
 
     def __post_init__(self) -> None:
         if not self.controllers:
@@ -60,38 +60,36 @@ class EvalCfg:
             raise ValueError("give at least one seed")
         if not (math.isfinite(self.duration_s) and 0 < self.duration_s <= 3600):
             raise ValueError(f"duration must be in (0, 3600] s, got {self.duration_s}")
-        _, failed = probe_controllers(list(self.controllers))  # unknown names raise here
-        if failed:
-            raise ValueError("cannot build " + "; ".join(f"{n}: {e}" for n, e in failed.items()))
-        for d in self.delays:
-            parse_delay(d)
-        self.loop_cfg(self.delays[0])  # validates the rest
+        object.__setattr__(self, "delays", tuple(parse_delay(d) for d in self.delays))
 
-    def loop_cfg(self, delay: str) -> LoopCfg:
-        return LoopCfg(
-            delay=delay,
-            receiver=self.receiver,
-            loss=self.loss,
-            obs_delay_ms=self.obs_delay_ms,
-            action_delay_ms=self.action_delay_ms,
-            follower_predictor=self.follower_predictor,
-            natural_freq_rad_s=self.natural_freq_rad_s,
-            faults=tuple(self.faults),
-        )
+    def loop_cfg(self, delay: DelaySpec) -> LoopCfg:
+        return replace(self.loop, delay=delay)
 
     @property
     def num_steps(self) -> int:
-        return int(round(self.duration_s / LoopCfg().period_s))
+        return steps_of(self.duration_s, self.loop.period_s)
 
+    def check(self) -> None:
+        """Refuse the grid before any run: an unknown controller, one that cannot be built
+        (its weights file named) or a trajectory spec that does not parse."""
+        _, failed = probe_controllers(list(self.controllers))  # unknown names raise here
+        if failed:
+            raise ValueError("cannot build " + "; ".join(f"{n}: {e}" for n, e in failed.items()))
+        references.parse_trajectory(self.trajectory, self.seeds[0])
 
-def agent_context(cfg: LoopCfg, dyn: ArmDynamics | None = None) -> AgentContext:
-    nominal = NominalCfg(
-        natural_freq_rad_s=cfg.natural_freq_rad_s,
-        obs_delay_steps=cfg.obs_delay_steps,
-        action_delay_steps=cfg.action_delay_steps,
-        follower_predictor=cfg.follower_predictor == "model",
-    )
-    return AgentContext(nominal, cfg.period_s, dyn)
+    def to_dict(self) -> dict:
+        """The protocol fields of ``results.json`` (docs/benchmark.md)."""
+        loop = self.loop.to_dict()
+        keep = ("receiver", "follower_predictor", "obs_delay_ms", "action_delay_ms", "loss",
+                "natural_freq_rad_s", "faults")  # fmt: skip
+        return {
+            "controllers": list(self.controllers),
+            "delays": [d.text for d in self.delays],
+            "trajectory": self.trajectory,
+            "seeds": list(self.seeds),
+            "duration_s": self.duration_s,
+            **{k: loop[k] for k in keep},
+        }
 
 
 @dataclass
@@ -125,7 +123,7 @@ def simulate(
     dyn: ArmDynamics | None = None,
 ) -> TrialResult:
     """One trial: ``num_steps`` control steps from rest, stopped early if it diverges."""
-    controller = make_controller(controller_name, agent_context(cfg, dyn))
+    controller = make_controller(controller_name, AgentContext.for_loop(cfg, dyn))
     leader = PathLeader(path)
     loop = TeleopLoop(cfg, controller, leader)
     loop.reset(seed)
@@ -184,7 +182,7 @@ class PathCache:
             ref = references.parse_trajectory(spec, seed)
             self._ik = self._ik or ik.LeaderIK()
             # Extra steps so that look-ahead oracles have a truth past the end.
-            path = ik.solve_path(ref, num_steps + 64, period_s, self._ik)
+            path = ik.solve_path(ref, num_steps + LOOKAHEAD_STEPS, period_s, self._ik)
             self._paths[key] = (path, ref)
         return self._paths[key]
 
@@ -199,7 +197,7 @@ def file_sha256(path: Path) -> str:
 
 def weights_hashes() -> dict[str, str]:
     """SHA-256 of every shipped weights file (``drrl_core/weights``)."""
-    wdir = Path(drrl_core.__file__).parent / "weights"
+    wdir = WEIGHTS_DIR
     if not wdir.is_dir():
         return {}
     return {p.name: file_sha256(p) for p in sorted(wdir.glob("*.pt"))}
@@ -214,10 +212,11 @@ def run_eval(
     (controller, delay, seed)."""
     paths = paths or PathCache()
     dyn = ArmDynamics()
-    period = LoopCfg().period_s
+    period = cfg.loop.period_s
     runs, traces, protocol_refs = [], {}, {}
-    for delay in cfg.delays:
-        loop_cfg = cfg.loop_cfg(delay)
+    for spec in cfg.delays:
+        loop_cfg = cfg.loop_cfg(spec)
+        delay = spec.text
         for ctrl in cfg.controllers:
             for seed in cfg.seeds:
                 path, ref = paths.get(cfg.trajectory, seed, cfg.num_steps, period)
@@ -230,7 +229,7 @@ def run_eval(
                     "controller": ctrl,
                     "delay": delay,
                     "trajectory": cfg.trajectory,
-                    "receiver": cfg.receiver,
+                    "receiver": loop_cfg.receiver,
                     "seed": seed,
                     "metrics": res.metrics,
                     "wall_s": round(res.wall_s, 4),
@@ -244,7 +243,7 @@ def run_eval(
                     on_trial(run)
     lc = cfg.loop_cfg(cfg.delays[0])
     protocol = {
-        **{k: v for k, v in asdict(cfg).items()},
+        **cfg.to_dict(),
         "period_s": lc.period_s,
         "physics_dt_s": lc.physics_dt_s,
         "obs_delay_steps": lc.obs_delay_steps,

@@ -2,8 +2,8 @@
 
 The leader is kinematic: each control step its joints are the IK solution of the reference's
 tool-centre-point position with the tool pointing down and the null space pulled to the home
-configuration (BENCHMARK.md "leader"). Its velocity and acceleration are central finite
-differences of the solved path, so they are consistent with the positions, not lagged.
+configuration (docs/benchmark.md, "The experiment"). Its velocity and acceleration are central
+finite differences of the solved path, so they are consistent with the positions, not lagged.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from drrl_core import panda
+from drrl_core.operator import check_reachable
 from drrl_core.references import Reference, ReferenceError
 
 # Tool pointing down: the TCP frame at the home configuration (z axis along -z of the base).
@@ -151,22 +152,10 @@ def solve_path(reference: Reference, num_steps: int, dt_s: float, ik: LeaderIK |
     return LeaderPath(dt_s=dt_s, q=q, qd=qd, qdd=qdd, x_m=x, x_ref_m=x_ref)
 
 
-# A conservative reach of the Panda's TCP from the shoulder (joint 2 axis) with the tool down.
-_SHOULDER_M = np.array([0.0, 0.0, 0.333])
-_MAX_REACH_M = 0.86
-
-
 def _check_workspace(t: np.ndarray, x: np.ndarray) -> None:
-    """Refuse points no configuration reaches, before running IK over them."""
-    wrist = x + np.array([0.0, 0.0, 0.107 + panda.TCP_OFFSET_M])  # flange above a down tool
-    far = np.linalg.norm(wrist - _SHOULDER_M, axis=1) > _MAX_REACH_M
-    low = x[:, 2] < 0.0
-    bad = np.nonzero(far | low)[0]
-    if bad.size:
-        i = int(bad[0])
-        p = np.array2string(x[i], precision=3, separator=", ")
-        why = "below the base plane" if low[i] else "beyond the arm's reach"
-        raise ReferenceError(f"reference unreachable at t={t[i]:.3f} s: point {p} m is {why}")
+    """Refuse points no configuration reaches, before running IK over them (the workspace
+    and its reaches live in :mod:`drrl_core.operator`, shared with the playground)."""
+    check_reachable(t, x)
 
 
 def tcp_positions(model: mujoco.MjModel, q_path: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 
 from drrl_core import panda
 from drrl_core.ik import LeaderIK, LeaderPath
+from drrl_core.timing import CONTROL_PERIOD_S
 
 
 class LeaderSource(Protocol):
@@ -70,7 +71,7 @@ class LiveLeader:
     def __init__(
         self,
         target_fn: Callable[[float], np.ndarray],
-        period_s: float = 0.004,
+        period_s: float = CONTROL_PERIOD_S,
         lookahead_steps: int = 13,
         ik: LeaderIK | None = None,
         history_steps: int = 64,

@@ -1,4 +1,4 @@
-"""``TeleopLoop``: one control step of the data path (DESIGN.md), for everybody.
+"""``TeleopLoop``: one control step of the data path (docs/design.md), for everybody.
 
 reference --IK--> leader --(state delay)--> agent's estimator --> controller
 follower --(observation delay)--> agent; torque --(action delay)--> follower physics
@@ -17,9 +17,18 @@ import mujoco
 import numpy as np
 
 from drrl_core import panda
-from drrl_core.channel import ChannelCfg, DelayLine, Received, StateChannel, delay_steps
+from drrl_core.channel import (
+    ChannelCfg,
+    DelayLine,
+    DelaySpec,
+    Received,
+    StateChannel,
+    delay_steps,
+    parse_delay,
+)
 from drrl_core.controllers.base import AgentObservation, Controller
 from drrl_core.leader import LeaderSource
+from drrl_core.timing import CONTROL_PERIOD_S, PHYSICS_DT_S
 
 FOLLOWER_PREDICTORS = ("model", "none")
 DIVERGE_JOINT_MARGIN_RAD = 0.1
@@ -28,14 +37,14 @@ DIVERGE_MEAN_ERROR_M = 1.0
 
 @dataclass(frozen=True)
 class LoopCfg:
-    """The simulated teleoperation setting (BENCHMARK.md, "The experiment")."""
+    """The simulated teleoperation setting (docs/benchmark.md, "The experiment")."""
 
-    period_s: float = 0.004
+    period_s: float = CONTROL_PERIOD_S
     """Control period: 4 ms (250 Hz)."""
-    physics_dt_s: float = 0.001
-    """Follower physics step; the authors' code used 1 ms (BENCHMARK.md: at most 2 ms)."""
-    delay: str = "paper-var"
-    """Leader-to-agent state delay spec."""
+    physics_dt_s: float = PHYSICS_DT_S
+    """Follower physics step; the authors' code used 1 ms (docs/benchmark.md: at most 2 ms)."""
+    delay: DelaySpec | str = "paper-var"
+    """Leader-to-agent state delay spec; a string is parsed once, here."""
     receiver: str = "resample"
     """``resample`` or ``newest``."""
     loss: float = 0.0
@@ -52,6 +61,7 @@ class LoopCfg:
     """Network faults of the state channel (:mod:`drrl_core.faults`)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "delay", parse_delay(self.delay))
         if not (0 < self.period_s <= 0.1):
             raise ValueError(f"period_s must be in (0, 0.1] s, got {self.period_s}")
         ratio = self.period_s / self.physics_dt_s
@@ -88,8 +98,12 @@ class LoopCfg:
     def substeps(self) -> int:
         return int(round(self.period_s / self.physics_dt_s))
 
-    def as_dict(self) -> dict:
-        return asdict(self)
+    def to_dict(self) -> dict:
+        """JSON-ready: the delay as its spec text, the faults as a list."""
+        out = asdict(self)
+        out["delay"] = self.delay.text
+        out["faults"] = list(self.faults)
+        return out
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""Per-run metrics of BENCHMARK.md ("Metrics")."""
+"""Per-run metrics of docs/benchmark.md ("Metrics")."""
 
 from __future__ import annotations
 

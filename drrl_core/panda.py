@@ -1,10 +1,10 @@
 """The Franka Emika Panda as a MuJoCo model, built with ``mujoco.MjSpec``.
 
 Kinematics and limits are Franka's documented robot constants; inertial parameters, viscous
-damping and Coulomb friction are the identified values of Gaz et al., "Dynamic Identification
-of the Franka Emika Panda Robot With Retrieval of Feasible Parameters Using Penalty-Based
-Optimization", IEEE RA-L 4(4), 2019 (tabulated in ``shared/panda_parameters.md``). Visual
-meshes come from the installed ``rtb-data`` package and are never copied into this repository.
+damping and Coulomb friction are the identified values of Gaz et al., "Dynamic Identification of
+the Franka Emika Panda Robot With Retrieval of Feasible Parameters Using Penalty-Based
+Optimization", IEEE RA-L 4(4), 2019. Visual meshes come from the installed ``rtb-data`` package
+and are never copied into this repository.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+
+from drrl_core.timing import CONTROL_PERIOD_S
 
 NUM_JOINTS = 7
 JOINT_NAMES = tuple(f"joint{i}" for i in range(1, NUM_JOINTS + 1))
@@ -103,13 +105,15 @@ class PandaCfg:
     joint_limits: bool = True
     """Enforce the joint ranges as hard stops (the real arm has them)."""
     timestep_s: float = 0.001
-    """Physics step. The authors' code used 1 ms; BENCHMARK.md allows at most 2 ms."""
+    """Physics step. The authors' code used 1 ms; the benchmark allows at most 2 ms."""
     rgba: tuple[float, float, float, float] = LINK_RGBA
     """Colour of the link meshes."""
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.timestep_s <= 0.004):
-            raise ValueError(f"PandaCfg.timestep_s must be in (0, 0.004] s, got {self.timestep_s}")
+        if not (0.0 < self.timestep_s <= CONTROL_PERIOD_S):
+            raise ValueError(
+                f"PandaCfg.timestep_s must be in (0, {CONTROL_PERIOD_S}] s, got {self.timestep_s}"
+            )
 
 
 def _normalised(quat: tuple[float, ...]) -> np.ndarray:

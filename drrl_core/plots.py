@@ -14,6 +14,13 @@ LEADER_COLOUR = "tab:red"
 FOLLOWER_COLOUR = "tab:blue"
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _first_seed(traces: dict) -> int:
     return min(seed for (_, _, seed) in traces)
 
@@ -34,11 +41,7 @@ def error_over_time(traces: dict, delays, controllers, out: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
     axes[0, 0].legend(fontsize=7, ncol=4, loc="upper right")
-    fig.tight_layout()
-    path = out / "error_over_time.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "error_over_time.png")
 
 
 def delay_pattern(traces: dict, delays, period_s: float, out: Path, window_s: float = 2.0):
@@ -61,11 +64,7 @@ def delay_pattern(traces: dict, delays, period_s: float, out: Path, window_s: fl
         ax.set_ylabel("age when held (ms)")
         ax.set_title(delay, fontsize=9)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = out / "delay_pattern.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "delay_pattern.png")
 
 
 def paths_3d(traces: dict, delay: str, controllers, out: Path, window_s: float = 10.0):
@@ -87,11 +86,7 @@ def paths_3d(traces: dict, delay: str, controllers, out: Path, window_s: float =
         ax.tick_params(labelsize=6)
         if i == 0:
             ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = out / "paths_3d.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "paths_3d.png")
 
 
 def write_plots(traces: dict, delays, controllers, period_s: float, out: Path) -> list[Path]:

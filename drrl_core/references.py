@@ -1,8 +1,8 @@
 """End-effector references for the leader: x_ref(t) in metres, the leader's base frame.
 
-Every reference is a path x(s) evaluated at a ramped time s(t): ds/dt rises from 0 to 1 over
-the first ``RAMP_S`` seconds with a continuously differentiable profile (BENCHMARK.md "start"),
-so no run begins with a velocity step.
+Every reference is a path x(s) evaluated at a ramped time s(t): ds/dt rises from 0 to 1 over the
+first ``RAMP_S`` seconds with a continuously differentiable profile (docs/benchmark.md,
+"References"), so no run begins with a velocity step.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ class Reference:
 
 
 def lissajous(centre_m=LISSAJOUS_CENTRE_M, scale: float = 1.0) -> Reference:
-    """The evaluation reference of BENCHMARK.md:
+    """The evaluation reference of docs/benchmark.md:
     x(s) = c + [0.2 sin(3s), 0.2 sin(4s + pi/2), 0.02 sin(s)] m."""
     c = np.asarray(centre_m, dtype=float)
 

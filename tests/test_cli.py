@@ -120,6 +120,10 @@ def test_bench_output_is_well_formed(tmp_path):
     assert json.loads(proc.stdout) == b
     assert b["controller"] == "oracle-ahead" and b["steps"] == 50 and b["threads"] == 1
     assert set(b["parts"]) == {"leader", "channel", "estimator", "controller", "physics", "total"}
-    for part in b["parts"].values():
-        assert 0 < part["median_ms"] <= part["p99_ms"]
-    assert b["realtime_factor"] > 0
+    med = {k: v["median_ms"] for k, v in b["parts"].items()}
+    assert all(v > 0 for v in med.values())
+    # ``total`` is the agent's whole step: each step's total covers its channel, estimator,
+    # controller and physics parts, so its median cannot be below any of theirs.
+    for part in ("channel", "estimator", "controller", "physics"):
+        assert med["total"] >= med[part], part
+    assert b["realtime_factor"] == pytest.approx(4.0 / (med["total"] + med["leader"]))

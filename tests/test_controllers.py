@@ -76,6 +76,27 @@ def test_probe_reports_a_controller_whose_weights_fail(tmp_path):
         assert ok == ["hold"]
         assert "truncated.pt" in failed["test-broken"]
         with pytest.raises(ValueError, match="cannot build test-broken: .*truncated.pt"):
-            EvalCfg(controllers=("hold", "test-broken"))
+            EvalCfg(controllers=("hold", "test-broken")).check()
     finally:
         del REGISTRY["test-broken"]
+
+
+def test_a_deployed_controller_needs_no_training_stack(tmp_path):
+    """``drrl eval --controller drrl pmdc`` builds and runs the learned controllers without
+    importing gymnasium or Stable-Baselines3 (a fresh interpreter: this one imported them)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from app.cli import main\n"
+        "main(['eval', '--controller', 'drrl', 'pmdc', 'drrl-nominal', '--delay', 'paper-var',"
+        " '--seeds', '0', '--duration', '0.2', '--no-plots', '--out', sys.argv[1]])\n"
+        "bad = [m for m in ('gymnasium', 'stable_baselines3') if m in sys.modules]\n"
+        "print('IMPORTED', bad)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "IMPORTED []" in out.stdout, out.stdout
+    assert (tmp_path / "results.json").is_file()

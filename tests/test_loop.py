@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from drrl_core.controllers import AgentContext, NominalCfg, make_controller
-from drrl_core.evaluate import agent_context, simulate
+from drrl_core.evaluate import simulate
 from drrl_core.leader import PathLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
 
@@ -10,7 +10,9 @@ from drrl_core.loop import LoopCfg, TeleopLoop
 def test_start_at_rest_in_the_leader_start(lissajous_path_10s):
     cfg = LoopCfg()
     loop = TeleopLoop(
-        cfg, make_controller("oracle-ahead", agent_context(cfg)), PathLeader(lissajous_path_10s)
+        cfg,
+        make_controller("oracle-ahead", AgentContext.for_loop(cfg)),
+        PathLeader(lissajous_path_10s),
     )
     r = loop.step()
     np.testing.assert_allclose(r.follower_q, lissajous_path_10s.q[0])
@@ -36,7 +38,9 @@ def test_torque_acts_after_the_action_delay(lissajous_path_10s):
 
     cfg = LoopCfg(delay="none")
     loop = TeleopLoop(
-        cfg, Kick(make_controller("hold", agent_context(cfg))), PathLeader(lissajous_path_10s)
+        cfg,
+        Kick(make_controller("hold", AgentContext.for_loop(cfg))),
+        PathLeader(lissajous_path_10s),
     )
     applied = []
     for _ in range(25):
@@ -53,7 +57,7 @@ def test_oracle_ahead_with_the_predictor_tracks_within_millimetres(lissajous_pat
 
 
 def test_without_the_follower_predictor_even_the_oracle_diverges(lissajous_path_10s):
-    """BENCHMARK.md's finding: a 104 ms old follower state destabilises the arm."""
+    """docs/benchmark.md's finding: a 104 ms old follower state destabilises the arm."""
     cfg = LoopCfg(delay="paper-low", follower_predictor="none")
     res = simulate("oracle-ahead", cfg, lissajous_path_10s, 2500, 0)
     assert res.metrics["diverged"]
@@ -83,7 +87,9 @@ def test_bad_loop_settings_are_refused(kw, message):
 
 
 def test_agent_context_builds_the_nominal_cfg():
-    ctx = agent_context(LoopCfg(obs_delay_ms=20, action_delay_ms=10, follower_predictor="none"))
+    ctx = AgentContext.for_loop(
+        LoopCfg(obs_delay_ms=20, action_delay_ms=10, follower_predictor="none")
+    )
     assert isinstance(ctx, AgentContext) and isinstance(ctx.nominal, NominalCfg)
     assert ctx.nominal.obs_delay_steps == 5 and ctx.nominal.action_delay_steps == 3
     assert not ctx.nominal.follower_predictor

@@ -9,12 +9,10 @@ import torch
 
 from drrl_core.channel import Received
 from drrl_core.estimators.base import EstimatorInput
-from drrl_core.estimators.lstm import (
+from drrl_core.estimators.lstm import FastARLSTM, LSTMEstimator, LSTMEstimatorCfg
+from drrl_core.estimators.lstm_net import (
     INPUT_DIM,
     STATE_DIM,
-    FastARLSTM,
-    LSTMEstimator,
-    LSTMEstimatorCfg,
     LSTMNetCfg,
     Normaliser,
     WeightsError,

@@ -8,16 +8,24 @@ from gymnasium.utils.env_checker import check_env
 
 from drrl_core import panda
 from drrl_core.channel import Received
-from drrl_core.controllers import controller_names
+from drrl_core.controllers import AgentContext, controller_names
+from drrl_core.controllers.pmdc import PMDCCfg, load_pmdc, using
 from drrl_core.dynamics import ArmDynamics
-from drrl_core.envs import EpisodeCfg, PathBank
 from drrl_core.estimators.sbsp import FastSBSP, SBSPFileError, SBSPNetCfg, save_sbsp
-from drrl_core.evaluate import agent_context, simulate
+from drrl_core.evaluate import simulate
 from drrl_core.loop import LoopCfg, StepRecord
-from drrl_core.pmdc import PMDCCfg, load_pmdc, pmdc_reward, using
-from drrl_core.pmdc_training import PMDCTrainCfg, SBSPTrainCfg, _env, ship, train_pmdc
 from drrl_core.policy_io import NumpyPolicy, PolicyFileError, save_policy
-from drrl_core.sac_training import SACCfg
+from drrl_core.training.banks import BankCfg
+from drrl_core.training.env import EpisodeCfg, TeleopEnv
+from drrl_core.training.pmdc import (
+    PMDCTrainCfg,
+    RewardCfg,
+    SBSPTrainCfg,
+    pmdc_reward,
+    ship,
+    train_pmdc,
+)
+from drrl_core.training.sac import SACCfg
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
 from test_sbsp import NET, random_state  # noqa: E402
@@ -53,8 +61,10 @@ def test_cfg_validation():
     with pytest.raises(ValueError, match="gain_filter"):
         PMDCCfg(gain_filter=0.0)
     with pytest.raises(ValueError, match="diverge_penalty"):
-        PMDCCfg(diverge_penalty=1.0)
+        RewardCfg(diverge_penalty=1.0)
     assert PMDCCfg.from_dict(json.loads(json.dumps(PMDCCfg().__dict__))) == PMDCCfg()
+    # A policy file's block may carry the reward it was trained with: not the agent's.
+    assert PMDCCfg.from_dict({"gain_filter": 0.2, "smooth_penalty": 1.0}).gain_filter == 0.2
 
 
 def _record(err, diverged=False):
@@ -64,7 +74,7 @@ def _record(err, diverged=False):
 
 
 def test_reward():
-    cfg = PMDCCfg()
+    cfg = RewardCfg()
     z = np.zeros(14)
     assert pmdc_reward(cfg, _record(0.0), z) == 1.0
     assert pmdc_reward(cfg, _record(0.025), z) == pytest.approx(0.5)
@@ -79,13 +89,17 @@ def _model():
 
 
 def _tiny_episode(tmp_path) -> EpisodeCfg:
-    return EpisodeCfg(episode_steps=60, warmup_steps=30, bank_figure8=1, bank_lissajous=0,
-                      cache_dir=str(tmp_path / "cache"))  # fmt: skip
+    bank = BankCfg(seed=1000, figure8=1, lissajous=0, cache_dir=str(tmp_path / "cache"))
+    return EpisodeCfg(episode_steps=60, warmup_steps=30, bank=bank)
+
+
+def _env(model, cfg: PMDCTrainCfg) -> TeleopEnv:
+    return TeleopEnv(cfg.task(model), cfg.episode)
 
 
 def test_command_is_pd_with_the_policy_gains(tmp_path):
     ecfg = _tiny_episode(tmp_path)
-    env = _env(_model(), PMDCTrainCfg.make(seed=1, episode=ecfg), PathBank(ecfg))
+    env = _env(_model(), PMDCTrainCfg.make(seed=1, episode=ecfg))
     env.reset(seed=3)
     agent = env.agent
     assert agent.cfg.acceleration_feedforward is False and agent.cfg.follower_predictor
@@ -102,7 +116,7 @@ def test_command_is_pd_with_the_policy_gains(tmp_path):
     # The previous action is observed and its change priced.
     np.testing.assert_allclose(agent.policy_observation()[-14:], beta * a, rtol=1e-6)
     agent.command_from_action(np.zeros(14))
-    np.testing.assert_allclose(agent._da, -a)
+    np.testing.assert_allclose(agent.action_change, -a)
     for _ in range(200):
         agent.command_from_action(a)
     np.testing.assert_allclose(agent.gain_state, a, atol=1e-6)  # converges to the action
@@ -111,7 +125,7 @@ def test_command_is_pd_with_the_policy_gains(tmp_path):
 
 def test_env_passes_the_gymnasium_checker(tmp_path):
     ecfg = _tiny_episode(tmp_path)
-    env = _env(_model(), PMDCTrainCfg.make(seed=1, episode=ecfg), PathBank(ecfg))
+    env = _env(_model(), PMDCTrainCfg.make(seed=1, episode=ecfg))
     check_env(env, skip_render_check=True)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (PMDCCfg.obs_dim,) and np.all(np.isfinite(obs))
@@ -144,14 +158,14 @@ def test_training_smoke_checkpoint_resume_and_ship(tmp_path):
     rows = (out / "log.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["50", "100", "150"]
     wdir = tmp_path / "weights"
-    ship(out, wdir)
+    ship(out, wdir / "pmdc_sbsp.pt", wdir / "pmdc_policy.pt")
     model, policy, pcfg = load_pmdc(wdir / "pmdc_sbsp.pt", wdir / "pmdc_policy.pt")
     assert policy.obs_dim == pcfg.obs_dim and policy.act_dim == pcfg.act_dim
     assert model.cfg.window_steps == 2
     meta = json.loads((wdir / "pmdc_policy.json").read_text())
     assert meta["pmdc"]["w_range_rad_s"] == [5.0, 60.0]
     with pytest.raises(FileNotFoundError, match="missing"):
-        ship(tmp_path / "nothing", wdir)
+        ship(tmp_path / "nothing", wdir / "a.pt", wdir / "b.pt")
 
 
 def _policy(act_dim=14, obs_dim=PMDCCfg.obs_dim):
@@ -189,7 +203,7 @@ def test_registered_and_runs_in_the_loop(lissajous_path_10s):
         res = simulate("pmdc", LoopCfg(delay="paper-var"), lissajous_path_10s, 400, seed=0,
                        dyn=ArmDynamics())  # fmt: skip
     assert all(np.isfinite(v) for k, v in res.metrics.items() if k != "diverged")
-    ctx = agent_context(replace(LoopCfg()))
+    ctx = AgentContext.for_loop(replace(LoopCfg()))
     assert ctx.nominal.follower_predictor
 
 
@@ -197,8 +211,8 @@ def test_fixed_gain_ablation_has_no_policy():
     from drrl_core.controllers import make_controller
 
     with using(_model(), _policy(), PMDCCfg()):
-        adaptive = make_controller("pmdc", agent_context(LoopCfg()))
-        fixed = make_controller("pmdc-fixed", agent_context(LoopCfg()))
+        adaptive = make_controller("pmdc", AgentContext.for_loop(LoopCfg()))
+        fixed = make_controller("pmdc-fixed", AgentContext.for_loop(LoopCfg()))
     assert adaptive.policy is not None and fixed.policy is None
     assert fixed.name == "pmdc-fixed"
 

@@ -7,13 +7,14 @@ import torch
 from drrl_core import panda
 from drrl_core.channel import Received
 from drrl_core.controllers.base import AgentInfo
-from drrl_core.envs import EpisodeCfg
+from drrl_core.controllers.residual import ResidualAgent, ResidualCfg, make_estimator
 from drrl_core.estimators import LeaderEstimate
 from drrl_core.loop import StepRecord
 from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy, save_policy
-from drrl_core.residual import ResidualAgent, ResidualCfg, make_estimator, residual_reward
-from drrl_core.residual_training import ResidualTrainCfg, ship, train
-from drrl_core.sac_training import SACCfg
+from drrl_core.training.banks import BankCfg
+from drrl_core.training.env import EpisodeCfg
+from drrl_core.training.residual import ResidualTrainCfg, RewardCfg, residual_reward, ship, train
+from drrl_core.training.sac import SACCfg
 
 N = panda.NUM_JOINTS
 
@@ -48,7 +49,7 @@ def info_with(est_q):
 
 
 def test_reward_terms_by_hand():
-    cfg = ResidualCfg()
+    cfg = RewardCfg()
     q = panda.HOME_Q_RAD
     e = np.array([0.1, 0, 0, 0, 0, 0, 0])
     ed = np.array([0, 0.2, 0, 0, 0, 0, 0])
@@ -72,10 +73,10 @@ def test_observation_layout_and_bounds():
     def make(ctx):
         return ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal, ctx.dyn())
 
-    from drrl_core.evaluate import agent_context
+    from drrl_core.controllers import AgentContext
     from drrl_core.loop import LoopCfg
 
-    agent = make(agent_context(LoopCfg()))
+    agent = make(AgentContext.for_loop(LoopCfg()))
     q0 = panda.HOME_Q_RAD
     agent.reset(q0)
     from drrl_core.controllers import AgentObservation
@@ -84,7 +85,7 @@ def test_observation_layout_and_bounds():
     agent.prepare(AgentObservation(5, s, q0, np.zeros(N)))
     o = agent.policy_observation()
     assert o.shape == (agent.rcfg.obs_dim,) and o.dtype == np.float32
-    assert agent.observation_space.contains(o)
+    assert np.all(np.abs(o) <= 50.0)  # OBS_LIMIT: the env's observation space
     np.testing.assert_allclose(o[:N], agent.info.follower_q, atol=1e-6)  # follower q first
     np.testing.assert_allclose(o[4 * N : 5 * N], 10 * (agent.info.leader.q - agent.info.follower_q),
                                atol=1e-5)  # fmt: skip
@@ -135,8 +136,8 @@ def test_numpy_export_matches_the_sb3_actor():
 
 
 def test_training_smoke_run_resume_and_ship(tmp_path):
-    episode = EpisodeCfg(episode_steps=100, warmup_steps=20, bank_figure8=1, bank_lissajous=1,
-                         cache_dir=str(tmp_path / "cache"))  # fmt: skip
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(tmp_path / "cache"))
+    episode = EpisodeCfg(episode_steps=100, warmup_steps=20, bank=bank)
     sac = SACCfg(total_steps=300, net_arch=(16, 16), learning_starts=100, batch_size=32,
                  validate_every=150, checkpoint_every=150, buffer_size=1000)  # fmt: skip
     cfg = ResidualTrainCfg(sac=sac, episode=episode, estimator="extrapolate",
@@ -153,10 +154,11 @@ def test_training_smoke_run_resume_and_ship(tmp_path):
     assert s2["steps"] == 500
     dest = ship(out, tmp_path / "weights" / "residual_policy.pt")
     pol, meta = load_policy(dest, cfg.residual.obs_dim, cfg.residual.act_dim)
-    assert meta["estimator"] == "extrapolate" and "run" in meta
+    assert meta["estimator"] == "extrapolate" and "run" in meta and "train_config" in meta
+    assert meta["reward"]["lambda_p"] == 10.0
     assert meta["zero_residual_validation_return"] < 0
     # The deployed agent reads the bound it was trained with from the file's config.
-    from drrl_core.residual import shipped_policy
+    from drrl_core.controllers.residual import shipped_policy
 
     policy, rcfg = shipped_policy(dest)
     assert rcfg.bound_nm == (0.5,) * 6 and policy.obs_dim == rcfg.obs_dim

@@ -17,7 +17,7 @@ from drrl_core.estimators.sbsp import (
     save_sbsp,
 )
 from drrl_core.ik import LeaderPath
-from drrl_core.pmdc_training import SBSPTrainCfg, one_step_data, train_sbsp
+from drrl_core.training.pmdc import SBSPTrainCfg, one_step_data, train_sbsp
 
 N = 7
 NET = SBSPNetCfg(window_steps=3, hidden=(8, 8), members=2)

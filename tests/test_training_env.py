@@ -2,36 +2,32 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv
-from drrl_core.residual import ResidualAgent, make_estimator
+from drrl_core.evaluate import simulate
+from drrl_core.loop import LoopCfg
+from drrl_core.training.banks import BankCfg
+from drrl_core.training.env import EpisodeCfg, TeleopEnv
+from drrl_core.training.residual import ResidualTask
 
 
 @pytest.fixture(scope="module")
 def small_cfg(tmp_path_factory):
     cache = tmp_path_factory.mktemp("bank")
-    return EpisodeCfg(episode_steps=60, warmup_steps=40, bank_figure8=1, bank_lissajous=1,
-                      cache_dir=str(cache))  # fmt: skip
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(cache))
+    return EpisodeCfg(episode_steps=60, warmup_steps=40, bank=bank)
 
 
-def make_agent(ctx):
-    return ResidualAgent("test", make_estimator("extrapolate", ctx), ctx.nominal, ctx.dyn())
-
-
-def test_bank_is_cached_and_reloaded(small_cfg):
-    a = PathBank(small_cfg)
-    b = PathBank(small_cfg)
-    assert len(a) == 2
-    np.testing.assert_allclose(a.paths[1].q, b.paths[1].q)
-    assert a.paths[0].num_steps == small_cfg.path_steps
+TASK = ResidualTask(estimator="extrapolate")
 
 
 def test_env_passes_the_gymnasium_checker(small_cfg):
-    env = TeleopEnv(make_agent, small_cfg)
+    env = TeleopEnv(TASK, small_cfg)
     check_env(env, skip_render_check=True)
+    assert env.observation_space.shape == (TASK.obs_dim,)
+    assert env.action_space.shape == (6,)
 
 
 def test_warmup_is_not_part_of_the_episode(small_cfg):
-    env = TeleopEnv(make_agent, small_cfg)
+    env = TeleopEnv(TASK, small_cfg)
     env.reset(seed=0)
     # The loop already ran the warm-up under the nominal law before the first policy step.
     assert env.loop.step_index == small_cfg.warmup_steps
@@ -45,8 +41,34 @@ def test_warmup_is_not_part_of_the_episode(small_cfg):
     assert n == small_cfg.episode_steps
 
 
+def test_env_and_simulate_give_the_same_follower_trajectory(small_cfg):
+    """The gym env steps the benchmark's loop, not a copy: a zero residual over the Kalman
+    estimator is the ``extrapolate`` controller, and the same path, delay, receiver and
+    channel seed give the same follower motion step for step."""
+    env = TeleopEnv(TASK, small_cfg)
+    _, ep = env.reset(seed=11)
+    errors, tcp = [], []
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.zeros(6))
+        errors.append(info["error_m"])
+        tcp.append(info["follower_x_m"])
+        done = term or trunc
+    cfg = LoopCfg(delay=ep["delay"], receiver=ep["receiver"])
+    n = small_cfg.warmup_steps + small_cfg.episode_steps
+    res = simulate("extrapolate", cfg, env.bank.paths[ep["path"]], n, ep["channel_seed"])
+    w = small_cfg.warmup_steps
+    np.testing.assert_array_equal(res.trace.error_m[w:], errors)
+    np.testing.assert_array_equal(res.trace.follower_x_m[w:], np.array(tcp))
+    # A residual changes the motion (the comparison above could fail).
+    env.reset(seed=11)
+    for _ in range(20):
+        *_, info = env.step(np.ones(6))
+    assert info["error_m"] != errors[19]
+
+
 def test_episodes_are_deterministic_for_a_seed(small_cfg):
-    env = TeleopEnv(make_agent, small_cfg)
+    env = TeleopEnv(TASK, small_cfg)
     o1, i1 = env.reset(seed=5)
     o2, i2 = env.reset(seed=5)
     np.testing.assert_array_equal(o1, o2)

@@ -6,16 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from drrl_core.estimator_training import (
-    TrainCfg,
-    anchor_stream,
-    build_bank,
-    normaliser_from_bank,
-    random_lissajous,
-    ship,
-    train,
-)
-from drrl_core.estimators.lstm import LSTMNetCfg, load_weights
+from drrl_core.estimators.lstm_net import LSTMNetCfg, load_weights
+from drrl_core.references import random_lissajous
+from drrl_core.training import run
+from drrl_core.training.estimator import PRESETS, TrainCfg, ship, solve_bank, train
+from drrl_core.training.estimator_data import anchor_stream, normaliser_from_bank
 
 
 def _tiny(**kw) -> TrainCfg:
@@ -42,14 +37,15 @@ def cache(tmp_path_factory):
 
 
 def test_presets():
-    paper = TrainCfg.preset("paper")
+    paper = run.pick_preset(PRESETS, "paper")
     assert (paper.net.hidden, paper.net.layers) == (256, 3)
     assert (paper.net.window_steps, paper.rollout_steps, paper.batch) == (150, 245, 256)
     assert (paper.lr, paper.updates, paper.teacher_decay) == (5e-4, 500_000, 0.99995)
-    cpu = TrainCfg.preset("cpu")
-    assert cpu.max_wall_min <= 60 and cpu.rollout_steps >= 73
-    with pytest.raises(ValueError, match="preset"):
-        TrainCfg.preset("gpu")
+    cpu = run.pick_preset(PRESETS, "cpu", seed=3)
+    assert cpu.max_wall_min <= 60 and cpu.rollout_steps >= 73 and cpu.seed == 3
+    assert cpu.bank.seed == 3  # the bank is drawn from the run's seed
+    with pytest.raises(ValueError, match="unknown preset 'gpu'; presets: cpu, paper"):
+        run.pick_preset(PRESETS, "gpu")
 
 
 def test_bad_train_configs_are_refused():
@@ -74,7 +70,7 @@ def test_random_lissajous_is_reproducible_and_bounded():
 
 
 def test_anchor_stream_is_the_newest_sample(cache):
-    bank = build_bank(_tiny(), cache)
+    bank = solve_bank(_tiny(), cache)
     q, qd = bank["q"][0], bank["qd"][0]
     for receiver in ("resample", "newest"):
         newest = anchor_stream(q, qd, "paper-var", receiver, seed=11)
@@ -106,9 +102,9 @@ def test_smoke_training_and_checkpoint_round_trip(tmp_path, cache):
     assert TrainCfg.from_dict(json.loads((out / "config.json").read_text())).updates == 25
     # Shipping copies a loadable file with the run's summary.
     wdir = tmp_path / "weights"
-    ship(out, wdir)
+    ship(out, wdir / "estimator.pt")
     _, _, meta = load_weights(wdir / "estimator.pt")
-    assert meta["training"]["run_summary"]["updates"] == 25
+    assert meta["run_summary"]["updates"] == 25 and meta["training"]["seed"] == cfg.seed
 
 
 def test_resume_without_a_checkpoint_is_refused(tmp_path, cache):

@@ -6,57 +6,48 @@
 - ``drrl-nominal-hold``: the same network as a single-step predictor: one step forward per
   arrival, held in between (what Section 3.1.2 argues against).
 
-The shipped weights (``drrl_core/weights/estimator.pt``) are loaded once per process; the
-training code swaps in the network being trained with :func:`using_net`.
+The shipped weights (``drrl_core/weights/estimator.pt``) are loaded once per process
+(:mod:`drrl_core.controllers.weights`); the training code swaps in the network being trained
+with :func:`using_net`.
 """
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
+from drrl_core.controllers import weights
 from drrl_core.controllers.nominal import NominalAgent
 from drrl_core.controllers.registry import AgentContext, register
-from drrl_core.estimators.lstm import (
-    WEIGHTS_FILE,
-    FastARLSTM,
-    LSTMEstimator,
-    LSTMEstimatorCfg,
-    load_weights,
-)
+from drrl_core.estimators.lstm import FastARLSTM, LSTMEstimator, LSTMEstimatorCfg
+from drrl_core.estimators.lstm_net import load_weights
 
-_CACHE: dict[Path, FastARLSTM] = {}
-_OVERRIDE: list[FastARLSTM] = []
+ESTIMATOR_CAP_STEPS = 60
+"""The rollout's horizon cap before the lead: the largest paper delay (240 ms, 60 steps)."""
 
 
-def shipped_net(path: Path = WEIGHTS_FILE) -> FastARLSTM:
-    """The network of ``path``, loaded once per process."""
-    if _OVERRIDE:
-        return _OVERRIDE[-1]
+def shipped_net(path: Path = weights.ESTIMATOR_FILE) -> FastARLSTM:
+    """The network of ``path``, loaded once per process (or the one training validates)."""
     path = Path(path).resolve()
-    if path not in _CACHE:
-        sd, cfg, _ = load_weights(path)
-        _CACHE[path] = FastARLSTM(sd, cfg)
-    return _CACHE[path]
+    return weights.cached("estimator", path, lambda: FastARLSTM(*load_weights(path)[:2]))
 
 
-@contextmanager
 def using_net(net: FastARLSTM):
     """Build the learned controllers on ``net`` instead of the shipped weights (training's
     closed-loop validation)."""
-    _OVERRIDE.append(net)
-    try:
-        yield net
-    finally:
-        _OVERRIDE.pop()
+    return weights.override("estimator", net)
+
+
+def lstm_estimator(ctx: AgentContext, name: str, lead_steps: int | None = None,
+                   mode: str = "rollout") -> LSTMEstimator:  # fmt: skip
+    """The shipped LSTM run to ``lead_steps`` past now (None: the time the torque acts)."""
+    lead = ctx.nominal.action_delay_steps if lead_steps is None else lead_steps
+    cfg = LSTMEstimatorCfg(max_horizon_steps=ESTIMATOR_CAP_STEPS + lead, mode=mode)
+    return LSTMEstimator(shipped_net(), cfg, name)
 
 
 def _agent(name: str, ctx: AgentContext, mode: str, lead_steps: int | None) -> NominalAgent:
-    net = shipped_net()
-    # The cap: the largest paper delay (60 steps) plus the lead actually asked for.
-    lead = ctx.nominal.action_delay_steps if lead_steps is None else lead_steps
-    est = LSTMEstimator(net, LSTMEstimatorCfg(max_horizon_steps=60 + lead, mode=mode), name)
+    est = lstm_estimator(ctx, name, lead_steps, mode)
     return NominalAgent(name, est, replace(ctx.nominal, lead_steps=lead_steps), ctx.dyn())
 
 

@@ -3,10 +3,10 @@ follower-side predictor.
 
 The agent sees the follower ``obs_delay_steps`` late, and its torque acts ``action_delay_steps``
 later: a 26-step (104 ms) local loop at 50 ms + 50 ms. The follower-side predictor closes that
-gap the way a Smith predictor does: it rolls the agent's nominal model forward from the
-delayed observation over the torques already sent but not yet felt by the follower, to the
-step at which the new torque acts. Without it, gravity and Coriolis terms evaluated on a
-104 ms old state destabilise the arm (BENCHMARK.md, "Independent reference figures").
+gap the way a Smith predictor does: it rolls the agent's nominal model forward from the delayed
+observation over the torques already sent but not yet felt by the follower, to the step at which
+the new torque acts. Without it, gravity and Coriolis terms evaluated on a 104 ms old state
+destabilise the arm (docs/benchmark.md, "Reference figures from an independent implementation").
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class NominalCfg:
 
     natural_freq_rad_s: float = 30.0
     """Closed-loop natural frequency w of every joint: Kp = w^2, Kd = 2 w (critical damping).
-    30 rad/s is the value the independent check of BENCHMARK.md used with the predictor on."""
+    30 rad/s is the value the independent check of docs/benchmark.md used with the predictor on."""
     obs_delay_steps: int = 13
     """Age of the follower observation (control periods): 50 ms rounded up."""
     action_delay_steps: int = 13

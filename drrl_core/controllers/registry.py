@@ -1,18 +1,23 @@
 """Registered controllers: a name, one line of description, and a factory.
 
-New controllers (learned ones in their own modules) register here and appear in
+A controller module registers its controllers with :func:`register`; the package imports
+every such module (``drrl_core/controllers/__init__.py``), so they appear in
 ``drrl eval --list``, the benchmark and the playground without further changes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from drrl_core.controllers.base import Controller
-from drrl_core.controllers.nominal import NominalAgent, NominalCfg
+from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.dynamics import ArmDynamics
-from drrl_core.estimators import HoldEstimator, KalmanExtrapolator, OracleEstimator
+from drrl_core.timing import CONTROL_PERIOD_S
+
+if TYPE_CHECKING:
+    from drrl_core.loop import LoopCfg
 
 
 @dataclass
@@ -21,9 +26,20 @@ class AgentContext:
 
     nominal: NominalCfg
     """Gains, delays in steps, and whether the follower-side predictor is on."""
-    period_s: float = 0.004
+    period_s: float = CONTROL_PERIOD_S
     dynamics: ArmDynamics | None = None
     """The agent's model; built on demand and shared between agents of one process."""
+
+    @classmethod
+    def for_loop(cls, cfg: LoopCfg, dyn: ArmDynamics | None = None) -> AgentContext:
+        """The agent's side of a loop setting: gains, delays in steps, the predictor."""
+        nominal = NominalCfg(
+            natural_freq_rad_s=cfg.natural_freq_rad_s,
+            obs_delay_steps=cfg.obs_delay_steps,
+            action_delay_steps=cfg.action_delay_steps,
+            follower_predictor=cfg.follower_predictor == "model",
+        )
+        return cls(nominal, cfg.period_s, dyn)
 
     def dyn(self) -> ArmDynamics:
         if self.dynamics is None:
@@ -56,12 +72,10 @@ def register(name: str, description: str, privileged: bool = False):
 
 
 def controller_names() -> list[str]:
-    _load_plugins()
     return list(REGISTRY)
 
 
 def get_spec(name: str) -> ControllerSpec:
-    _load_plugins()
     if name not in REGISTRY:
         raise UnknownControllerError(
             f"unknown controller {name!r}; registered: {', '.join(REGISTRY)}"
@@ -95,53 +109,3 @@ def probe_controllers(
         else:
             ok.append(name)
     return ok, failed
-
-
-_PLUGINS: tuple[str, ...] = (
-    "drrl_core.controllers.learned",
-    "drrl_core.pmdc",
-    "drrl_core.residual",
-)  # learned
-_loaded = False
-
-
-def _load_plugins() -> None:
-    global _loaded
-    if _loaded:
-        return
-    _loaded = True
-    import importlib
-
-    for mod in _PLUGINS:
-        importlib.import_module(mod)
-
-
-@register("pd", "the paper's vanilla baseline: Eq. (3)-(4) on the held sample and the delayed "
-          "follower observation, no prediction of either")  # fmt: skip
-def _pd(ctx: AgentContext) -> Controller:
-    cfg = replace(ctx.nominal, follower_predictor=False, acceleration_feedforward=False)
-    return NominalAgent("pd", HoldEstimator(), cfg, ctx.dyn())
-
-
-@register("hold", "Eq. (3)-(4) on the held sample, with the follower-side predictor")
-def _hold(ctx: AgentContext) -> Controller:
-    return NominalAgent("hold", HoldEstimator(), ctx.nominal, ctx.dyn())
-
-
-@register("oracle", "Eq. (3)-(4) on the true leader state now (the paper's estimator target)",
-          privileged=True)  # fmt: skip
-def _oracle(ctx: AgentContext) -> Controller:
-    return NominalAgent("oracle", OracleEstimator(ahead=False), ctx.nominal, ctx.dyn())
-
-
-@register("oracle-ahead", "Eq. (3)-(4) on the true leader state when the torque acts "
-          "(now + action delay): the lower bound of this loop", privileged=True)  # fmt: skip
-def _oracle_ahead(ctx: AgentContext) -> Controller:
-    return NominalAgent("oracle-ahead", OracleEstimator(ahead=True), ctx.nominal, ctx.dyn())
-
-
-@register("extrapolate", "Eq. (3)-(4) on a constant-acceleration Kalman filter per joint, "
-          "rolled forward to the time the torque acts (classical predictor)")  # fmt: skip
-def _extrapolate(ctx: AgentContext) -> Controller:
-    est = KalmanExtrapolator(period_s=ctx.period_s)
-    return NominalAgent("extrapolate", est, ctx.nominal, ctx.dyn())

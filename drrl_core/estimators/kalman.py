@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drrl_core.estimators.base import EstimatorInput, LeaderEstimate
+from drrl_core.timing import CONTROL_PERIOD_S
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ class KalmanExtrapolator:
     name = "extrapolate"
     privileged = False
 
-    def __init__(self, cfg: KalmanCfg = KalmanCfg(), period_s: float = 0.004):
+    def __init__(self, cfg: KalmanCfg = KalmanCfg(), period_s: float = CONTROL_PERIOD_S):
         self.cfg = cfg
         self.period_s = period_s
         self._H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

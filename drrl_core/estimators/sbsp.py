@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from drrl_core.estimators.base import EstimatorInput, LeaderEstimate
+from drrl_core.panda import NUM_JOINTS
 
-N_JOINTS = 7
-STATE_DIM = 2 * N_JOINTS
+STATE_DIM = 2 * NUM_JOINTS
 
 
 class SBSPFileError(RuntimeError):
@@ -141,17 +141,17 @@ class SBSPEstimator:
         self.model = model
         self.cfg = cfg
         self._L = model.cfg.window_steps
-        self.reset(np.zeros(N_JOINTS))
+        self.reset(np.zeros(NUM_JOINTS))
 
     def reset(self, q0: np.ndarray) -> None:
         q0 = np.asarray(q0, float)
         self.buf = np.zeros((self.cfg.buffer_steps, STATE_DIM))
-        self.buf[:, :N_JOINTS] = q0  # at rest in q0 at every step before 0
+        self.buf[:, :NUM_JOINTS] = q0  # at rest in q0 at every step before 0
         self.end = -1  # newest step the buffer holds
         self.newest = -1  # send step of the newest sample used
         self.last_update_step = 0  # control step of the last recalibration
         self.model_evals = 0
-        self._out = LeaderEstimate(q0.copy(), np.zeros(N_JOINTS), np.zeros(N_JOINTS))
+        self._out = LeaderEstimate(q0.copy(), np.zeros(NUM_JOINTS), np.zeros(NUM_JOINTS))
 
     def entry(self, t: int) -> np.ndarray:
         """The buffer's state for step ``t`` (a copy)."""
@@ -163,7 +163,7 @@ class SBSPEstimator:
             t = self.end
             if t - self.newest >= self.cfg.max_horizon_steps:
                 nxt = self.buf[t % n].copy()
-                nxt[N_JOINTS:] = 0.0  # an outage: hold the position, at rest
+                nxt[NUM_JOINTS:] = 0.0  # an outage: hold the position, at rest
             else:
                 idx = np.arange(t - L + 1, t + 1) % n
                 nxt = self.model.step(self.buf[idx])
@@ -190,7 +190,8 @@ class SBSPEstimator:
             self._extend(s.sent_step)
             self.recalibrate(s.sent_step, s.q, s.qd)
             x = self.buf[target % self.cfg.buffer_steps]
-            self._out = LeaderEstimate(x[:N_JOINTS].copy(), x[N_JOINTS:].copy(), np.zeros(N_JOINTS))
+            n = NUM_JOINTS
+            self._out = LeaderEstimate(x[:n].copy(), x[n:].copy(), np.zeros(n))
             self.last_update_step = inp.step
         o = self._out
         return LeaderEstimate(o.q.copy(), o.qd.copy(), o.qdd)

@@ -1,18 +1,10 @@
 """Training of the LSTM estimator (DR-RL Appendix A, first stage), scaled to a CPU.
 
 Data. The leader simulator (IK of :mod:`drrl_core.ik`) solves a bank of references once and
-caches it (``runs/``): the paper's randomized figure-8s (:func:`references.figure8`) and
-randomized Lissajous-type curves (:func:`references.random_lissajous`) whose speeds cover the
-evaluation ``lissajous`` and beyond. IK costs about 0.2 ms a step, so the bank is solved
-once; the delay realisations are cheap and drawn afresh: each stream pairs a bank path with
-one of the paper's three delay settings under one of the two receivers and a new channel
-seed, run through the project's own :class:`~drrl_core.channel.StateChannel`.
-
-Replay buffer. A circular buffer of such streams; one stream is replaced every
-``refresh_every`` updates (the paper's on-the-fly collection at constant memory). An item is
-an anchor event (a tick at which a newer sample arrived): the window of ``window_steps``
-stream inputs ending there and the true leader states of the ``rollout_steps`` steps after
-the anchor's send time, the autoregressive targets.
+caches it (:mod:`drrl_core.training.banks`): the paper's randomized figure-8s and randomized
+Lissajous-type curves whose speeds cover the evaluation ``lissajous`` and beyond. Delay
+realisations over it are drawn afresh into a replay buffer
+(:mod:`drrl_core.training.estimator_data`).
 
 Loss and schedule. MSE between the autoregressive rollout and the truth over the horizon, in
 normalised units; scheduled sampling from full teacher forcing, the ground-truth probability
@@ -24,28 +16,25 @@ evaluation never uses.
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from drrl_core import ik, references
-from drrl_core.channel import PAPER_DELAYS, RECEIVERS, ChannelCfg, StateChannel
-from drrl_core.estimators.lstm import (
-    INPUT_DIM,
-    STATE_DIM,
-    FastARLSTM,
-    LSTMNetCfg,
-    Normaliser,
-    build_torch_net,
-    save_weights,
-)
+from drrl_core.channel import PAPER_DELAYS
+from drrl_core.controllers import learned
+from drrl_core.controllers.weights import ESTIMATOR_FILE
+from drrl_core.estimators.lstm import FastARLSTM
+from drrl_core.estimators.lstm_net import LSTMNetCfg, build_torch_net, load_weights, save_weights
+from drrl_core.evaluate import LOOKAHEAD_STEPS, simulate
+from drrl_core.loop import LoopCfg
+from drrl_core.timing import CONTROL_PERIOD_S, steps_of
+from drrl_core.training import run
+from drrl_core.training.banks import BankCfg, PathBank, load_paths, save_paths
+from drrl_core.training.estimator_data import StreamBuffer, normaliser_from_bank
 
-PERIOD_S = 0.004
 VALIDATION_SEEDS = (100, 101)  # never the evaluation seeds 0, 1, 2
 VALIDATION_PROTOCOL = 2  # bumped when the validation's meaning changes (resume resets best)
 
@@ -103,43 +92,19 @@ class TrainCfg:
         if not (0 < self.teacher_decay <= 1):
             raise ValueError(f"TrainCfg.teacher_decay must be in (0, 1], got {self.teacher_decay}")
         min_steps = self.net.window_steps + self.net.window_jitter_steps + self.rollout_steps + 80
-        if self.bank_duration_s / PERIOD_S < min_steps:
+        if self.bank_duration_s / CONTROL_PERIOD_S < min_steps:
             raise ValueError(f"bank_duration_s too short for window + rollout ({min_steps} steps)")
-        if self.net.period_s != PERIOD_S:
-            raise ValueError(f"the network must run at the control period {PERIOD_S} s")
+        if self.net.period_s != CONTROL_PERIOD_S:
+            raise ValueError(f"the network must run at the control period {CONTROL_PERIOD_S} s")
 
-    @classmethod
-    def preset(cls, name: str, **overrides) -> TrainCfg:
-        """``cpu`` (default) or ``paper``.
+    @property
+    def bank(self) -> BankCfg:
+        """The IK bank: drawn from the run's seed."""
+        return BankCfg(self.seed, self.bank_figure8, self.bank_lissajous, cache_dir=None)
 
-        ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80, batch 64,
-        lr 1e-3, 16,500 updates, teacher decay 0.9997 (teacher probability 0.01 at update
-        15,000). Measured here on one thread: about 70 ms an update on an idle core, several
-        times that on a shared machine; the 55-minute wall guard ends it in time. The size is
-        what real time allows with a re-anchor at every newer sample (``drrl bench``: 0.13 ms
-        median for the estimator) and what a CPU can train in an hour; the paper's 256 x 3
-        costs about 2 ms a step (DESIGN.md).
-
-        ``paper``
-        (Table 1: 256 x 3, window 150, rollout 245, batch 256, lr 5e-4, 500k updates,
-        decay 0.99995; days on a CPU)."""
-        if name == "paper":
-            base = dict(
-                net=LSTMNetCfg(hidden=256, layers=3, head_hidden=256, window_steps=150),
-                rollout_steps=245,
-                batch=256,
-                lr=5e-4,
-                updates=500_000,
-                teacher_decay=0.99995,
-                max_wall_min=1e6,
-                val_every=10_000,
-            )
-        elif name == "cpu":
-            base = {}
-        else:
-            raise ValueError(f"unknown preset {name!r}: use cpu or paper")
-        base.update(overrides)
-        return cls(**base)
+    @property
+    def bank_steps(self) -> int:
+        return steps_of(self.bank_duration_s)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -154,124 +119,34 @@ class TrainCfg:
         return cls(**d)
 
 
-# The Lissajous-type family of the bank, shared with the policies' training banks.
-random_lissajous = references.random_lissajous
+PRESETS = {
+    # ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80, batch 64,
+    # lr 1e-3, 16,500 updates, teacher decay 0.9997 (teacher probability 0.01 at update
+    # 15,000). About 70 ms an update on an idle core here, several times that on a shared
+    # machine; the 55-minute wall guard ends it in time. The size is what real time allows
+    # with a re-anchor at every newer sample (``drrl bench``: 0.13 ms median for the
+    # estimator) and what a CPU trains in an hour; the paper's 256 x 3 costs about 2 ms a step.
+    "cpu": TrainCfg(),
+    # ``paper``: Table 1 (256 x 3, window 150, rollout 245, batch 256, lr 5e-4, 500k updates,
+    # decay 0.99995; days on a CPU).
+    "paper": TrainCfg(
+        net=LSTMNetCfg(hidden=256, layers=3, head_hidden=256, window_steps=150),
+        rollout_steps=245,
+        batch=256,
+        lr=5e-4,
+        updates=500_000,
+        teacher_decay=0.99995,
+        max_wall_min=1e6,
+        val_every=10_000,
+    ),
+}
 
 
-# ---------------------------------------------------------------------------------------
-# The IK bank
-
-
-def _solve(ref: references.Reference, steps: int, solver: ik.LeaderIK) -> ik.LeaderPath | None:
-    try:
-        return ik.solve_path(ref, steps, PERIOD_S, solver)
-    except references.ReferenceError:
-        return None
-
-
-def build_bank(cfg: TrainCfg, cache_dir: Path | None, progress=None) -> dict:
-    """IK paths of the bank: {"q": (P, T, 7), "qd": (P, T, 7), "kind": [...]}, cached."""
-    steps = int(round(cfg.bank_duration_s / PERIOD_S))
-    key = f"bank_s{cfg.seed}_f{cfg.bank_figure8}_l{cfg.bank_lissajous}_T{steps}.npz"
-    if cache_dir is not None and (cache_dir / key).is_file():
-        z = np.load(cache_dir / key)
-        return {"q": z["q"], "qd": z["qd"], "kind": list(z["kind"])}
-    rng = np.random.default_rng([cfg.seed, 0xBA4C])
-    solver = ik.LeaderIK()
-    qs, qds, kinds = [], [], []
-    plan = ["figure8"] * cfg.bank_figure8 + ["lissajous"] * cfg.bank_lissajous
-    for kind in plan:
-        while True:
-            ref = references.figure8(rng) if kind == "figure8" else random_lissajous(rng)
-            p = _solve(ref, steps, solver)
-            if p is not None:
-                break
-        qs.append(p.q.astype(np.float32))
-        qds.append(p.qd.astype(np.float32))
-        kinds.append(kind)
-        if progress:
-            progress(len(qs), len(plan))
-    bank = {"q": np.stack(qs), "qd": np.stack(qds), "kind": kinds}
-    if cache_dir is not None:
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        np.savez(cache_dir / key, q=bank["q"], qd=bank["qd"], kind=np.array(kinds))
-    return bank
-
-
-def normaliser_from_bank(bank: dict) -> Normaliser:
-    s = np.concatenate([bank["q"], bank["qd"]], axis=-1).astype(np.float64)
-    d = np.diff(s, axis=1).reshape(-1, STATE_DIM)
-    s = s.reshape(-1, STATE_DIM)
-    return Normaliser(s.mean(0), s.std(0) + 1e-6, d.std(0) + 1e-9)
-
-
-def anchor_stream(q: np.ndarray, qd: np.ndarray, delay: str, receiver: str, seed: int):
-    """Send step of the newest sample received by each tick (the estimator's anchor)."""
-    ch = StateChannel(ChannelCfg(delay, receiver, 0.0, PERIOD_S), dim=q.shape[1])
-    ch.reset(q[0], seed)
-    newest = np.empty(len(q), dtype=np.int64)
-    best = -1
-    for k in range(len(q)):
-        best = max(best, ch.step(q[k], qd[k]).sent_step)
-        newest[k] = best
-    return newest
-
-
-class StreamBuffer:
-    """Circular replay buffer of delay realisations over the bank (see the module doc)."""
-
-    def __init__(self, bank: dict, norm: Normaliser, cfg: TrainCfg, rng: np.random.Generator):
-        self.cfg = cfg
-        self.rng = rng
-        self.q, self.qd = bank["q"], bank["qd"]
-        s = np.concatenate([self.q, self.qd], axis=-1).astype(np.float64)
-        self.s = ((s - norm.state_mean) / norm.state_std).astype(np.float32)  # (P, T, 14)
-        self.T = self.s.shape[1]
-        self.w = cfg.net.omega_per_step
-        self.items: list[tuple[int, np.ndarray, np.ndarray]] = []
-        self._next = 0
-        self._count = 0
-        for _ in range(cfg.streams):
-            self.refresh()
-
-    def refresh(self) -> None:
-        """Replace the oldest stream (or add one) with a fresh realisation."""
-        p = int(self.rng.integers(len(self.s)))
-        delay = list(PAPER_DELAYS)[int(self.rng.integers(len(PAPER_DELAYS)))]
-        receiver = RECEIVERS[int(self.rng.integers(len(RECEIVERS)))]
-        seed = 10_000 + self.cfg.seed * 1_000_003 + self._count  # never an evaluation seed
-        self._count += 1
-        newest = anchor_stream(self.q[p], self.qd[p], delay, receiver, seed)
-        k = np.arange(self.T)
-        lo = self.cfg.net.window_steps + self.cfg.net.window_jitter_steps - 2
-        hi = self.T - self.cfg.rollout_steps - 1
-        event = np.nonzero((np.diff(newest, prepend=-2) > 0) & (k >= lo) & (k < hi))[0]
-        item = (p, newest, event)
-        if len(self.items) < self.cfg.streams:
-            self.items.append(item)
-        else:
-            self.items[self._next] = item
-            self._next = (self._next + 1) % self.cfg.streams
-
-    def sample(self, batch: int, window_steps: int):
-        """(window (B, W, 15), omega_roll (B, H), target (B, H, 14)) as float32 arrays."""
-        W, H = window_steps, self.cfg.rollout_steps
-        idx = self.rng.integers(len(self.items), size=batch)
-        win = np.empty((batch, W, INPUT_DIM), np.float32)
-        omega = np.empty((batch, H), np.float32)
-        tgt = np.empty((batch, H, STATE_DIM), np.float32)
-        for b, i in enumerate(idx):
-            p, newest, event = self.items[i]
-            k = int(event[self.rng.integers(len(event))])
-            ticks = np.arange(k - W + 1, k + 1)
-            j = newest[ticks]
-            win[b, :, :STATE_DIM] = self.s[p, np.maximum(j, 0)]
-            win[b, :, STATE_DIM] = (ticks - j) * self.w
-            a = int(newest[k])
-            age = k - a
-            omega[b] = (age - 1 - np.arange(H)) * self.w
-            tgt[b] = self.s[p, a + 1 : a + 1 + H]
-        return win, omega, tgt
+def solve_bank(cfg: TrainCfg, cache_dir: Path | None, progress=None) -> dict:
+    """IK paths of the bank as float32 arrays: {"q": (P, T, 7), "qd": (P, T, 7), "kind": [...]}."""
+    bank = PathBank(replace(cfg.bank, cache_dir=None if cache_dir is None else str(cache_dir)),
+                    cfg.bank_steps, progress)  # fmt: skip
+    return {"q": bank.stacked("q"), "qd": bank.stacked("qd"), "kind": list(bank.kinds)}
 
 
 # ---------------------------------------------------------------------------------------
@@ -280,40 +155,26 @@ class StreamBuffer:
 
 def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, ik.LeaderPath]]:
     """A figure-8 and a randomized Lissajous curve from seeds the evaluation never uses."""
-    steps = int(round(cfg.val_duration_s / PERIOD_S)) + 64
-    key = f"val_T{steps}.npz"
+    steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
     names = [f"figure8/seed{VALIDATION_SEEDS[0]}", f"random-lissajous/seed{VALIDATION_SEEDS[1]}"]
-    if cache_dir is not None and (cache_dir / key).is_file():
-        z = np.load(cache_dir / key, allow_pickle=False)
-        return [(n, _path_from(z, i)) for i, n in enumerate(names)]
+    cache = cache_dir / f"val_paths_T{steps}.npz" if cache_dir is not None else None
+    if cache is not None and cache.is_file():
+        return list(zip(names, load_paths(cache)[0], strict=True))
     solver = ik.LeaderIK()
     refs = [
         references.parse_trajectory("figure8", VALIDATION_SEEDS[0]),
-        random_lissajous(np.random.default_rng([VALIDATION_SEEDS[1], 0x11])),
+        references.random_lissajous(np.random.default_rng([VALIDATION_SEEDS[1], 0x11])),
     ]
-    paths = [ik.solve_path(r, steps, PERIOD_S, solver) for r in refs]
-    if cache_dir is not None:
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        arrays = {}
-        for i, p in enumerate(paths):
-            for f in ("q", "qd", "qdd", "x_m", "x_ref_m"):
-                arrays[f"{f}{i}"] = getattr(p, f)
-        np.savez(cache_dir / key, **arrays)
+    paths = [ik.solve_path(r, steps, CONTROL_PERIOD_S, solver) for r in refs]
+    if cache is not None:
+        save_paths(cache, paths, names)
     return list(zip(names, paths, strict=True))
-
-
-def _path_from(z, i: int) -> ik.LeaderPath:
-    return ik.LeaderPath(PERIOD_S, *(z[f"{f}{i}"] for f in ("q", "qd", "qdd", "x_m", "x_ref_m")))
 
 
 def validate(fast: FastARLSTM, paths, cfg: TrainCfg, dyn=None) -> dict:
     """Closed-loop validation: ``drrl-nominal`` with ``fast`` in the simulated loop, the three
     paper delays under ``resample``; returns the mean tracking error and estimate RMSE."""
-    from drrl_core.controllers import learned
-    from drrl_core.evaluate import simulate
-    from drrl_core.loop import LoopCfg
-
-    steps = int(round(cfg.val_duration_s / PERIOD_S))
+    steps = steps_of(cfg.val_duration_s)
     errs, est = [], []
     with learned.using_net(fast):
         for n, (_, path) in enumerate(paths):
@@ -333,28 +194,23 @@ def _lr(cfg: TrainCfg, update: int) -> float:
 
 
 def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None = None,
-          log=print, bar=None) -> dict:  # fmt: skip
+          log=lambda msg: None, bar=None) -> dict:  # fmt: skip
     """Train, writing ``out/{last.pt, best.pt + best.json, config.json, log.csv}``; returns
-    the summary (also written to ``out/summary.json``)."""
+    the summary (also written to ``out/summary.json``). ``log`` gets one line per validation."""
     import torch
 
     torch.set_num_threads(1)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    cache_dir = cache_dir or out.parent / "cache"
-    t_start = time.perf_counter()
-    cfg_file = out / "config.json"
-    ckpt_file = out / "last.pt"
+    rd = run.RunDir(out, resume, checkpoint="last.pt")
+    cache_dir = cache_dir or rd.path.parent / "cache"
+    ckpt_file = rd / "last.pt"
     if resume:
-        if not ckpt_file.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint {ckpt_file}")
         # The run's config is kept; only the budget may be extended on resume.
-        saved = TrainCfg.from_dict(json.loads(cfg_file.read_text()))
+        saved = TrainCfg.from_dict(rd.read_json("config.json"))
         budget = {"updates": cfg.updates, "max_wall_min": cfg.max_wall_min}
         cfg = TrainCfg.from_dict({**saved.to_dict(), **budget})
-    cfg_file.write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+    rd.write_json("config.json", cfg.to_dict())
 
-    bank = build_bank(
+    bank = solve_bank(
         cfg, cache_dir, progress=lambda i, n: log(f"IK bank {i}/{n}") if i % 12 == 0 else None
     )
     norm = normaliser_from_bank(bank)
@@ -362,58 +218,48 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
     net = build_torch_net(cfg.net, norm)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     rng = np.random.default_rng([cfg.seed, 0x7A1])
-    update, best, wall_prev, validated = 0, math.inf, 0.0, -1
-    best_info: dict = {}
+    update, prior_s, validated = 0, 0.0, -1
+    best = run.Best(higher=False)
     if resume:
         ck = torch.load(ckpt_file, map_location="cpu", weights_only=False)
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
-        update, best, wall_prev = ck["update"], ck["best"], ck["wall_s"]
-        best_info = ck.get("best_info", {})
-        if ck.get("val_protocol") != VALIDATION_PROTOCOL:
-            best, best_info = math.inf, {}  # scored by an older validation: not comparable
+        update, prior_s = ck["update"], ck["wall_s"]
+        if ck.get("val_protocol") == VALIDATION_PROTOCOL:  # else scored by an older validation
+            best.offer(ck["best"], **ck.get("best_info", {}))
         rng = np.random.default_rng([cfg.seed, 0x7A1, update])
         torch.manual_seed(cfg.seed + update)
     buf = StreamBuffer(bank, norm, cfg, rng)
     vpaths = validation_paths(cfg, cache_dir)
-    log_file = out / "log.csv"
-    new_log = not (resume and log_file.is_file())
-    logf = log_file.open("w" if new_log else "a", newline="")
-    writer = csv.writer(logf)
-    if new_log:
-        writer.writerow(["update", "loss", "teacher_prob", "lr", "alpha", "wall_s",
-                         "val_mean_m", "val_est_rmse_rad"])  # fmt: skip
-
-    def wall() -> float:
-        return wall_prev + time.perf_counter() - t_start
+    logf = rd.log("log.csv", ["update", "loss", "teacher_prob", "lr", "alpha", "wall_s",
+                              "val_mean_m", "val_est_rmse_rad"])  # fmt: skip
+    clock = run.WallClock(prior_s, cfg.max_wall_min * 60)
 
     def checkpoint() -> None:
         tmp = ckpt_file.with_suffix(".tmp")
         torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "update": update,
-                    "best": best, "best_info": best_info, "wall_s": wall(),
+                    "best": best.value, "best_info": best.info, "wall_s": clock.elapsed_s,
                     "val_protocol": VALIDATION_PROTOCOL}, tmp)  # fmt: skip
         tmp.replace(ckpt_file)
 
     def run_validation() -> None:
-        nonlocal best, best_info, validated
+        nonlocal validated
         validated = update
         net.eval()
         v = validate(FastARLSTM(net.state_dict(), cfg.net), vpaths, cfg)
         net.train()
-        writer.writerow([update, "", "", "", "", round(wall(), 1), v["val_mean_m"],
-                         v["val_est_rmse_rad"]])  # fmt: skip
-        logf.flush()
+        wall = clock.elapsed_s
+        logf.row([update, "", "", "", "", round(wall, 1), v["val_mean_m"],
+                  v["val_est_rmse_rad"]])  # fmt: skip
         log(f"update {update}: validation mean {v['val_mean_m']:.4f} m, "
             f"est RMSE {v['val_est_rmse_rad']:.4f} rad")  # fmt: skip
-        if v["val_mean_m"] < best:
-            best = v["val_mean_m"]
-            best_info = {"update": update, **v}
-            save_weights(net, norm, cfg.net, out / "best.pt", _meta(cfg, best_info, update, wall()))
+        if best.offer(v["val_mean_m"], update=update, **v):
+            save_weights(net, norm, cfg.net, rd / "best.pt", _meta(cfg, best.info, update, wall))
 
     loss_acc, n_acc = 0.0, 0
     stop_reason = "budget"
     while update < cfg.updates:
-        if wall() > cfg.max_wall_min * 60:
+        if clock.expired:
             stop_reason = "wall time"
             break
         for g in opt.param_groups:
@@ -436,8 +282,8 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         if update % cfg.refresh_every == 0:
             buf.refresh()
         if update % 50 == 0:
-            writer.writerow([update, loss_acc / n_acc, round(p_tf, 5), _lr(cfg, update),
-                             net.alpha.item(), round(wall(), 1), "", ""])  # fmt: skip
+            logf.row([update, loss_acc / n_acc, round(p_tf, 5), _lr(cfg, update),
+                      net.alpha.item(), round(clock.elapsed_s, 1), "", ""])  # fmt: skip
             if bar is not None:
                 bar.set_postfix_str(f"loss {loss_acc / n_acc:.2e} tf {p_tf:.2f}")
             loss_acc, n_acc = 0.0, 0
@@ -448,9 +294,10 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         run_validation()
     checkpoint()
     logf.close()
-    summary = {"updates": update, "stop_reason": stop_reason, "wall_s": round(wall(), 1),
-               "best": best_info, "seed": cfg.seed}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    wall = round(clock.elapsed_s, 1)
+    summary = {"updates": update, "stop_reason": stop_reason, "wall_s": wall,
+               "best": best.info, "seed": cfg.seed}  # fmt: skip
+    rd.write_json("summary.json", summary)
     return summary
 
 
@@ -470,47 +317,8 @@ def _meta(cfg: TrainCfg, best_info: dict, update: int, wall_s: float) -> dict:
     }
 
 
-def ship(run_dir: Path, weights_dir: Path | None = None) -> Path:
-    """Copy ``run_dir/best.pt`` (+ .json, with the run's summary) into the package."""
-    import shutil
-
-    from drrl_core.estimators.lstm import WEIGHTS_DIR, load_weights
-
-    weights_dir = weights_dir or WEIGHTS_DIR
-    src = Path(run_dir) / "best.pt"
-    load_weights(src)  # refuse to ship a file that does not load
-    weights_dir.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, weights_dir / "estimator.pt")
-    meta = json.loads(src.with_suffix(".json").read_text())
-    summary_file = Path(run_dir) / "summary.json"
-    if summary_file.is_file():
-        meta["training"]["run_summary"] = json.loads(summary_file.read_text())
-    (weights_dir / "estimator.json").write_text(json.dumps(meta, indent=1) + "\n")
-    return weights_dir / "estimator.pt"
-
-
-def cli_train(args) -> int:
-    """``drrl train-estimator`` (see ``app/cli.py``)."""
-    import sys
-
-    from tqdm import tqdm
-
-    overrides = {}
-    if args.seed is not None:
-        overrides["seed"] = args.seed
-    if args.updates is not None:
-        overrides["updates"] = args.updates
-    if args.max_wall_min is not None:
-        overrides["max_wall_min"] = args.max_wall_min
-    cfg = TrainCfg.preset(args.preset, **overrides)
-    bar = tqdm(total=cfg.updates, desc="train-estimator", unit="upd", file=sys.stderr)
-    if args.resume and (Path(args.out) / "last.pt").is_file():
-        import torch
-
-        bar.update(torch.load(Path(args.out) / "last.pt", weights_only=False)["update"])
-    summary = train(cfg, args.out, resume=args.resume, log=bar.write, bar=bar)
-    bar.close()
-    print(json.dumps(summary, indent=1))
-    if args.ship:
-        print(f"shipped {ship(args.out)}", file=sys.stderr)
-    return 0
+def ship(run_dir: Path, dest: Path = ESTIMATOR_FILE) -> Path:
+    """Copy ``run_dir/best.pt`` (+ .json, with the run's summary) into the package; a file
+    that does not load is refused."""
+    return run.ship(run_dir, {"best.pt": dest}, {"run_summary": "summary.json"},
+                    check=load_weights)[0]  # fmt: skip

@@ -1,17 +1,18 @@
 """Training of PMDC (``drrl train-pmdc``): the SBSP predictor first, then the SAC gain policy.
 
 1. The predictor. The one-step ensemble of :mod:`drrl_core.estimators.sbsp` is fit in torch
-   on the true leader states of the training bank (:class:`drrl_core.envs.PathBank`: the
-   paper's figure-8s and the randomized Lissajous family, the same bank DR-RL's residual
+   on the true leader states of the training bank (:class:`~drrl_core.training.banks.PathBank`:
+   the paper's figure-8s and the randomized Lissajous family, the same bank DR-RL's residual
    trains on): input windows of ``window_steps`` consecutive states, target the next one,
    Huber loss in normalised units, Adam with a cosine schedule. Every member draws its own
    mini-batches (a bootstrap of the data) from its own initialisation. PMDC trains one-step
    models; the state buffer then rolls them forward.
-2. The gains. SAC (:func:`drrl_core.sac_training.train_sac`) on :class:`~drrl_core.envs.TeleopEnv`
-   with the PMDC agent over the trained predictor: the same environment, references and
-   delay settings as DR-RL's residual. Validation: deterministic episodes on a bank of other
-   references (bank seed 4000) with channel seeds 100-102, never the evaluation's lissajous
-   with seeds 0-2; the best policy by mean validation return is kept.
+2. The gains. SAC (:func:`~drrl_core.training.sac.train_sac`) on
+   :class:`~drrl_core.training.env.TeleopEnv` with the PMDC agent over the trained
+   predictor: the same environment, references and delay settings as DR-RL's residual.
+   Validation: deterministic episodes on a bank of other references (bank seed 4000) with
+   channel seeds 100-102, never the evaluation's lissajous with seeds 0-2; the best policy by
+   mean validation return is kept.
 
 Budget (measured on the shared 2-core CPU, one torch thread): the environment step costs
 about 0.75 ms and SAC with [256, 256] nets ran at 23 to 68 steps/s (40 on average, the CPU
@@ -21,21 +22,28 @@ the whole run stays under an hour. The shipped run: seed 10, 40,000 steps asked,
 ``--max-wall-min 15`` at 39,960 (900 s of SAC, 920 s in all); the validation-best policy
 came at step 5,000. Both stages are deterministic for a seed (up to torch's CPU kernels);
 the wall-time stop is not, which is why the budget is a step count.
+
+Reward. r = clip(1 - ||x_l - x_f|| / e0, -1, 1) - lambda_da mean((a - a_prev)^2), e0 =
+0.05 m: the negative task-space tracking error (``record.error_m``) scaled, plus a constant 1
+so that every step the arm stays on the track is worth more than ending the episode, minus a
+small price on switching gains from one step to the next; a diverged step (which ends it)
+costs ``diverge_penalty``. The true leader is known in simulation, so the error is the true
+one. The smoothness term and the filter are ours (see Action).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from drrl_core.channel import ChannelCfg, StateChannel
-from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv, mean_return
+from drrl_core.controllers.pmdc import PMDCAgent, PMDCCfg
+from drrl_core.controllers.registry import AgentContext
+from drrl_core.controllers.weights import PMDC_POLICY_FILE, PMDC_SBSP_FILE
 from drrl_core.estimators.base import EstimatorInput
 from drrl_core.estimators.sbsp import (
     STATE_DIM,
@@ -46,9 +54,12 @@ from drrl_core.estimators.sbsp import (
     save_sbsp,
     window_features,
 )
-from drrl_core.pmdc import PMDCAgent, PMDCCfg
-from drrl_core.policy_io import WEIGHTS_DIR, NumpyPolicy, save_policy
-from drrl_core.sac_training import SACCfg, train_sac
+from drrl_core.loop import StepRecord
+from drrl_core.policy_io import NumpyPolicy, save_policy
+from drrl_core.training import run
+from drrl_core.training.banks import BankCfg, PathBank
+from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
+from drrl_core.training.sac import SACCfg, train_sac
 
 VALIDATION_SEEDS = (100, 101, 102)  # never the evaluation seeds 0, 1, 2
 VALIDATION_BANK_SEED = 4000
@@ -74,9 +85,62 @@ class SBSPTrainCfg:
             raise ValueError("SBSPTrainCfg.lr and .huber_delta must be > 0")
 
 
-def _default_sac() -> SACCfg:
-    return SACCfg(total_steps=50_000, validate_every=5_000, checkpoint_every=5_000,
-                  learning_starts=2_000, max_wall_s=2400.0)  # fmt: skip
+PRESETS = {
+    # The shipped run's settings (module docstring); the paper gives no PMDC budget.
+    "cpu": SACCfg(total_steps=50_000, validate_every=5_000, checkpoint_every=5_000,
+                  learning_starts=2_000, max_wall_s=2400.0),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RewardCfg:
+    """PMDC's reward (module docstring)."""
+
+    error_scale_m: float = 0.05
+    """e0 of the reward's tracking term clip(1 - error / e0, -1, 1)."""
+    smooth_penalty: float = 0.25
+    """lambda_da: price of mean((a - a_prev)^2), the step-to-step change of the action."""
+    diverge_penalty: float = -100.0
+    """Reward of the step at which the arm diverges (the episode ends there)."""
+
+    def __post_init__(self) -> None:
+        if not self.error_scale_m > 0:
+            raise ValueError(f"RewardCfg.error_scale_m must be > 0, got {self.error_scale_m}")
+        if self.smooth_penalty < 0:
+            raise ValueError("RewardCfg.smooth_penalty must be >= 0")
+        if self.diverge_penalty > 0:
+            raise ValueError("RewardCfg.diverge_penalty must be <= 0")
+
+
+def pmdc_reward(rcfg: RewardCfg, record: StepRecord, da: np.ndarray) -> float:
+    """The reward of the step ``record`` describes, ``da`` the action's change."""
+    if record.diverged or not np.isfinite(record.error_m):
+        return rcfg.diverge_penalty
+    track = float(np.clip(1.0 - record.error_m / rcfg.error_scale_m, -1.0, 1.0))
+    return track - rcfg.smooth_penalty * float(np.mean(np.square(da)))
+
+
+@dataclass(frozen=True)
+class PMDCTask:
+    """The PMDC agent over a trained predictor in the training environment."""
+
+    model: FastSBSP
+    pmdc: PMDCCfg = field(default_factory=PMDCCfg)
+    reward_cfg: RewardCfg = field(default_factory=RewardCfg)
+
+    @property
+    def obs_dim(self) -> int:
+        return self.pmdc.obs_dim
+
+    @property
+    def act_dim(self) -> int:
+        return self.pmdc.act_dim
+
+    def make_agent(self, ctx: AgentContext) -> PMDCAgent:
+        return PMDCAgent(SBSPEstimator(self.model), ctx.nominal, ctx.dyn(), self.pmdc)
+
+    def reward(self, agent: PMDCAgent, record: StepRecord, action, leader) -> float:
+        return pmdc_reward(self.reward_cfg, record, agent.action_change)
 
 
 @dataclass(frozen=True)
@@ -88,7 +152,8 @@ class PMDCTrainCfg:
     net: SBSPNetCfg = field(default_factory=SBSPNetCfg)
     sbsp: SBSPTrainCfg = field(default_factory=SBSPTrainCfg)
     pmdc: PMDCCfg = field(default_factory=PMDCCfg)
-    sac: SACCfg = field(default_factory=_default_sac)
+    reward: RewardCfg = field(default_factory=RewardCfg)
+    sac: SACCfg = field(default_factory=lambda: PRESETS["cpu"])
     episode: EpisodeCfg = field(default_factory=EpisodeCfg)
     validation_episodes: int = 3
     """Deterministic validation episodes per validation (seeds from ``VALIDATION_SEEDS``)."""
@@ -101,11 +166,14 @@ class PMDCTrainCfg:
 
     @classmethod
     def make(cls, seed: int = 0, **kw) -> PMDCTrainCfg:
-        sac = kw.pop("sac", _default_sac())
-        return cls(seed=seed, sac=SACCfg(**{**asdict(sac), "seed": seed}), **kw)
+        sac = kw.pop("sac", PRESETS["cpu"])
+        return cls(seed=seed, sac=replace(sac, seed=seed), **kw)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def task(self, model: FastSBSP) -> PMDCTask:
+        return PMDCTask(model, self.pmdc, self.reward)
 
 
 # ---------------------------------------------------------------------------------------
@@ -203,18 +271,9 @@ def validate_sbsp(model: FastSBSP, paths, seeds=VALIDATION_SEEDS, lead: int = 13
 # Stage 2: the SAC gain policy
 
 
-def _env(model: FastSBSP, cfg: PMDCTrainCfg, bank: PathBank) -> TeleopEnv:
-    def make_agent(ctx):
-        return PMDCAgent(SBSPEstimator(model), ctx.nominal, ctx.dyn(), cfg.pmdc)
-
-    return TeleopEnv(make_agent, cfg.episode, bank)
-
-
 def validation_bank(cfg: PMDCTrainCfg) -> PathBank:
-    e = cfg.episode
-    vcfg = EpisodeCfg(e.episode_steps, e.warmup_steps, e.delays, e.receivers, 1, 3,
-                      VALIDATION_BANK_SEED, e.cache_dir)  # fmt: skip
-    return PathBank(vcfg)
+    vbank = BankCfg(VALIDATION_BANK_SEED, 1, 3, cfg.episode.bank.cache_dir)
+    return cfg.episode.bank_of(vbank)
 
 
 def validate_policy(env: TeleopEnv, policy: NumpyPolicy, episodes: int) -> float:
@@ -226,14 +285,12 @@ def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: boo
     import torch
 
     torch.set_num_threads(cfg.sac.threads)
-    if resume and not (out / "checkpoint.zip").is_file():
-        raise FileNotFoundError(f"--resume: no checkpoint at {out / 'checkpoint.zip'}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+    rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
+    rd.write_json("config.json", cfg.to_dict())
     t0 = time.perf_counter()
-    bank = PathBank(cfg.episode)
+    bank = cfg.episode.bank_of(cfg.episode.bank)
     vbank = validation_bank(cfg)
-    sbsp_f = out / "pmdc_sbsp.pt"
+    sbsp_f = rd / "pmdc_sbsp.pt"
     if resume and sbsp_f.is_file():
         model, sbsp_meta = load_sbsp(sbsp_f)
     else:
@@ -249,18 +306,18 @@ def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: boo
         }
         save_sbsp(state, cfg.net, sbsp_f, sbsp_meta)
     t_sbsp = time.perf_counter() - t0
-    venv = _env(model, cfg, vbank)
-    pol_f = out / "pmdc_policy.pt"
+    task = cfg.task(model)
+    venv = TeleopEnv(task, cfg.episode, vbank)
 
     def on_best(policy: NumpyPolicy, info: dict) -> None:
-        meta = {"pmdc": asdict(cfg.pmdc), "sac": asdict(cfg.sac), "seed": cfg.seed,
-                "sbsp_file": sbsp_f.name, **info}  # fmt: skip
-        save_policy(policy, pol_f, meta)
+        meta = {"pmdc": asdict(cfg.pmdc), "reward": asdict(cfg.reward), "sac": asdict(cfg.sac),
+                "seed": cfg.seed, "sbsp_file": sbsp_f.name, **info}  # fmt: skip
+        save_policy(policy, rd / "pmdc_policy.pt", meta)
 
     summary = train_sac(
-        lambda: _env(model, cfg, bank),
+        lambda: TeleopEnv(task, cfg.episode, bank),
         cfg.sac,
-        out,
+        rd.path,
         lambda pol: validate_policy(venv, pol, cfg.validation_episodes),
         on_best,
         resume=resume,
@@ -268,38 +325,11 @@ def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: boo
     )
     summary = {**summary, "sbsp_wall_s": t_sbsp, "sbsp": sbsp_meta,
                "total_wall_s_this_session": time.perf_counter() - t0}  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    rd.write_json("summary.json", summary)
     return summary
 
 
-def ship(run_dir: Path, weights_dir: Path = WEIGHTS_DIR) -> list[Path]:
-    """Copy the run's predictor and best policy (with their .json) to ``weights_dir``."""
-    shipped = []
-    for name in ("pmdc_sbsp", "pmdc_policy"):
-        for ext in (".pt", ".json"):
-            src = run_dir / f"{name}{ext}"
-            if not src.is_file():
-                raise FileNotFoundError(f"nothing to ship: {src} is missing")
-            weights_dir.mkdir(parents=True, exist_ok=True)
-            shipped.append(Path(shutil.copy2(src, weights_dir / src.name)))
-    return shipped
-
-
-def cli_train(args) -> int:
-    import sys
-
-    sac = _default_sac()
-    over = {}
-    if args.steps is not None:
-        over["total_steps"] = args.steps
-    if args.max_wall_min is not None:
-        over["max_wall_s"] = 60.0 * args.max_wall_min
-    sac = SACCfg(**{**asdict(sac), **over})
-    sbsp = SBSPTrainCfg(**({} if args.sbsp_updates is None else {"updates": args.sbsp_updates}))
-    cfg = PMDCTrainCfg.make(seed=args.seed, sac=sac, sbsp=sbsp)
-    summary = train_pmdc(cfg, args.out, resume=args.resume)
-    print(json.dumps(summary, indent=1))
-    if args.ship:
-        for p in ship(args.out):
-            print(f"shipped {p}", file=sys.stderr)
-    return 0
+def ship(run_dir: Path, sbsp_dest: Path = PMDC_SBSP_FILE,
+         policy_dest: Path = PMDC_POLICY_FILE) -> list[Path]:  # fmt: skip
+    """Copy the run's predictor and best policy (with their .json) into the package."""
+    return run.ship(run_dir, {"pmdc_sbsp.pt": sbsp_dest, "pmdc_policy.pt": policy_dest})

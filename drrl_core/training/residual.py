@@ -1,26 +1,44 @@
 """``drrl train-residual``: the residual SAC policy of DR-RL (Appendix A, second stage).
 
 The estimator is frozen (the shipped LSTM) and part of the environment; episodes are drawn by
-:class:`~drrl_core.envs.TeleopEnv` from the training references and the paper's three delay
-settings under both receivers; warm-up transitions never reach the replay buffer. The best
-policy by mean return of deterministic validation rollouts (a separate bank of references,
-seeds that the evaluation never uses) is exported as a numpy MLP.
+:class:`~drrl_core.training.env.TeleopEnv` from the training references and the paper's three
+delay settings under both receivers; warm-up transitions never reach the replay buffer. The
+best policy by mean return of deterministic validation rollouts (a separate bank of
+references, seeds that the evaluation never uses) is exported as a numpy MLP.
+
+Reward (Sec. 3.2.3): r = r_track + r_reg + r_safe, clipped to [-20, 5], with
+lambda_p, lambda_v, lambda_a = 10, 5, 0.01 and rho = -5 per violated condition (joint limits,
+||q_l - q_f|| > 0.5 rad, ||q_hat_l - q_l|| > 0.3 rad). One deliberate difference: the paper's
+r_track compares the follower with the *estimated* leader; in simulation the true leader is
+known (the paper uses it for its safety terms), and rewarding true tracking lets the residual
+correct the estimator's bias instead of learning to follow it.
 """
 
 from __future__ import annotations
 
-import json
-import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from drrl_core.envs import EpisodeCfg, PathBank, TeleopEnv, mean_return
+from drrl_core import panda
+from drrl_core.controllers.base import AgentInfo
+from drrl_core.controllers.registry import AgentContext
+from drrl_core.controllers.residual import (
+    ESTIMATORS,
+    ResidualAgent,
+    ResidualCfg,
+    make_estimator,
+)
+from drrl_core.controllers.weights import RESIDUAL_POLICY_FILE
+from drrl_core.leader import LeaderSource
+from drrl_core.loop import StepRecord
 from drrl_core.policy_io import NumpyPolicy, save_policy
-from drrl_core.residual import RESIDUAL_POLICY_FILE, ResidualAgent, ResidualCfg, make_estimator
-from drrl_core.sac_training import SACCfg, train_sac
+from drrl_core.training import run
+from drrl_core.training.banks import BankCfg
+from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
+from drrl_core.training.sac import SACCfg, train_sac
 
 PRESETS = {
     # DR-RL Table 1.
@@ -55,6 +73,73 @@ PRESETS = {
 
 
 @dataclass(frozen=True)
+class RewardCfg:
+    """The residual's reward (see the module docstring)."""
+
+    lambda_p: float = 10.0
+    lambda_v: float = 5.0
+    lambda_a: float = 0.01
+    rho: float = -5.0
+    """Per-step safety penalty."""
+    eps_track_rad: float = 0.5
+    eps_est_rad: float = 0.3
+    reward_clip: tuple[float, float] = (-20.0, 5.0)
+
+    def __post_init__(self) -> None:
+        if self.reward_clip[0] >= self.reward_clip[1]:
+            raise ValueError(f"reward_clip must be (low, high), got {self.reward_clip}")
+
+
+def residual_reward(
+    rcfg: RewardCfg, record: StepRecord, residual_nm: np.ndarray, info: AgentInfo,
+    leader: LeaderSource, act_dim: int = 6,
+) -> tuple[float, dict]:  # fmt: skip
+    """Sec. 3.2.3's reward for the step ``record`` describes (see the module docstring)."""
+    e_q = record.leader_q - record.follower_q
+    e_qd = record.leader_qd - record.follower_qd
+    r_track = -rcfg.lambda_p * float(e_q @ e_q) - rcfg.lambda_v * float(e_qd @ e_qd)
+    a = residual_nm[:act_dim]
+    r_reg = -rcfg.lambda_a * float(np.mean(a * a))
+    lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
+    q_f = record.follower_q
+    p_joint = rcfg.rho if np.any((q_f < lo) | (q_f > hi)) else 0.0
+    p_track = rcfg.rho if np.linalg.norm(e_q) > rcfg.eps_track_rad else 0.0
+    q_true_at_target = leader.state(info.target_step)[0]
+    e_est = float(np.linalg.norm(info.leader.q - q_true_at_target))
+    p_est = rcfg.rho if e_est > rcfg.eps_est_rad else 0.0
+    total = r_track + r_reg + p_joint + p_track + p_est
+    terms = {"track": r_track, "reg": r_reg, "joint": p_joint, "track_pen": p_track,
+             "est_pen": p_est}  # fmt: skip
+    return float(np.clip(total, *rcfg.reward_clip)), terms
+
+
+@dataclass(frozen=True)
+class ResidualTask:
+    """The residual agent in the training environment (a ``PolicyTask``)."""
+
+    residual: ResidualCfg = field(default_factory=ResidualCfg)
+    reward_cfg: RewardCfg = field(default_factory=RewardCfg)
+    estimator: str = "lstm"
+    policy: NumpyPolicy | None = None
+
+    @property
+    def obs_dim(self) -> int:
+        return self.residual.obs_dim
+
+    @property
+    def act_dim(self) -> int:
+        return self.residual.act_dim
+
+    def make_agent(self, ctx: AgentContext) -> ResidualAgent:
+        est = make_estimator(self.estimator, ctx)
+        return ResidualAgent("drrl", est, ctx.nominal, ctx.dyn(), self.residual, self.policy)
+
+    def reward(self, agent: ResidualAgent, record: StepRecord, action, leader) -> float:
+        return residual_reward(self.reward_cfg, record, agent.last_residual_nm, agent.info,
+                               leader, self.act_dim)[0]  # fmt: skip
+
+
+@dataclass(frozen=True)
 class ResidualTrainCfg:
     """One ``drrl train-residual`` run."""
 
@@ -62,37 +147,36 @@ class ResidualTrainCfg:
     sac: SACCfg = field(default_factory=lambda: PRESETS["cpu"])
     episode: EpisodeCfg = field(default_factory=EpisodeCfg)
     residual: ResidualCfg = field(default_factory=ResidualCfg)
+    reward: RewardCfg = field(default_factory=RewardCfg)
     estimator: str = "lstm"
     """``lstm`` (DR-RL) or ``extrapolate`` (smoke tests)."""
     validation_episodes: int = 4
     validation_bank_seed: int = 2000
-    """References of the validation rollouts (the training bank uses EpisodeCfg.bank_seed)."""
+    """References of the validation rollouts (the training bank uses ``episode.bank.seed``)."""
     validation_seed: int = 500
     """Channel and draw seeds of the validation rollouts (never 0, 1, 2)."""
 
     def __post_init__(self) -> None:
         if self.validation_episodes < 1:
             raise ValueError("validation_episodes must be >= 1")
-        if self.validation_bank_seed == self.episode.bank_seed:
+        if self.validation_bank_seed == self.episode.bank.seed:
             raise ValueError("validation and training banks must use different seeds")
         if self.validation_seed in (0, 1, 2):
             raise ValueError("validation must not use the evaluation seeds 0, 1, 2")
-        if self.estimator not in ("lstm", "extrapolate"):
-            raise ValueError(f"estimator must be 'lstm' or 'extrapolate': {self.estimator!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}: {self.estimator!r}")
 
     @classmethod
     def from_preset(cls, name: str, seed: int = 0, **overrides) -> ResidualTrainCfg:
-        if name not in PRESETS:
-            raise ValueError(f"unknown preset {name!r}; presets: {', '.join(PRESETS)}")
-        return cls(preset=name, sac=replace(PRESETS[name], seed=seed), **overrides)
+        return cls(preset=name, sac=run.pick_preset(PRESETS, name, seed=seed), **overrides)
 
+    @property
+    def task(self) -> ResidualTask:
+        return ResidualTask(self.residual, self.reward, self.estimator)
 
-def _agent_factory(cfg: ResidualTrainCfg, policy: NumpyPolicy | None = None):
-    def make(ctx):
-        est = make_estimator(cfg.estimator, ctx)
-        return ResidualAgent("drrl", est, ctx.nominal, ctx.dyn(), cfg.residual, policy)
-
-    return make
+    @property
+    def validation_bank(self) -> BankCfg:
+        return replace(self.episode.bank, seed=self.validation_bank_seed, figure8=2, lissajous=2)
 
 
 def validation_return(cfg: ResidualTrainCfg, policy: NumpyPolicy, env: TeleopEnv) -> float:
@@ -102,15 +186,11 @@ def validation_return(cfg: ResidualTrainCfg, policy: NumpyPolicy, env: TeleopEnv
 
 
 def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=1) + "\n")
+    rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
+    rd.write_json("train_config.json", asdict(cfg))
     t0 = time.perf_counter()
-    bank = PathBank(cfg.episode)
-    val_bank = PathBank(replace(cfg.episode, bank_seed=cfg.validation_bank_seed,
-                                bank_figure8=2, bank_lissajous=2))  # fmt: skip
-    make = _agent_factory(cfg)
-    val_env = TeleopEnv(make, cfg.episode, val_bank)
-    best_file = out / "best_policy.pt"
+    bank = cfg.episode.bank_of(cfg.episode.bank)
+    val_env = TeleopEnv(cfg.task, cfg.episode, cfg.episode.bank_of(cfg.validation_bank))
     # The nominal law alone (a zero residual) on the same validation rollouts: the bar a
     # learned residual has to clear.
     n_obs, n_act = cfg.residual.obs_dim, cfg.residual.act_dim
@@ -121,13 +201,14 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
         meta = {"what": "DR-RL residual SAC actor (deterministic)", "preset": cfg.preset,
                 "seed": cfg.sac.seed, "budget_steps": cfg.sac.total_steps,
                 "estimator": cfg.estimator, "residual": asdict(cfg.residual),
-                "zero_residual_validation_return": zero_return, **info}  # fmt: skip
-        save_policy(policy, best_file, meta)
+                "reward": asdict(cfg.reward), "zero_residual_validation_return": zero_return,
+                **info}  # fmt: skip
+        save_policy(policy, rd / "best_policy.pt", meta)
 
     summary = train_sac(
-        lambda: TeleopEnv(make, cfg.episode, bank),
+        lambda: TeleopEnv(cfg.task, cfg.episode, bank),
         cfg.sac,
-        out,
+        rd.path,
         lambda p: validation_return(cfg, p, val_env),
         on_best,
         resume=resume,
@@ -135,20 +216,12 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
     )
     summary["total_wall_s"] = time.perf_counter() - t0
     summary["zero_residual_validation_return"] = zero_return
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    rd.write_json("summary.json", summary)
     return summary
 
 
 def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> Path:
-    """Copy the run's best policy (and its .json) into the package's weights."""
-    src = out / "best_policy.pt"
-    if not src.is_file():
-        raise FileNotFoundError(f"no best policy in {out} (did training validate once?)")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dest)
-    meta = json.loads(src.with_suffix(".json").read_text())
-    for key, name in (("run", "summary.json"), ("train_config", "train_config.json")):
-        if (out / name).is_file():
-            meta[key] = json.loads((out / name).read_text())
-    dest.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
-    return dest
+    """Copy the run's best policy (and its .json, with the run's summary and config) into the
+    package's weights."""
+    attach = {"run": "summary.json", "train_config": "train_config.json"}
+    return run.ship(out, {"best_policy.pt": dest}, attach)[0]

@@ -1,7 +1,8 @@
 """Soft Actor-Critic training shared by the residual policy (DR-RL) and PMDC's adaptive gains.
 
-Stable-Baselines3's SAC over a :class:`~drrl_core.envs.TeleopEnv`, with what a long CPU run
-needs: a progress bar, a CSV log, checkpoints of the model and its replay buffer every
+Stable-Baselines3's SAC over a :class:`~drrl_core.training.env.TeleopEnv`, with what a long
+CPU run needs (the folder, log and clock of :mod:`drrl_core.training.run`): a progress bar, a
+CSV log, checkpoints of the model and its replay buffer every
 ``checkpoint_every`` steps (``--resume`` continues from the last), deterministic validation
 rollouts on non-evaluation seeds every ``validate_every`` steps, and the best policy by mean
 validation return exported as a numpy MLP (:mod:`drrl_core.policy_io`).
@@ -9,9 +10,6 @@ validation return exported as a numpy MLP (:mod:`drrl_core.policy_io`).
 
 from __future__ import annotations
 
-import csv
-import json
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from drrl_core.policy_io import NumpyPolicy, from_sb3_actor
+from drrl_core.training.run import Best, RunDir, WallClock
 
 
 @dataclass(frozen=True)
@@ -102,19 +101,19 @@ def train_sac(
     from tqdm import tqdm
 
     torch.set_num_threads(cfg.threads)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "sac_config.json").write_text(json.dumps(asdict(cfg), indent=1) + "\n")
-    ckpt, buf, state_f = out / "checkpoint.zip", out / "replay_buffer.pkl", out / "state.json"
+    run = RunDir(out, resume, checkpoint="checkpoint.zip")
+    run.write_json("sac_config.json", asdict(cfg))
+    ckpt, buf = run / "checkpoint.zip", run / "replay_buffer.pkl"
     env = Monitor(make_env())
     sac_cls = _sac_class()
-    state = {"best_return": -float("inf"), "best_step": 0, "wall_s": 0.0}
+    best, prior_s = Best(higher=True), 0.0
     if resume:
-        if not ckpt.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
         model = sac_cls.load(ckpt, env=env, device="cpu")
         if buf.is_file():
             model.load_replay_buffer(buf)
-        state = json.loads(state_f.read_text())
+        saved = run.read_json("state.json")
+        best.offer(saved["best_return"], step=saved["best_step"])
+        prior_s = saved["wall_s"]
     else:
         model = sac_cls(
             "MlpPolicy",
@@ -134,16 +133,15 @@ def train_sac(
             verbose=0,
         )
     model.alpha_lr = cfg.alpha_lr
-    log_path = out / "log.csv"
-    new_log = not (resume and log_path.is_file())
-    log_f = log_path.open("w" if new_log else "a", newline="")
-    log = csv.writer(log_f)
-    if new_log:
-        log.writerow(["step", "wall_s", "episodes", "mean_episode_return", "validation_return",
-                      "best_return"])  # fmt: skip
-    t_start = time.perf_counter() - state["wall_s"]
+    log = run.log("log.csv", ["step", "wall_s", "episodes", "mean_episode_return",
+                              "validation_return", "best_return"])  # fmt: skip
+    clock = WallClock(prior_s, cfg.max_wall_s)
     bar = tqdm(total=cfg.total_steps, initial=model.num_timesteps, desc="SAC", unit="step",
                disable=not progress)  # fmt: skip
+
+    def state() -> dict:
+        return {"best_return": best.value, "best_step": best.info.get("step", 0),
+                "wall_s": clock.elapsed_s}  # fmt: skip
 
     class Hooks(BaseCallback):
         def _on_step(self) -> bool:
@@ -152,25 +150,22 @@ def train_sac(
             if n % cfg.validate_every == 0 or n == cfg.total_steps:
                 policy = from_sb3_actor(self.model.actor)
                 ret = float(validate(policy))
-                wall = time.perf_counter() - t_start
+                wall = clock.elapsed_s
                 eps = [e["r"] for e in list(self.model.ep_info_buffer)]
-                if ret > state["best_return"]:
-                    state.update(best_return=ret, best_step=n)
+                if best.offer(ret, step=n):
                     on_best(policy, {"step": n, "validation_return": ret, "wall_s": wall})
                 mean_ep = round(float(np.mean(eps)), 3) if eps else ""
-                best = round(state["best_return"], 3)
-                log.writerow([n, round(wall, 1), len(eps), mean_ep, round(ret, 3), best])
-                log_f.flush()
-                bar.set_postfix_str(f"val {ret:.1f} best {state['best_return']:.1f}")
+                log.row([n, round(wall, 1), len(eps), mean_ep, round(ret, 3),
+                         round(best.value, 3)])  # fmt: skip
+                bar.set_postfix_str(f"val {ret:.1f} best {best.value:.1f}")
             if n % cfg.checkpoint_every == 0:
                 self._checkpoint()
-            return time.perf_counter() - t_start < cfg.max_wall_s
+            return not clock.expired
 
         def _checkpoint(self) -> None:
-            state["wall_s"] = time.perf_counter() - t_start
             self.model.save(ckpt)
             self.model.save_replay_buffer(buf)
-            state_f.write_text(json.dumps(state, indent=1) + "\n")
+            run.write_json("state.json", state())
 
     hooks = Hooks()
     remaining = cfg.total_steps - model.num_timesteps
@@ -179,5 +174,5 @@ def train_sac(
     hooks.model = model
     hooks._checkpoint()
     bar.close()
-    log_f.close()
-    return {**state, "steps": int(model.num_timesteps)}
+    log.close()
+    return {**state(), "steps": int(model.num_timesteps)}

@@ -1,0 +1,99 @@
+"""The estimator's training data: delay realisations over a bank of leader paths, replayed.
+
+Each stream pairs a bank path with one of the paper's three delay settings under one of the
+two receivers and a new channel seed, run through the project's own
+:class:`~drrl_core.channel.StateChannel`. A circular buffer holds ``streams`` of them; one is
+replaced every ``refresh_every`` updates (the paper's on-the-fly collection at constant
+memory). An item is an anchor event (a tick at which a newer sample arrived): the window of
+``window_steps`` stream inputs ending there and the true leader states of the
+``rollout_steps`` steps after the anchor's send time, the autoregressive targets.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from drrl_core.channel import PAPER_DELAYS, RECEIVERS, ChannelCfg, StateChannel
+from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, Normaliser
+from drrl_core.timing import CONTROL_PERIOD_S
+
+if TYPE_CHECKING:
+    from drrl_core.training.estimator import TrainCfg
+
+
+def normaliser_from_bank(bank: dict) -> Normaliser:
+    s = np.concatenate([bank["q"], bank["qd"]], axis=-1).astype(np.float64)
+    d = np.diff(s, axis=1).reshape(-1, STATE_DIM)
+    s = s.reshape(-1, STATE_DIM)
+    return Normaliser(s.mean(0), s.std(0) + 1e-6, d.std(0) + 1e-9)
+
+
+def anchor_stream(q: np.ndarray, qd: np.ndarray, delay: str, receiver: str, seed: int):
+    """Send step of the newest sample received by each tick (the estimator's anchor)."""
+    ch = StateChannel(ChannelCfg(delay, receiver, 0.0, CONTROL_PERIOD_S), dim=q.shape[1])
+    ch.reset(q[0], seed)
+    newest = np.empty(len(q), dtype=np.int64)
+    best = -1
+    for k in range(len(q)):
+        best = max(best, ch.step(q[k], qd[k]).sent_step)
+        newest[k] = best
+    return newest
+
+
+class StreamBuffer:
+    """Circular replay buffer of delay realisations over the bank (see the module doc)."""
+
+    def __init__(self, bank: dict, norm: Normaliser, cfg: TrainCfg, rng: np.random.Generator):
+        self.cfg = cfg
+        self.rng = rng
+        self.q, self.qd = bank["q"], bank["qd"]
+        s = np.concatenate([self.q, self.qd], axis=-1).astype(np.float64)
+        self.s = ((s - norm.state_mean) / norm.state_std).astype(np.float32)  # (P, T, 14)
+        self.T = self.s.shape[1]
+        self.w = cfg.net.omega_per_step
+        self.items: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self._next = 0
+        self._count = 0
+        for _ in range(cfg.streams):
+            self.refresh()
+
+    def refresh(self) -> None:
+        """Replace the oldest stream (or add one) with a fresh realisation."""
+        p = int(self.rng.integers(len(self.s)))
+        delay = list(PAPER_DELAYS)[int(self.rng.integers(len(PAPER_DELAYS)))]
+        receiver = RECEIVERS[int(self.rng.integers(len(RECEIVERS)))]
+        seed = 10_000 + self.cfg.seed * 1_000_003 + self._count  # never an evaluation seed
+        self._count += 1
+        newest = anchor_stream(self.q[p], self.qd[p], delay, receiver, seed)
+        k = np.arange(self.T)
+        lo = self.cfg.net.window_steps + self.cfg.net.window_jitter_steps - 2
+        hi = self.T - self.cfg.rollout_steps - 1
+        event = np.nonzero((np.diff(newest, prepend=-2) > 0) & (k >= lo) & (k < hi))[0]
+        item = (p, newest, event)
+        if len(self.items) < self.cfg.streams:
+            self.items.append(item)
+        else:
+            self.items[self._next] = item
+            self._next = (self._next + 1) % self.cfg.streams
+
+    def sample(self, batch: int, window_steps: int):
+        """(window (B, W, 15), omega_roll (B, H), target (B, H, 14)) as float32 arrays."""
+        W, H = window_steps, self.cfg.rollout_steps
+        idx = self.rng.integers(len(self.items), size=batch)
+        win = np.empty((batch, W, INPUT_DIM), np.float32)
+        omega = np.empty((batch, H), np.float32)
+        tgt = np.empty((batch, H, STATE_DIM), np.float32)
+        for b, i in enumerate(idx):
+            p, newest, event = self.items[i]
+            k = int(event[self.rng.integers(len(event))])
+            ticks = np.arange(k - W + 1, k + 1)
+            j = newest[ticks]
+            win[b, :, :STATE_DIM] = self.s[p, np.maximum(j, 0)]
+            win[b, :, STATE_DIM] = (ticks - j) * self.w
+            a = int(newest[k])
+            age = k - a
+            omega[b] = (age - 1 - np.arange(H)) * self.w
+            tgt[b] = self.s[p, a + 1 : a + 1 + H]
+        return win, omega, tgt

@@ -1,0 +1,28 @@
+import numpy as np
+import pytest
+
+from drrl_core.training.banks import BankCfg, PathBank
+
+
+def test_bank_is_cached_and_reloaded(tmp_path):
+    cfg = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(tmp_path))
+    a = PathBank(cfg, steps=300)
+    assert list(tmp_path.glob("*.npz"))  # written
+    b = PathBank(cfg, steps=300)
+    assert len(a) == 2 and a.kinds == ["figure8", "lissajous"] == b.kinds
+    for pa, pb in zip(a.paths, b.paths, strict=True):
+        for f in ("q", "qd", "qdd", "x_m", "x_ref_m"):
+            np.testing.assert_array_equal(getattr(pa, f), getattr(pb, f))
+    assert a.paths[0].num_steps == 300
+    assert a.stacked("q").shape == (2, 300, 7) and a.stacked("q").dtype == np.float32
+
+
+def test_bank_seed_changes_the_references(tmp_path):
+    a = PathBank(BankCfg(seed=1, figure8=0, lissajous=1, cache_dir=None), steps=200)
+    b = PathBank(BankCfg(seed=2, figure8=0, lissajous=1, cache_dir=None), steps=200)
+    assert not np.allclose(a.paths[0].q, b.paths[0].q)
+
+
+def test_empty_bank_is_refused():
+    with pytest.raises(ValueError, match="at least one reference"):
+        BankCfg(figure8=0, lissajous=0)
