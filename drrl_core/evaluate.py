@@ -19,9 +19,15 @@ import mujoco
 import numpy as np
 
 import drrl_core
-from drrl_core import ik, references
+from drrl_core import ik, parallel, references, runs
 from drrl_core.channel import PAPER_DELAYS, DelaySpec, parse_delay
-from drrl_core.controllers import AgentContext, get_spec, make_controller, probe_controllers
+from drrl_core.controllers import (
+    AgentContext,
+    get_spec,
+    make_controller,
+    probe_controllers,
+    weights,
+)
 from drrl_core.controllers.weights import WEIGHTS_DIR
 from drrl_core.dynamics import ArmDynamics
 from drrl_core.faults import recovery_time_s
@@ -203,44 +209,94 @@ def weights_hashes() -> dict[str, str]:
     return {p.name: file_sha256(p) for p in sorted(wdir.glob("*.pt"))}
 
 
+@dataclass
+class EvalOutput:
+    """What :func:`run_eval` produced: ``results.json``'s object, the traces keyed by
+    (controller, delay, seed), and how many runs were skipped (already in ``--out``) or
+    failed (their worker died twice, or they raised)."""
+
+    results: dict
+    traces: dict[tuple, Trace]
+    skipped: int = 0
+    failed: list[dict] = field(default_factory=list)
+
+
 def run_eval(
     cfg: EvalCfg,
     on_trial: Callable[[dict], None] | None = None,
     paths: PathCache | None = None,
-) -> tuple[dict, dict[tuple, Trace]]:
-    """Run the grid; return ``results.json``'s object and the traces keyed by
-    (controller, delay, seed)."""
+    workers: int = 1,
+    ray: str | None = None,
+    out_dir: Path | None = None,
+) -> EvalOutput:
+    """Run the grid (delay-major, then controller, then seed: the order of ``results.json``)
+    on ``workers`` local processes or on Ray (``ray``: an address, or "" for a local
+    instance); runs already finished in ``out_dir`` are reused (:mod:`drrl_core.runs`).
+    ``on_trial(run)`` is called as each run ends (also for skipped ones)."""
     paths = paths or PathCache()
-    dyn = ArmDynamics()
     period = cfg.loop.period_s
-    runs, traces, protocol_refs = [], {}, {}
-    for spec in cfg.delays:
-        loop_cfg = cfg.loop_cfg(spec)
-        delay = spec.text
-        for ctrl in cfg.controllers:
-            for seed in cfg.seeds:
-                path, ref = paths.get(cfg.trajectory, seed, cfg.num_steps, period)
-                protocol_refs[f"{cfg.trajectory}/seed{seed}"] = {
-                    **ref.params,
-                    "leader_peak_speed_rad_s": np.round(path.peak_speed_rad_s(), 4).tolist(),
-                }
-                res = simulate(ctrl, loop_cfg, path, cfg.num_steps, seed, dyn)
-                run = {
-                    "controller": ctrl,
-                    "delay": delay,
-                    "trajectory": cfg.trajectory,
-                    "receiver": loop_cfg.receiver,
-                    "seed": seed,
-                    "metrics": res.metrics,
-                    "wall_s": round(res.wall_s, 4),
-                    "ms_per_step": round(res.ms_per_step, 5),
-                }
-                if res.diverged_reason:
-                    run["diverged_reason"] = res.diverged_reason
-                runs.append(run)
-                traces[(ctrl, delay, seed)] = res.trace
-                if on_trial:
-                    on_trial(run)
+    protocol_refs = {}
+    for seed in cfg.seeds:  # solved here, once: forked workers share them, Ray gets a copy
+        path, ref = paths.get(cfg.trajectory, seed, cfg.num_steps, period)
+        protocol_refs[f"{cfg.trajectory}/seed{seed}"] = {
+            **ref.params,
+            "leader_peak_speed_rad_s": np.round(path.peak_speed_rad_s(), 4).tolist(),
+        }
+    cache = runs.RunCache(out_dir)
+    specs = [runs.RunSpec(c, d, s) for d in cfg.delays for c in cfg.controllers for s in cfg.seeds]
+    done: dict[int, tuple[dict, Trace]] = {}
+    tasks, task_index, keys = [], [], {}
+    payload = {}  # weights files per controller, only for Ray
+    for i, spec in enumerate(specs):
+        loop_cfg = cfg.loop_cfg(spec.delay)
+        path = paths.get(cfg.trajectory, spec.seed, cfg.num_steps, period)[0]
+        keys[i] = runs.run_key(spec, loop_cfg, path, cfg.trajectory, cfg.num_steps)
+        hit = cache.load(keys[i])
+        if hit is not None:
+            done[i] = hit
+            if on_trial:
+                on_trial(hit[0])
+            continue
+        if ray is not None and spec.controller not in payload:
+            payload[spec.controller] = weights.file_bytes(list(get_spec(spec.controller).weights))
+        extra = (payload[spec.controller],) if ray is not None else ()
+        args = (spec.controller, loop_cfg, path, cfg.num_steps, spec.seed, *extra)
+        tasks.append(parallel.Task(spec.label, runs.trial, args))
+        task_index.append(i)
+    skipped = len(done)
+    failed: list[dict] = []
+    by_label = {t.key: i for t, i in zip(tasks, task_index, strict=True)}
+
+    def finished(outcome: parallel.Outcome) -> None:
+        i = by_label[outcome.key]
+        spec = specs[i]
+        if not outcome.ok:
+            failed.append({"controller": spec.controller, "delay": spec.delay.text,
+                           "seed": spec.seed, "error": outcome.error,
+                           "attempts": outcome.attempts})  # fmt: skip
+            return
+        res: TrialResult = outcome.value
+        run = {
+            "controller": spec.controller,
+            "delay": spec.delay.text,
+            "trajectory": cfg.trajectory,
+            "receiver": cfg.loop.receiver,
+            "seed": spec.seed,
+            "metrics": res.metrics,
+            "wall_s": round(res.wall_s, 4),
+            "ms_per_step": round(res.ms_per_step, 5),
+        }
+        if res.diverged_reason:
+            run["diverged_reason"] = res.diverged_reason
+        cache.save(keys[i], run, res.trace)
+        done[i] = (run, res.trace)
+        if on_trial:
+            on_trial(run)
+
+    parallel.run_tasks(tasks, workers=workers, ray=ray, on_done=finished)
+    order = sorted(done)
+    run_list = [done[i][0] for i in order]
+    traces = {(specs[i].controller, specs[i].delay.text, specs[i].seed): done[i][1] for i in order}
     lc = cfg.loop_cfg(cfg.delays[0])
     protocol = {
         **cfg.to_dict(),
@@ -260,7 +316,10 @@ def run_eval(
             "python": platform.python_version(),
         },
     }
-    return {"protocol": protocol, "runs": runs, "summary": summarise(runs)}, traces
+    results = {"protocol": protocol, "runs": run_list, "summary": summarise(run_list)}
+    if failed:
+        results["failed"] = failed
+    return EvalOutput(results, traces, skipped, failed)
 
 
 def results_markdown(results: dict) -> str:

@@ -127,3 +127,19 @@ def test_bench_output_is_well_formed(tmp_path):
     for part in ("channel", "estimator", "controller", "physics"):
         assert med["total"] >= med[part], part
     assert b["realtime_factor"] == pytest.approx(4.0 / (med["total"] + med["leader"]))
+
+
+def test_eval_scale_flags_are_checked(tmp_path, capsys, monkeypatch):
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["eval", "--controller", "hold", "--workers", "0", "--out", str(tmp_path)])
+    assert e.value.code == 2 and "--workers must be >= 1" in capsys.readouterr().err
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda n, *a: None if n == "ray" else real(n, *a))  # fmt: skip
+    with pytest.raises(SystemExit) as e:
+        main(["eval", "--controller", "hold", "--ray", "--out", str(tmp_path)])
+    assert e.value.code == 2 and 'pip install -e ".[ray]"' in capsys.readouterr().err

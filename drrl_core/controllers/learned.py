@@ -25,10 +25,13 @@ from drrl_core.estimators.lstm_net import load_weights
 ESTIMATOR_CAP_STEPS = 60
 """The rollout's horizon cap before the lead: the largest paper delay (240 ms, 60 steps)."""
 
+ESTIMATOR_WEIGHTS = ("estimator.pt",)
 
-def shipped_net(path: Path = weights.ESTIMATOR_FILE) -> FastARLSTM:
-    """The network of ``path``, loaded once per process (or the one training validates)."""
-    path = Path(path).resolve()
+
+def shipped_net(path: Path | None = None) -> FastARLSTM:
+    """The network of ``path`` (default: the shipped one), loaded once per process (or the one
+    training validates)."""
+    path = Path(path or weights.shipped("estimator.pt")).resolve()
     return weights.cached("estimator", path, lambda: FastARLSTM(*load_weights(path)[:2]))
 
 
@@ -52,18 +55,21 @@ def _agent(name: str, ctx: AgentContext, mode: str, lead_steps: int | None) -> N
 
 
 @register("drrl-nominal", "Eq. (3)-(4) on the LSTM estimator's anchored autoregressive rollout "
-          "(Sec. 3.1) to the time the torque acts, with the follower-side predictor")  # fmt: skip
+          "(Sec. 3.1) to the time the torque acts, with the follower-side predictor",
+          weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal(ctx: AgentContext):
     return _agent("drrl-nominal", ctx, "rollout", None)
 
 
 @register("drrl-nominal-now", "drrl-nominal with the estimate for the paper's 'now' (lead 0) "
-          "instead of the time the torque acts (ablation)")  # fmt: skip
+          "instead of the time the torque acts (ablation)",
+          weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_now(ctx: AgentContext):
     return _agent("drrl-nominal-now", ctx, "rollout", 0)
 
 
 @register("drrl-nominal-hold", "drrl-nominal with one LSTM step per arrival, held in between "
-          "(a single-step predictor; ablation)")  # fmt: skip
+          "(a single-step predictor; ablation)",
+          weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_hold(ctx: AgentContext):
     return _agent("drrl-nominal-hold", ctx, "hold", None)

@@ -50,6 +50,8 @@ from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy
 N = panda.NUM_JOINTS
 _STEP_SCALE = 1.0 / 60.0  # ages in steps: the largest paper delay is 60
 
+PMDC_WEIGHTS = ("pmdc_sbsp.pt", "pmdc_policy.pt")
+
 
 @dataclass(frozen=True)
 class PMDCCfg:
@@ -159,11 +161,11 @@ def _load(sbsp_file: Path, policy_file: Path) -> PMDCFiles:
     return model, policy, pcfg
 
 
-def load_pmdc(
-    sbsp_file: Path = weights.PMDC_SBSP_FILE, policy_file: Path = weights.PMDC_POLICY_FILE
-) -> PMDCFiles:
-    """The SBSP ensemble, the gain policy and its config, loaded once per process; errors
-    name the file."""
+def load_pmdc(sbsp_file: Path | None = None, policy_file: Path | None = None) -> PMDCFiles:
+    """The SBSP ensemble, the gain policy and its config (default: the shipped files), loaded
+    once per process; errors name the file."""
+    sbsp_file = sbsp_file or weights.shipped("pmdc_sbsp.pt")
+    policy_file = policy_file or weights.shipped("pmdc_policy.pt")
     key = (Path(sbsp_file).resolve(), Path(policy_file).resolve())
     return weights.cached("pmdc", key, lambda: _load(*key))
 
@@ -181,12 +183,14 @@ def make_pmdc(ctx: AgentContext, adaptive: bool = True) -> PMDCAgent:
 
 
 @register("pmdc", "PMDC (IROS 2023), the paper's SOTA baseline: PD on the SBSP state-buffer "
-          "prediction with per-joint gains adapted every step by a SAC policy")  # fmt: skip
+          "prediction with per-joint gains adapted every step by a SAC policy",
+          weights=PMDC_WEIGHTS)  # fmt: skip
 def _pmdc(ctx: AgentContext) -> PMDCAgent:
     return make_pmdc(ctx)
 
 
 @register("pmdc-fixed", "pmdc without the gain policy: PD on the SBSP prediction with the "
-          "fixed gains of a = 0 (w = 32.5 rad/s, zeta = 1; ablation)")  # fmt: skip
+          "fixed gains of a = 0 (w = 32.5 rad/s, zeta = 1; ablation)",
+          weights=PMDC_WEIGHTS)  # fmt: skip
 def _pmdc_fixed(ctx: AgentContext) -> PMDCAgent:
     return make_pmdc(ctx, adaptive=False)

@@ -54,6 +54,9 @@ class ControllerSpec:
     factory: Callable[[AgentContext], Controller]
     privileged: bool = False
     """Reads the true leader state (an oracle: a bound, not a deployable controller)."""
+    weights: tuple[str, ...] = ()
+    """The shipped weights files it loads (:mod:`drrl_core.controllers.weights`): a run's
+    identity includes their content, and a remote worker receives them with its task."""
 
 
 REGISTRY: dict[str, ControllerSpec] = {}
@@ -63,9 +66,10 @@ class UnknownControllerError(ValueError):
     pass
 
 
-def register(name: str, description: str, privileged: bool = False):
+def register(name: str, description: str, privileged: bool = False,
+             weights: tuple[str, ...] = ()):  # fmt: skip
     def deco(factory: Callable[[AgentContext], Controller]):
-        REGISTRY[name] = ControllerSpec(name, description, factory, privileged)
+        REGISTRY[name] = ControllerSpec(name, description, factory, privileged, weights)
         return factory
 
     return deco

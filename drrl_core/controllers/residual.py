@@ -39,6 +39,8 @@ from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy
 N = panda.NUM_JOINTS
 ESTIMATORS = ("lstm", "extrapolate")
 
+DRRL_WEIGHTS = ("estimator.pt", "residual_policy.pt")
+
 
 @dataclass(frozen=True)
 class ResidualCfg:
@@ -149,15 +151,16 @@ def _load_policy(path: Path) -> tuple[NumpyPolicy, ResidualCfg]:
     return load_policy(path, rcfg.obs_dim, rcfg.act_dim)[0], rcfg
 
 
-def shipped_policy(path: Path = weights.RESIDUAL_POLICY_FILE) -> tuple[NumpyPolicy, ResidualCfg]:
-    """The shipped residual policy and the config it was trained with, loaded once per
-    process; the file's sizes are checked against that config."""
-    path = Path(path).resolve()
+def shipped_policy(path: Path | None = None) -> tuple[NumpyPolicy, ResidualCfg]:
+    """The shipped residual policy (or ``path``) and the config it was trained with, loaded
+    once per process; the file's sizes are checked against that config."""
+    path = Path(path or weights.shipped("residual_policy.pt")).resolve()
     return weights.cached("residual", path, lambda: _load_policy(path))
 
 
 @register("drrl", "DR-RL: the LSTM estimator, the nominal law with the follower-side "
-          "predictor, and the learned SAC residual torque (Eq. 5)")  # fmt: skip
+          "predictor, and the learned SAC residual torque (Eq. 5)",
+          weights=DRRL_WEIGHTS)  # fmt: skip
 def _drrl(ctx: AgentContext) -> ResidualAgent:
     policy, rcfg = shipped_policy()
     est = make_estimator("lstm", ctx)

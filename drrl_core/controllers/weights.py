@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+"""The package's shipped weights (what ``--ship`` writes)."""
 ESTIMATOR_FILE = WEIGHTS_DIR / "estimator.pt"
 RESIDUAL_POLICY_FILE = WEIGHTS_DIR / "residual_policy.pt"
 PMDC_SBSP_FILE = WEIGHTS_DIR / "pmdc_sbsp.pt"
@@ -22,6 +23,34 @@ PMDC_POLICY_FILE = WEIGHTS_DIR / "pmdc_policy.pt"
 T = TypeVar("T")
 _CACHE: dict[tuple[str, Hashable], Any] = {}
 _OVERRIDES: dict[str, list[Any]] = {}
+_DIRS: list[Path] = []
+
+
+def shipped(name: str) -> Path:
+    """The weights file ``name`` (e.g. ``estimator.pt``) that controllers load: the package's,
+    or those of the directory :func:`use_dir` points at."""
+    return (_DIRS[-1] if _DIRS else WEIGHTS_DIR) / name
+
+
+@contextmanager
+def use_dir(path: Path) -> Iterator[Path]:
+    """Load the shipped weights from ``path`` (a remote worker that received the files with
+    its task, or a test)."""
+    _DIRS.append(Path(path))
+    try:
+        yield Path(path)
+    finally:
+        _DIRS.pop()
+
+
+def file_bytes(names: list[str]) -> dict[str, bytes]:
+    """The bytes of ``names`` and the ``.json`` beside each, to send with a task."""
+    out = {}
+    for n in names:
+        for p in (shipped(n), shipped(n).with_suffix(".json")):
+            if p.is_file():
+                out[p.name] = p.read_bytes()
+    return out
 
 
 def cached(kind: str, key: Hashable, load: Callable[[], T]) -> T:

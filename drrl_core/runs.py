@@ -1,0 +1,121 @@
+"""The runs of one ``drrl eval``: their grid, their identity, their cache, and where they run.
+
+A run is (controller, delay, seed) inside an :class:`~drrl_core.evaluate.EvalCfg`. Its
+identity (:func:`run_key`) is everything that decides its result: the controller and the
+content of the weights files it loads, the delay spec (a trace's delays included), the solved
+leader path (so a ``csv:`` file's content and the IK count), the seed, the trial length and
+every field of the loop setting. Finished runs are kept in ``OUT/.runs/`` (the run's entry of
+``results.json`` and its trace) as they end, so a re-run with the same ``--out`` skips them
+and an interrupted sweep loses nothing that finished.
+
+The runs themselves go through :func:`drrl_core.parallel.run_tasks`: inline, in local
+processes, or as Ray tasks that carry their leader path and weights files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+import drrl_core
+from drrl_core import ik
+from drrl_core.channel import DelaySpec
+from drrl_core.controllers import get_spec, weights
+from drrl_core.loop import LoopCfg
+
+RUNS_DIR = ".runs"
+"""Under ``--out``: one ``KEY.json`` (the run's entry) and ``KEY.npz`` (its trace) a run."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    controller: str
+    delay: DelaySpec
+    seed: int
+
+    @property
+    def label(self) -> str:
+        return f"{self.controller} {self.delay.text} s{self.seed}"
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def weights_digest(controller: str) -> dict[str, str]:
+    """SHA-256 of each weights file the controller loads (and the config beside it)."""
+    out = {}
+    for name in get_spec(controller).weights:
+        for p in (weights.shipped(name), weights.shipped(name).with_suffix(".json")):
+            out[p.name] = _sha(p.read_bytes()) if p.is_file() else "missing"
+    return out
+
+
+def run_key(spec: RunSpec, loop: LoopCfg, path: ik.LeaderPath, trajectory: str,
+            num_steps: int) -> str:  # fmt: skip
+    """A digest of everything that defines the run (see the module docstring)."""
+    loop_fields = {**loop.to_dict(), "delay": None}
+    ident = {
+        "controller": spec.controller,
+        "weights": weights_digest(spec.controller),
+        "delay": spec.delay.text,
+        "delay_trace": _sha(np.asarray(spec.delay.trace_ms).tobytes()) if spec.delay.trace_ms
+        else None,
+        "trajectory": trajectory,
+        "path": _sha(np.ascontiguousarray(path.q[:num_steps]).tobytes()),
+        "seed": spec.seed,
+        "steps": num_steps,
+        "loop": loop_fields,
+        "drrl": drrl_core.__version__,
+    }  # fmt: skip
+    return _sha(json.dumps(ident, sort_keys=True).encode())[:24]
+
+
+class RunCache:
+    """Finished runs under ``OUT/.runs``: the entry of ``results.json`` and the trace."""
+
+    def __init__(self, out_dir: Path | None):
+        self.dir = Path(out_dir) / RUNS_DIR if out_dir is not None else None
+
+    def load(self, key: str):
+        """(run entry, Trace) or None."""
+        from drrl_core.evaluate import Trace
+
+        if self.dir is None or not (self.dir / f"{key}.json").is_file():
+            return None
+        try:
+            run = json.loads((self.dir / f"{key}.json").read_text())
+            z = np.load(self.dir / f"{key}.npz")
+            trace = Trace(**{f: z[f] for f in z.files})
+        except (OSError, ValueError, KeyError, TypeError):
+            return None  # a damaged entry is run again
+        return run, trace
+
+    def save(self, key: str, run: dict, trace) -> None:
+        if self.dir is None:
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        np.savez(self.dir / f"{key}.tmp.npz", **asdict(trace))
+        (self.dir / f"{key}.tmp.npz").replace(self.dir / f"{key}.npz")
+        (self.dir / f"{key}.tmp").write_text(json.dumps(run) + "\n")
+        (self.dir / f"{key}.tmp").replace(self.dir / f"{key}.json")  # last: the run is complete
+
+
+def trial(controller: str, loop: LoopCfg, path: ik.LeaderPath, num_steps: int, seed: int,
+          weights_files: dict[str, bytes] | None = None):  # fmt: skip
+    """One run, as a task: the :class:`~drrl_core.evaluate.TrialResult`. A remote worker
+    gets the weights files' bytes with the task and loads them from a temporary folder."""
+    from drrl_core.evaluate import simulate
+
+    if not weights_files:
+        return simulate(controller, loop, path, num_steps, seed)
+    with tempfile.TemporaryDirectory(prefix="drrl-weights-") as d:
+        for name, data in weights_files.items():
+            (Path(d) / name).write_bytes(data)
+        with weights.use_dir(Path(d)):
+            return simulate(controller, loop, path, num_steps, seed)
