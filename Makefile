@@ -13,7 +13,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q -e ".[dev,ray]"
 	touch $(STAMP)
 
 run: venv
@@ -30,7 +30,8 @@ format: venv
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-# Every table of the README (about 15 minutes here); `make readme` pastes them in.
+# Every table of the README; `make readme` pastes them in. Each command spreads its runs over
+# the cores (--workers) and skips runs already finished in its --out (OUT/.runs).
 ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
 PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 eval: venv

@@ -143,3 +143,11 @@ def test_eval_scale_flags_are_checked(tmp_path, capsys, monkeypatch):
     with pytest.raises(SystemExit) as e:
         main(["eval", "--controller", "hold", "--ray", "--out", str(tmp_path)])
     assert e.value.code == 2 and 'pip install -e ".[ray]"' in capsys.readouterr().err
+
+
+def test_a_training_sweep_cannot_resume_all_seeds_at_once(tmp_path, capsys):
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train-pmdc", "--out", str(tmp_path), "--seeds", "1", "2", "--resume"])
+    assert e.value.code == 2 and "--resume takes one run" in capsys.readouterr().err

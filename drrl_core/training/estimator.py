@@ -34,6 +34,7 @@ from drrl_core.timing import CONTROL_PERIOD_S, steps_of
 from drrl_core.training import run
 from drrl_core.training.banks import BankCfg, PathBank, load_paths, save_paths
 from drrl_core.training.estimator_data import StreamBuffer, normaliser_from_bank
+from drrl_core.training.sweep import Trainer
 
 VALIDATION_SEEDS = (100, 101)  # never the evaluation seeds 0, 1, 2
 VALIDATION_PROTOCOL = 2  # bumped when the validation's meaning changes (resume resets best)
@@ -317,8 +318,17 @@ def _meta(cfg: TrainCfg, best_info: dict, update: int, wall_s: float) -> dict:
     }
 
 
+def train_seed(cfg: TrainCfg, seed: int, out: Path) -> dict:
+    """One seed of a sweep (:mod:`drrl_core.training.sweep`)."""
+    return train(replace(cfg, seed=seed), out)
+
+
+TRAINER = Trainer("estimator", train_seed, lambda s: s["best"]["val_mean_m"],
+                  higher_is_better=False)  # fmt: skip
+
+
 def ship(run_dir: Path, dest: Path = ESTIMATOR_FILE) -> Path:
-    """Copy ``run_dir/best.pt`` (+ .json, with the run's summary) into the package; a file
-    that does not load is refused."""
-    return run.ship(run_dir, {"best.pt": dest}, {"run_summary": "summary.json"},
-                    check=load_weights)[0]  # fmt: skip
+    """Copy ``run_dir/best.pt`` (+ .json, with the run's summary and the sweep's scores when
+    it was one seed of a sweep) into the package; a file that does not load is refused."""
+    attach = {"run_summary": "summary.json", "sweep": "sweep.json"}
+    return run.ship(run_dir, {"best.pt": dest}, attach, check=load_weights)[0]

@@ -60,6 +60,7 @@ from drrl_core.training import run
 from drrl_core.training.banks import BankCfg, PathBank
 from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
 from drrl_core.training.sac import SACCfg, train_sac
+from drrl_core.training.sweep import Trainer
 
 VALIDATION_SEEDS = (100, 101, 102)  # never the evaluation seeds 0, 1, 2
 VALIDATION_BANK_SEED = 4000
@@ -329,7 +330,18 @@ def train_pmdc(cfg: PMDCTrainCfg, out: Path, resume: bool = False, progress: boo
     return summary
 
 
+def train_seed(cfg: PMDCTrainCfg, seed: int, out: Path) -> dict:
+    """One seed of a sweep (:mod:`drrl_core.training.sweep`): both stages."""
+    cfg = replace(cfg, seed=seed, sac=replace(cfg.sac, seed=seed))
+    return train_pmdc(cfg, out, progress=False)
+
+
+TRAINER = Trainer("pmdc", train_seed, lambda s: s["best_return"], higher_is_better=True)
+
+
 def ship(run_dir: Path, sbsp_dest: Path = PMDC_SBSP_FILE,
          policy_dest: Path = PMDC_POLICY_FILE) -> list[Path]:  # fmt: skip
-    """Copy the run's predictor and best policy (with their .json) into the package."""
-    return run.ship(run_dir, {"pmdc_sbsp.pt": sbsp_dest, "pmdc_policy.pt": policy_dest})
+    """Copy the run's predictor and best policy (with their .json, and the sweep's scores
+    when it was one seed of a sweep) into the package."""
+    files = {"pmdc_sbsp.pt": sbsp_dest, "pmdc_policy.pt": policy_dest}
+    return run.ship(run_dir, files, {"sweep": "sweep.json"})

@@ -39,6 +39,7 @@ from drrl_core.training import run
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
 from drrl_core.training.sac import SACCfg, train_sac
+from drrl_core.training.sweep import Trainer
 
 PRESETS = {
     # DR-RL Table 1.
@@ -220,8 +221,17 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
     return summary
 
 
+def train_seed(cfg: ResidualTrainCfg, seed: int, out: Path) -> dict:
+    """One seed of a sweep (:mod:`drrl_core.training.sweep`)."""
+    return train(replace(cfg, sac=replace(cfg.sac, seed=seed)), out, progress=False)
+
+
+TRAINER = Trainer("residual", train_seed, lambda s: s["best_return"], higher_is_better=True,
+                  needs_weights=("estimator.pt",))  # fmt: skip
+
+
 def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> Path:
-    """Copy the run's best policy (and its .json, with the run's summary and config) into the
-    package's weights."""
-    attach = {"run": "summary.json", "train_config": "train_config.json"}
+    """Copy the run's best policy (and its .json, with the run's summary and config, and the
+    sweep's scores when it was one seed of a sweep) into the package's weights."""
+    attach = {"run": "summary.json", "train_config": "train_config.json", "sweep": "sweep.json"}
     return run.ship(out, {"best_policy.pt": dest}, attach)[0]
