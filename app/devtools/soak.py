@@ -1,0 +1,193 @@
+"""``drrl loadtest --soak MINUTES``: the playground driven for a long time, on loopback only.
+
+A server in a child process (``drrl serve`` on free loopback ports) gets pollers of
+``/api/state``, WebSocket readers of ``/api/stream``, a config churn (delays, receivers,
+loss and the controller, ``pd`` included) and target drags to random workspace points, for
+``minutes``. Every ``sample_s`` it records the resident memory of the server's process tree
+(the API process and the simulation process), the real-time factor and the resets, counted
+per controller. Every loop is bounded by the duration and a per-request timeout; no address
+other than 127.0.0.1 is contacted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.devtools.loadtest import CONFIG_CYCLE, served, server_tracebacks
+
+CONTROLLERS = ("extrapolate", "drrl-nominal", "drrl", "pmdc", "hold", "pd")
+"""The controller churn: every predictor controller, and ``pd``, which diverges by design."""
+DRAG_BOX_M = ((0.35, 0.5), (-0.15, 0.15), (0.3, 0.45))
+"""Where the dragged target goes (leader base frame): inside the workspace, tool down."""
+
+
+@dataclass(frozen=True)
+class SoakCfg:
+    minutes: float = 20.0
+    clients: int = 10
+    streams: int = 2
+    config_period_s: float = 2.0
+    """One config change this often (every third one switches the controller)."""
+    drag_period_s: float = 1.0
+    sample_s: float = 10.0
+    request_timeout_s: float = 5.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0.1 <= self.minutes <= 240):
+            raise ValueError(f"soak minutes must be in [0.1, 240], got {self.minutes}")
+        if not (1 <= self.clients <= 100 and 0 <= self.streams <= 20):
+            raise ValueError("soak clients must be in [1, 100] and streams in [0, 20]")
+        if not (self.sample_s >= 1 and self.config_period_s >= 0.1 and self.drag_period_s >= 0.1):
+            raise ValueError("sample_s >= 1, config_period_s and drag_period_s >= 0.1 s")
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of ``pid`` and its descendants (Linux /proc), MB."""
+    total, todo, seen = 0.0, [pid], set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += float(line.split()[1]) / 1024.0
+            for task in Path(f"/proc/{p}/task").iterdir():
+                kids = (task / "children").read_text().split()
+                todo.extend(int(k) for k in kids)
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def growth_after_mb(samples: list[dict], after_s: float = 60.0) -> float:
+    """Largest resident memory after ``after_s`` minus the first sample at or after it."""
+    late = [s["rss_mb"] for s in samples if s["t_s"] >= after_s]
+    return float(max(late) - late[0]) if late else 0.0
+
+
+async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
+    import httpx
+    import websockets
+
+    rng = np.random.default_rng(cfg.seed)
+    end = time.perf_counter() + 60.0 * cfg.minutes
+    status: dict[str, int] = {}
+    errors: list[str] = []
+    samples: list[dict] = []
+    resets: dict[str, int] = {}
+    ws_msgs = [0]
+    controller = ["extrapolate"]
+
+    def count(code: int) -> None:
+        key = f"{code // 100}xx"
+        status[key] = status.get(key, 0) + 1
+
+    limits = httpx.Limits(max_connections=cfg.clients + 10)
+    async with httpx.AsyncClient(timeout=cfg.request_timeout_s, limits=limits) as client:
+
+        async def call(method: str, path: str, **kw):
+            try:
+                r = await client.request(method, base + path, **kw)
+                count(r.status_code)
+                return r
+            except httpx.HTTPError as e:
+                errors.append(f"{method} {path}: {type(e).__name__}")
+                return None
+
+        await call("PUT", "/api/config", json={"controller": controller[0]})
+
+        async def poller():
+            while time.perf_counter() < end:
+                await call("GET", "/api/state")
+                await asyncio.sleep(0.05)
+
+        async def streamer():
+            ws_url = base.replace("http://", "ws://") + "/api/stream"
+            while time.perf_counter() < end:
+                try:
+                    async with websockets.connect(ws_url, open_timeout=cfg.request_timeout_s) as ws:
+                        while time.perf_counter() < end:
+                            await asyncio.wait_for(ws.recv(), timeout=cfg.request_timeout_s)
+                            ws_msgs[0] += 1
+                except (OSError, asyncio.TimeoutError, websockets.WebSocketException) as e:
+                    errors.append(f"stream: {type(e).__name__}")
+
+        async def churn():
+            i = 0
+            while time.perf_counter() < end:
+                if i % 3 == 2:
+                    controller[0] = CONTROLLERS[(i // 3) % len(CONTROLLERS)]
+                    patch = {"controller": controller[0]}
+                else:
+                    patch = CONFIG_CYCLE[i % len(CONFIG_CYCLE)]
+                await call("PUT", "/api/config", json=patch)
+                i += 1
+                await asyncio.sleep(cfg.config_period_s)
+
+        async def dragger():
+            while time.perf_counter() < end:
+                goal = [float(rng.uniform(lo, hi)) for lo, hi in DRAG_BOX_M]
+                await call("POST", "/api/target", json={"position": goal})
+                await asyncio.sleep(cfg.drag_period_s)
+
+        async def sampler():
+            t0 = time.perf_counter()
+            last = None
+            prev_div = 0
+            while time.perf_counter() < end:
+                r = await call("GET", "/api/metrics")
+                if r is not None and r.status_code == 200:
+                    m = r.json()
+                    new = m["divergences"] - prev_div
+                    if new > 0:
+                        who = (m.get("last_divergence") or {}).get("controller", controller[0])
+                        resets[who] = resets.get(who, 0) + new
+                    prev_div = m["divergences"]
+                    now = time.perf_counter()
+                    rtf = None
+                    if last is not None and now > last[0]:
+                        rtf = (m["t"] - last[1]) / (now - last[0])
+                    last = (now, m["t"])
+                    samples.append({"t_s": round(now - t0, 1), "rss_mb": round(tree_rss_mb(pid), 1),
+                                    "rtf": None if rtf is None else round(rtf, 3),
+                                    "divergences": m["divergences"]})  # fmt: skip
+                await asyncio.sleep(cfg.sample_s)
+
+        await asyncio.gather(sampler(), churn(), dragger(), *[poller() for _ in range(cfg.clients)],
+                             *[streamer() for _ in range(cfg.streams)])  # fmt: skip
+    rtfs = [s["rtf"] for s in samples if s["rtf"] is not None]
+    return {
+        "samples": samples,
+        "rss_first_mb": samples[0]["rss_mb"] if samples else None,
+        "rss_growth_after_1min_mb": growth_after_mb(samples),
+        "rtf_min": min(rtfs) if rtfs else None,
+        "rtf_mean": float(np.mean(rtfs)) if rtfs else None,
+        "resets": resets,
+        "status": status,
+        "stream_messages": ws_msgs[0],
+        "client_errors": errors[:20],
+        "client_error_count": len(errors),
+    }
+
+
+def run_soak(cfg: SoakCfg) -> dict:
+    """Start a server, drive it for ``cfg.minutes``, stop it; the report (``ok``: memory grew
+    at most 50 MB after the first minute, no traceback, no 5xx, no reset but ``pd``'s)."""
+    with served("extrapolate") as (base, proc, log):
+        report = asyncio.run(_soak(cfg, base, proc.pid))
+    report.update(cfg=asdict(cfg), server_tracebacks=server_tracebacks(log), server_log=log.name)
+    report["ok"] = bool(
+        report["rss_growth_after_1min_mb"] <= 50.0
+        and report["server_tracebacks"] == 0
+        and report["status"].get("5xx", 0) == 0
+        and set(report["resets"]) <= {"pd"}
+    )
+    return report

@@ -1,0 +1,291 @@
+"""The simulation in a process of its own, so that the API never waits on it.
+
+In one process the simulation thread (250 Hz, with the 3D view) and the web server share
+one interpreter lock: under load, ``GET /api/state`` waited hundreds of milliseconds for it.
+Here the child process runs the :class:`~app.live.LiveRunner` and the viser view (bound to
+loopback; the API's port proxies it), exactly as one process did before. The parent (the
+FastAPI app) holds a :class:`SimClient`:
+
+- the child publishes the latest state (snapshot, config, counters; statistics and chart
+  at a lower rate) through a pipe at ``PUBLISH_HZ``; a reader thread in the parent keeps the
+  newest, and every read of the API answers from it at once;
+- changes (config, target, reset, pause, step) go to the child as commands over a second
+  pipe, one at a time; the child applies them between two steps and answers with the result
+  (or the error, re-raised here with its message) and a fresh state, so an answer never
+  shows the state from before its own change.
+
+The child ignores SIGINT (a Ctrl-C reaches the whole process group; the parent decides when
+to stop), stops on SIGTERM or when the parent's end of the pipe closes, and frees the viser
+port on the way out.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import signal
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from app.live_cfg import LiveCfg
+from drrl_core.operator import WorkspaceError
+
+PUBLISH_HZ = 100.0
+"""State updates a second (the stream sends 30 Hz, the view draws in the child)."""
+STATS_EVERY = 10
+"""Publishes between two copies of the statistics and the chart (10 Hz)."""
+COMMAND_TIMEOUT_S = 60.0
+"""Longest wait for the child to answer a command (a config change rebuilds the loop)."""
+_ERRORS = {"ValueError": ValueError, "WorkspaceError": WorkspaceError}
+
+
+class SimProcessError(RuntimeError):
+    """The simulation process failed to start or is gone."""
+
+
+def _state(runner, with_stats: bool) -> dict:
+    out = {
+        "snapshot": runner.snapshot(),
+        "cfg": runner.cfg,
+        "paused": runner.paused,
+        "total_steps": runner.total_steps,
+        "divergences": runner.divergences,
+        "realtime_factor": runner.realtime_factor,
+        "running": runner.running,
+    }
+    if with_stats:
+        out["metrics"] = runner.metrics()
+        out["chart"] = runner.chart_data()
+    return out
+
+
+def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
+    """The simulation process: runner, view, publisher, command loop."""
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    from app.live import LiveRunner
+
+    try:
+        runner = LiveRunner(live_cfg)
+        viewer = None
+        if viser_port is not None:
+            from app.viewer import Viewer
+
+            viewer = Viewer(runner, host="127.0.0.1", port=viser_port)
+    except Exception as e:  # noqa: BLE001  (reported to the parent, which raises it)
+        pub.send(("error", f"{type(e).__name__}: {e}"))
+        return
+    pub_lock = threading.Lock()
+
+    def send(msg) -> bool:
+        try:
+            with pub_lock:
+                pub.send(msg)
+            return True
+        except (BrokenPipeError, EOFError, OSError):
+            stop.set()  # the parent is gone
+            return False
+
+    def publish() -> None:
+        n = 0
+        while not stop.is_set():
+            if not send(("state", _state(runner, n % STATS_EVERY == 0))):
+                return
+            n += 1
+            stop.wait(1.0 / PUBLISH_HZ)
+
+    try:
+        runner.start()
+        if viewer is not None:
+            viewer.start()
+        hello = {"viser_port": None if viewer is None else viewer.port,
+                 "period_s": runner.period_s, "available": list(runner.available),
+                 "unavailable": dict(runner.unavailable), "startup_note": runner.startup_note,
+                 **_state(runner, True)}  # fmt: skip
+        send(("hello", hello))
+        threading.Thread(target=publish, name="drrl-publish", daemon=True).start()
+        while not stop.is_set():
+            try:
+                if not cmd.poll(0.05):
+                    continue
+                name, args = cmd.recv()
+            except (EOFError, OSError):
+                break  # the parent is gone
+            if name == "stop":
+                break
+            try:
+                value = getattr(runner, name)(*args)
+                reply = ("ok", value, _state(runner, True))
+            except Exception as e:  # noqa: BLE001  (the parent re-raises it)
+                reply = ("err", type(e).__name__, str(e))
+            extra = {"available": list(runner.available), "unavailable": dict(runner.unavailable)}
+            try:
+                cmd.send((*reply, extra))
+            except (BrokenPipeError, OSError):
+                break
+    finally:
+        stop.set()
+        runner.stop()
+        if viewer is not None:
+            viewer.stop()
+
+
+class SimClient:
+    """The parent's side: what :func:`app.server.create_app` needs of a runner, answered
+    from the latest published state (reads) or by a command to the child (changes)."""
+
+    def __init__(self, live_cfg: LiveCfg | None = None, viser_port: int | None = 8080,
+                 start_timeout_s: float = 90.0):  # fmt: skip
+        # spawn: a fresh interpreter, so no lock held by a thread of this one is copied.
+        ctx = mp.get_context("spawn")
+        self._cmd, cmd_child = ctx.Pipe()
+        pub_parent, pub_child = ctx.Pipe(duplex=False)
+        self._pub = pub_parent
+        self._proc = ctx.Process(target=_child, args=(live_cfg, viser_port, cmd_child, pub_child),
+                                 name="drrl-sim", daemon=True)  # fmt: skip
+        self._proc.start()
+        cmd_child.close()
+        pub_child.close()
+        self._lock = threading.Lock()
+        self._closed = False
+        if not self._pub.poll(start_timeout_s):
+            self.stop()
+            raise SimProcessError(f"the simulation did not start within {start_timeout_s:g} s")
+        kind, payload = self._recv_state()
+        if kind != "hello":
+            self.stop()
+            raise SimProcessError(f"the simulation could not start: {payload}")
+        self.viser_port = payload.pop("viser_port")
+        self.period_s = payload.pop("period_s")
+        self.startup_note = payload.pop("startup_note")
+        self.available = payload.pop("available")
+        self.unavailable = payload.pop("unavailable")
+        self._state: dict[str, Any] = payload
+        self._reader = threading.Thread(target=self._read, name="drrl-sim-reader", daemon=True)
+        self._reader.start()
+
+    def _recv_state(self):
+        try:
+            return self._pub.recv()
+        except (EOFError, OSError):
+            return ("gone", "the simulation process exited")
+
+    def _read(self) -> None:
+        while not self._closed:
+            kind, payload = self._recv_state()
+            if kind == "gone":
+                return
+            if kind == "state":
+                self._state = {**self._state, **payload}  # one swap: readers never see half
+
+    # -- reads: the latest published state --------------------------------------------------
+
+    @property
+    def cfg(self) -> LiveCfg:
+        return self._state["cfg"]
+
+    @property
+    def paused(self) -> bool:
+        return self._state["paused"]
+
+    @property
+    def total_steps(self) -> int:
+        return self._state["total_steps"]
+
+    @property
+    def divergences(self) -> int:
+        return self._state["divergences"]
+
+    @property
+    def realtime_factor(self) -> float:
+        return self._state["realtime_factor"]
+
+    @property
+    def running(self) -> bool:
+        return self._proc.is_alive() and self._state["running"]
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def snapshot(self):
+        return self._state["snapshot"]
+
+    def metrics(self) -> dict:
+        return self._state["metrics"]
+
+    def chart_data(self, max_points: int = 500):
+        t, e, a = self._state["chart"]
+        stride = max(1, len(t) // max_points)
+        return t[::stride], e[::stride], a[::stride]
+
+    # -- changes: commands to the child -----------------------------------------------------
+
+    def _call(self, name: str, *args):
+        with self._lock:
+            if self._closed or not self._proc.is_alive():
+                raise SimProcessError("the simulation process is not running")
+            self._cmd.send((name, args))
+            if not self._cmd.poll(COMMAND_TIMEOUT_S):
+                raise SimProcessError(f"the simulation did not answer {name!r} in time")
+            try:
+                reply = self._cmd.recv()
+            except (EOFError, OSError):
+                raise SimProcessError("the simulation process exited") from None
+        status, *rest, extra = reply
+        self.available, self.unavailable = extra["available"], extra["unavailable"]
+        if status == "err":
+            kind, msg = rest
+            raise _ERRORS.get(kind, RuntimeError)(msg)
+        value, state = rest
+        self._state = {**self._state, **state}
+        return value
+
+    def apply(self, patch: dict) -> LiveCfg:
+        return self._call("apply", dict(patch))
+
+    def set_target(self, position_m) -> np.ndarray:
+        return self._call("set_target", np.asarray(position_m, dtype=float))
+
+    def reset(self) -> None:
+        self._call("reset")
+
+    def set_paused(self, paused: bool) -> None:
+        self._call("set_paused", bool(paused))
+
+    def step(self, n: int = 1) -> None:
+        self._call("step", int(n))
+
+    def refresh_controllers(self) -> list[str]:
+        return self._call("refresh_controllers")
+
+    def start(self) -> None:
+        """The child steps from its start; nothing to do (the runner's interface)."""
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Stop the child and wait for it (its viser port is free afterwards)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            with self._lock:
+                self._cmd.send(("stop", ()))
+        except (BrokenPipeError, OSError):
+            pass
+        self._proc.join(timeout_s)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._cmd.close()
+        self._pub.close()
+        deadline = time.monotonic() + 2.0
+        while getattr(self, "_reader", None) is not None and self._reader.is_alive():
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.01)

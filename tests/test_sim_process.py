@@ -1,0 +1,86 @@
+"""The simulation process: reads from the published state, changes as commands, clean stop."""
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from app.live_cfg import LiveCfg
+from app.sim_process import SimClient, SimProcessError
+from drrl_core.operator import WorkspaceError
+
+
+@pytest.fixture(scope="module")
+def sim():
+    client = SimClient(LiveCfg(), viser_port=None)
+    yield client
+    client.stop()
+
+
+def _wait(pred, timeout_s=20.0):
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+def test_reads_come_from_the_running_child(sim):
+    assert sim.pid != os.getpid() and sim.running
+    k0 = sim.total_steps
+    _wait(lambda: sim.total_steps > k0 + 50)  # the child steps on its own
+    snap = sim.snapshot()
+    assert snap.step >= k0 and np.isfinite(snap.record.error_m)
+    assert set(sim.metrics()) >= {"mean_error_m", "realtime_factor", "steps"}
+    t, e, a = sim.chart_data(max_points=50)
+    assert len(t) == len(e) == len(a) <= 50
+
+
+def test_a_change_is_in_the_answer_and_in_the_next_read(sim):
+    cfg = sim.apply({"controller": "hold", "loss": 0.1})
+    assert cfg.controller == "hold" and cfg.loop.loss == 0.1
+    assert sim.cfg == cfg  # not the state from before the change
+    with pytest.raises(ValueError, match="unknown controller 'nope'"):
+        sim.apply({"controller": "nope"})
+    assert sim.cfg.controller == "hold"  # a refused change leaves everything as it was
+    with pytest.raises(WorkspaceError, match="reach"):
+        sim.set_target([2.0, 0.0, 0.4])
+    p = sim.set_target([0.45, 0.1, 0.35])
+    np.testing.assert_allclose(p, [0.45, 0.1, 0.35])
+    assert sim.cfg.leader_mode == "drag"
+
+
+def test_pause_and_step(sim):
+    sim.set_paused(True)
+    assert sim.paused
+    k = sim.total_steps
+    time.sleep(0.2)
+    assert sim.total_steps == k  # paused: no steps
+    sim.step(25)
+    assert sim.total_steps == k + 25 and sim.snapshot().step == k + 25
+    sim.set_paused(False)
+    _wait(lambda: sim.total_steps > k + 100)
+
+
+def test_stop_leaves_no_process_and_a_dead_child_is_reported():
+    client = SimClient(LiveCfg(), viser_port=None)
+    pid = client.pid
+    os.kill(pid, signal.SIGKILL)
+    _wait(lambda: not client.running)
+    with pytest.raises(SimProcessError, match="not running"):
+        client.apply({"loss": 0.2})
+    client.stop()
+    client = SimClient(LiveCfg(), viser_port=None)
+    pid = client.pid
+    client.stop()
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # gone (reaped)
+    client.stop()  # twice is harmless
+
+
+def test_a_child_that_cannot_start_names_the_reason(monkeypatch):
+    bad = LiveCfg.__new__(LiveCfg)  # bypasses validation: the child's LiveRunner refuses it
+    object.__setattr__(bad, "controller", "no-such-controller")
+    with pytest.raises(SimProcessError, match="could not start"):
+        SimClient(bad, viser_port=None, start_timeout_s=60)
