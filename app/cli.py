@@ -1,4 +1,7 @@
-"""``drrl``: the command line (eval, bench; serve and training commands as they land).
+"""``drrl``: the command line: eval, bench, serve, the three training commands, loadtest.
+
+Every subcommand turns its flags into the typed configs of ``drrl_core`` here (nothing in
+``drrl_core`` reads argparse or prints).
 
 Every long run shows a progress bar on stderr; bad flags exit with status 2 and a message
 naming the problem.
@@ -10,6 +13,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from drrl_core.channel import PAPER_DELAYS, RECEIVERS
+from drrl_core.loop import FOLLOWER_PREDICTORS
 
 
 def _eval_parser(sub) -> None:
@@ -25,7 +31,7 @@ def _eval_parser(sub) -> None:
     p.add_argument(
         "--delay",
         nargs="+",
-        default=["paper-low", "paper-high", "paper-var"],
+        default=list(PAPER_DELAYS),
         metavar="SPEC",
         help="paper-low, paper-high, paper-var, none, constant:D, "
         "uniform:LO:HI, normal:MEAN:STD, trace:PATH (ms)",
@@ -37,8 +43,8 @@ def _eval_parser(sub) -> None:
     )
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--duration", type=float, default=50.0, help="trial length in s")
-    p.add_argument("--receiver", choices=["resample", "newest"], default="resample")
-    p.add_argument("--follower-predictor", choices=["model", "none"], default="model")
+    p.add_argument("--receiver", choices=RECEIVERS, default="resample")
+    p.add_argument("--follower-predictor", choices=FOLLOWER_PREDICTORS, default="model")
     p.add_argument("--action-delay", type=float, default=50.0, metavar="MS")
     p.add_argument("--obs-delay", type=float, default=50.0, metavar="MS")
     p.add_argument(
@@ -64,6 +70,7 @@ def _eval_parser(sub) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    _add_scale_flags(p, "runs")
     p.set_defaults(func=_cmd_eval)
 
 
@@ -89,12 +96,14 @@ def _serve_parser(sub) -> None:
     p = sub.add_parser("serve", help="the browser playground: FastAPI + viser, live")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback)")
     p.add_argument("--port", type=int, default=8000, help="web page and API port")
-    p.add_argument("--viser-port", type=int, default=8080, help="3D view port")
+    p.add_argument("--viser-port", type=int, default=8080,
+                   help="viser's port, on 127.0.0.1 only; the page reaches the view through "
+                   "the API's port under /viser/")  # fmt: skip
     p.add_argument(
         "--token",
         default=None,
-        help="required (>= 8 characters) to bind beyond "
-        "loopback; every mutating API call must then send it as a Bearer token",
+        help="required (>= 8 characters) to bind beyond loopback; every mutating API call "
+        "must then send it as a Bearer token, and the 3D view asks for it once (/login)",
     )
     p.add_argument("--controller", default=None, metavar="NAME", help="initial controller")
     p.add_argument("--delay", default=None, metavar="SPEC", help="initial state delay spec")
@@ -102,7 +111,7 @@ def _serve_parser(sub) -> None:
 
 
 def _cmd_serve(args, parser) -> int:
-    from app.live import LiveCfg
+    from app.live_cfg import LiveCfg
     from app.server import ServeCfg, serve
 
     try:
@@ -115,99 +124,169 @@ def _cmd_serve(args, parser) -> int:
     return serve(cfg, live)
 
 
+def _add_scale_flags(p, what: str) -> None:
+    """Where the independent pieces of a command run: local processes or a Ray cluster."""
+    from drrl_core.parallel import default_workers
+
+    p.add_argument("--workers", type=int, default=default_workers(), metavar="N",
+                   help=f"local processes for the {what} (default: the cores here; 1: "
+                   "one after another in this process)")  # fmt: skip
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help=f"run the {what} as Ray tasks: on a local Ray instance, or on the "
+                   "cluster at ADDRESS (ray://HOST:PORT or auto); needs the ray extra")  # fmt: skip
+
+
+def _check_scale(args, parser) -> None:
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.ray is not None:
+        import importlib.util
+
+        from drrl_core.parallel import RAY_INSTALL_HINT
+
+        if importlib.util.find_spec("ray") is None:
+            parser.error(f"--ray needs Ray, which is not installed. {RAY_INSTALL_HINT}")
+
+
+def _add_run_flags(p, what: str, out: str, seed: int | None, checkpoint: str) -> None:
+    """The flags every training command shares: its folder, seed, wall stop, resume, ship."""
+    p.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+    p.add_argument("--seed", type=int, default=seed, help="seed of the whole run")
+    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN",
+                   help=f"stop early (keeping the best {what}) after MIN minutes")  # fmt: skip
+    p.add_argument("--resume", action="store_true", help=f"continue from DIR/{checkpoint}")
+    p.add_argument("--ship", action="store_true",
+                   help=f"copy the best {what} to drrl_core/weights/ when done")  # fmt: skip
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="a sweep: one run per seed in DIR/seedS, in parallel (--workers, "
+                   "--ray); --ship ships the seed with the best validation")  # fmt: skip
+    _add_scale_flags(p, "seeds")
+
+
 def _train_estimator_parser(sub) -> None:
     p = sub.add_parser("train-estimator", help="train the LSTM leader-state estimator")
     p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
                    help="cpu: fits an hour on 2 cores (default); paper: Table 1 sizes")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("runs/estimator"), metavar="DIR")
-    p.add_argument("--seed", type=int, default=None)
     p.add_argument("--updates", type=int, default=None, help="override the preset's updates")
-    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN")
-    p.add_argument("--resume", action="store_true", help="continue from DIR/last.pt")
-    p.add_argument("--ship", action="store_true",
-                   help="copy the best weights to drrl_core/weights/ when done")  # fmt: skip
+    _add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
     p.set_defaults(func=_cmd_train_estimator)
-
-
-def _trainer(module: str):
-    """A subcommand that hands its arguments to ``module.cli_train``; a bad setting or a
-    missing file exits with status 2 and the message."""
-
-    def run(args, parser) -> int:
-        import importlib
-
-        try:
-            return importlib.import_module(module).cli_train(args)
-        except (ValueError, FileNotFoundError) as e:
-            parser.error(str(e))
-
-    return run
-
-
-_cmd_train_estimator = _trainer("drrl_core.estimator_training")
 
 
 def _train_residual_parser(sub) -> None:
     p = sub.add_parser("train-residual", help="train DR-RL's residual SAC policy (Sec. 3.2)")
     p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
                    help="cpu: fits the CPU budget here (default); paper: Table 1")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("runs/residual"), metavar="DIR")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="override the preset's budget")
-    p.add_argument(
-        "--max-wall-min",
-        type=float,
-        default=None,
-        metavar="MIN",
-        help="stop early (keeping the best policy) after this many minutes",
-    )
     p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
                    help="residual torque bound on joints 1-6 (default 1 Nm)")  # fmt: skip
-    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.zip")
-    p.add_argument("--ship", action="store_true",
-                   help="copy the best policy to drrl_core/weights/ when done")  # fmt: skip
+    _add_run_flags(p, "policy", "runs/residual", 0, "checkpoint.zip")
     p.set_defaults(func=_cmd_train_residual)
+
+
+def _train_pmdc_parser(sub) -> None:
+    p = sub.add_parser("train-pmdc", help="train the PMDC baseline: SBSP predictor, then SAC gains")
+    p.add_argument("--steps", type=int, default=None, help="SAC environment steps (budget)")
+    p.add_argument("--sbsp-updates", type=int, default=None, help="predictor fit updates")
+    _add_run_flags(p, "predictor and policy", "runs/pmdc", 10, "checkpoint.zip")
+    p.set_defaults(func=_cmd_train_pmdc)
+
+
+def _training(args, parser, module, cfg, train_one) -> int:
+    """One run (``train_one()``) or, with ``--seeds``, a sweep of ``module.TRAINER`` over
+    them; prints the summary and, with ``--ship``, copies the (best seed's) result into the
+    package. A bad setting or a missing file exits with status 2 and the message."""
+    from drrl_core.training import sweep
+
+    run_dir = args.out
+    try:
+        if args.seeds:
+            if args.resume:
+                raise ValueError("--resume takes one run: --out DIR/seedS --seed S --resume")
+            _check_scale(args, parser)
+            summary = sweep.train_seeds(module.TRAINER, cfg, args.seeds, args.out,
+                                        args.workers, args.ray)  # fmt: skip
+            if summary["best_seed"] is None:
+                raise ValueError(f"every seed failed: {json.dumps(summary['seeds'])}")
+            run_dir = args.out / f"seed{summary['best_seed']}"
+        else:
+            summary = train_one()
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
+    print(json.dumps(summary, indent=1))
+    if args.ship:
+        shipped = module.ship(run_dir)
+        for path in shipped if isinstance(shipped, list) else [shipped]:
+            print(f"shipped {path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_train_estimator(args, parser) -> int:
+    from tqdm import tqdm
+
+    from drrl_core.training import estimator, run
+
+    over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
+                              ("max_wall_min", args.max_wall_min)) if v is not None}  # fmt: skip
+    try:
+        cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
+    except ValueError as e:
+        parser.error(str(e))
+
+    def train():
+        bar = tqdm(total=cfg.updates, desc="train-estimator", unit="upd", file=sys.stderr)
+        if args.resume and (args.out / "last.pt").is_file():
+            import torch
+
+            bar.update(torch.load(args.out / "last.pt", weights_only=False)["update"])
+        try:
+            return estimator.train(cfg, args.out, resume=args.resume, log=bar.write, bar=bar)
+        finally:
+            bar.close()
+
+    return _training(args, parser, estimator, cfg, train)
 
 
 def _cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
-    from drrl_core.residual import ResidualCfg
-    from drrl_core.residual_training import ResidualTrainCfg, ship, train
+    from drrl_core.controllers.residual import ResidualCfg
+    from drrl_core.training import residual
 
     try:
-        cfg = ResidualTrainCfg.from_preset(args.preset, seed=args.seed)
+        cfg = residual.ResidualTrainCfg.from_preset(args.preset, seed=args.seed)
+        sac = cfg.sac
         if args.steps is not None:
-            cfg = replace(cfg, sac=replace(cfg.sac, total_steps=args.steps))
+            sac = replace(sac, total_steps=args.steps)
         if args.max_wall_min is not None:
-            cfg = replace(cfg, sac=replace(cfg.sac, max_wall_s=60.0 * args.max_wall_min))
+            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+        cfg = replace(cfg, sac=sac)
         if args.bound_nm is not None:
             cfg = replace(cfg, residual=ResidualCfg(bound_nm=(args.bound_nm,) * 6))
-        summary = train(cfg, args.out, resume=args.resume)
-    except (ValueError, FileNotFoundError) as e:
+    except ValueError as e:
         parser.error(str(e))
-    print(json.dumps(summary, indent=1))
-    if args.ship:
-        print(f"shipped {ship(args.out)}", file=sys.stderr)
-    return 0
+    return _training(args, parser, residual, cfg,
+                     lambda: residual.train(cfg, args.out, resume=args.resume))  # fmt: skip
 
 
-def _train_pmdc_parser(sub) -> None:
-    p = sub.add_parser("train-pmdc", help="train the PMDC baseline: SBSP predictor, then SAC gains")
-    p.add_argument("--out", type=Path, default=Path("runs/pmdc"), metavar="DIR")
-    p.add_argument("--seed", type=int, default=10)
-    p.add_argument("--steps", type=int, default=None, help="SAC environment steps (budget)")
-    p.add_argument("--sbsp-updates", type=int, default=None, help="predictor fit updates")
-    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN",
-                   help="stop SAC (keeping the best policy) after this long")  # fmt: skip
-    p.add_argument("--resume", action="store_true",
-                   help="reuse DIR/pmdc_sbsp.pt, continue SAC from DIR/checkpoint.zip")  # fmt: skip
-    p.add_argument("--ship", action="store_true",
-                   help="copy predictor and best policy to drrl_core/weights/")  # fmt: skip
-    p.set_defaults(func=_cmd_train_pmdc)
+def _cmd_train_pmdc(args, parser) -> int:
+    from dataclasses import replace
 
+    from drrl_core.training import pmdc
 
-_cmd_train_pmdc = _trainer("drrl_core.pmdc_training")
+    try:
+        sac = pmdc.PRESETS["cpu"]
+        if args.steps is not None:
+            sac = replace(sac, total_steps=args.steps)
+        if args.max_wall_min is not None:
+            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+        sbsp = pmdc.SBSPTrainCfg(
+            **({} if args.sbsp_updates is None else {"updates": args.sbsp_updates})
+        )
+        cfg = pmdc.PMDCTrainCfg.make(seed=args.seed, sac=sac, sbsp=sbsp)
+    except ValueError as e:
+        parser.error(str(e))
+    return _training(args, parser, pmdc, cfg,
+                     lambda: pmdc.train_pmdc(cfg, args.out, resume=args.resume))  # fmt: skip
 
 
 def _loadtest_parser(sub) -> None:
@@ -217,7 +296,7 @@ def _loadtest_parser(sub) -> None:
 
 
 def _cmd_loadtest(args, parser) -> int:
-    from app.loadtest import main as loadtest_main
+    from app.devtools.loadtest import main as loadtest_main
 
     return loadtest_main(args.rest)
 
@@ -249,15 +328,11 @@ def _cmd_eval(args, parser) -> int:
     from tqdm import tqdm
 
     from drrl_core.evaluate import EvalCfg, results_markdown, run_eval, write_results
+    from drrl_core.loop import LoopCfg
     from drrl_core.plots import write_plots
 
     try:
-        cfg = EvalCfg(
-            controllers=tuple(args.controller),
-            delays=tuple(args.delay),
-            trajectory=args.trajectory,
-            seeds=tuple(args.seeds),
-            duration_s=args.duration,
+        loop = LoopCfg(
             receiver=args.receiver,
             follower_predictor=args.follower_predictor,
             obs_delay_ms=args.obs_delay,
@@ -266,12 +341,18 @@ def _cmd_eval(args, parser) -> int:
             natural_freq_rad_s=args.natural_freq,
             faults=tuple(args.fault),
         )
-        # Refuse a bad trajectory before any run starts.
-        from drrl_core import references
-
-        references.parse_trajectory(cfg.trajectory, cfg.seeds[0])
+        cfg = EvalCfg(
+            controllers=tuple(args.controller),
+            delays=tuple(args.delay),
+            trajectory=args.trajectory,
+            seeds=tuple(args.seeds),
+            duration_s=args.duration,
+            loop=loop,
+        )
+        cfg.check()  # before any run starts
     except ValueError as e:
         parser.error(str(e))
+    _check_scale(args, parser)
     total = len(cfg.controllers) * len(cfg.delays) * len(cfg.seeds)
     bar = tqdm(total=total, desc="drrl eval", unit="run", file=sys.stderr)
 
@@ -280,16 +361,41 @@ def _cmd_eval(args, parser) -> int:
         bar.update()
 
     try:
-        results, traces = run_eval(cfg, on_trial)
+        out = run_eval(cfg, on_trial, workers=args.workers, ray=args.ray, out_dir=args.out)
     except ValueError as e:  # an unreachable reference, found while solving the IK
         bar.close()
         parser.error(str(e))
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"\ninterrupted: every worker stopped; the {bar.n} finished runs are kept in "
+            f"{args.out / '.runs'} and the same command finishes the rest",
+            file=sys.stderr,
+        )
+        return 130
     bar.close()
+    results, traces = out.results, out.traces
+    if out.skipped:
+        print(f"skipped {out.skipped} of {total} runs already in {args.out}", file=sys.stderr)
+    for f in out.failed:
+        print(f"FAILED {f['controller']} {f['delay']} seed {f['seed']} after {f['attempts']} "
+              f"tries: {f['error']}", file=sys.stderr)  # fmt: skip
     write_results(results, args.out)
     if not args.no_plots:
-        write_plots(traces, cfg.delays, cfg.controllers, 0.004, args.out)
+        delays = [d.text for d in cfg.delays]
+        write_plots(traces, delays, cfg.controllers, cfg.loop.period_s, args.out)
     print(results_markdown(results))
     print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'}", file=sys.stderr)
+    return 1 if out.failed else 0
+
+
+def _emit_json(obj: dict, path: Path | None) -> int:
+    """Print ``obj`` as JSON, and write it to ``path`` too when one is given."""
+    text = json.dumps(obj, indent=1)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n")
+    print(text)
     return 0
 
 
@@ -308,26 +414,16 @@ def _cmd_bench(args, parser) -> int:
     except ValueError as e:
         parser.error(str(e))
     out = run_bench(args.controller, args.steps, args.warmup)
-    text = json.dumps(out, indent=1)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
-    print(text)
-    return 0
+    return _emit_json(out, args.json)
 
 
 def _cmd_bench_serve(args, parser) -> int:
-    from app.bench_serve import run_serve_bench
+    from app.devtools.bench_serve import run_serve_bench
 
     if not (0 < args.duration <= 600):
         parser.error(f"--duration must be in (0, 600] s, got {args.duration}")
     out = run_serve_bench(duration_s=args.duration)
-    text = json.dumps(out, indent=1)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
-    print(text)
-    return 0
+    return _emit_json(out, args.json)
 
 
 def main(argv: list[str] | None = None) -> int:

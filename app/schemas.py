@@ -1,17 +1,28 @@
 """Pydantic models of the playground's REST and WebSocket API (shown in ``/docs``).
 
 Field checks here catch malformed input (NaN, wrong types, out-of-range numbers, unknown
-fields); :meth:`app.live.LiveCfg.patched` then checks the combination, so both layers answer
-422 with a message naming the problem.
+fields); :meth:`app.live_cfg.LiveCfg.patched` then checks how the fields combine, so both
+layers answer 422 with a message naming the problem. Names and ranges come from where they
+are defined (the channel's receivers, the loop's predictors, the operator's leader modes).
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field
 
-from app.live import MAX_DELAY_MS, SPEED_RANGE, LiveCfg, Snapshot
+from app.history import Snapshot
+from app.live_cfg import (
+    DELAY_PRESETS,
+    MAX_DELAY_MS,
+    NATURAL_FREQ_RANGE_RAD_S,
+    SPEED_RANGE,
+    LiveCfg,
+)
+from drrl_core.channel import RECEIVERS
+from drrl_core.loop import FOLLOWER_PREDICTORS
+from drrl_core.operator import LEADER_MODES
 
 Vec3 = tuple[float, float, float]
 
@@ -27,33 +38,27 @@ class ConfigPatch(_Strict):
 
     controller: str | None = Field(None, description="a registered controller name")
     state_delay_ms: tuple[float, float] | None = Field(
-        None, description="[min, max] ms of a uniform state delay (0 to 1000)"
+        None, description=f"[min, max] ms of a uniform state delay (0 to {MAX_DELAY_MS:g})"
     )
     delay: str | None = Field(
-        None, description="any delay spec: paper-low, paper-high, paper-var, none, constant:D, "
+        None, description=f"any delay spec: {', '.join(DELAY_PRESETS)}, constant:D, "
         "uniform:LO:HI, normal:MEAN:STD, trace:PATH (ms)"
     )  # fmt: skip
     obs_delay_ms: float | None = Field(None, ge=0, le=MAX_DELAY_MS)
     action_delay_ms: float | None = Field(None, ge=0, le=MAX_DELAY_MS)
     loss: float | None = Field(None, ge=0, lt=1, description="packet loss probability")
-    receiver: Literal["resample", "newest"] | None = None
-    leader_mode: Literal["drag", "lissajous", "figure8", "circle"] | None = None
+    receiver: Literal[RECEIVERS] | None = None
+    leader_mode: Literal[LEADER_MODES] | None = None
     speed: float | None = Field(None, ge=SPEED_RANGE[0], le=SPEED_RANGE[1])
-
-    @model_validator(mode="after")
-    def _consistent(self):
-        r = self.state_delay_ms
-        if r is not None:
-            lo, hi = r
-            if lo < 0:
-                raise ValueError(f"state_delay_ms min must not be negative, got {lo:g}")
-            if lo > hi:
-                raise ValueError(f"state_delay_ms min ({lo:g}) must not exceed max ({hi:g})")
-            if hi > MAX_DELAY_MS:
-                raise ValueError(f"state_delay_ms max must be at most {MAX_DELAY_MS:g}, got {hi:g}")
-            if self.delay is not None:
-                raise ValueError("give either delay or state_delay_ms, not both")
-        return self
+    follower_predictor: Literal[FOLLOWER_PREDICTORS] | None = Field(
+        None, description="model: the agent rolls its model over the in-flight torques"
+    )
+    natural_freq_rad_s: float | None = Field(
+        None,
+        ge=NATURAL_FREQ_RANGE_RAD_S[0],
+        le=NATURAL_FREQ_RANGE_RAD_S[1],
+        description="gains of the nominal law: Kp = w^2, Kd = 2w",
+    )
 
     def as_patch(self) -> dict:
         return self.model_dump(exclude_none=True)
@@ -64,21 +69,26 @@ class ConfigOut(BaseModel):
 
     controller: str
     delay: str
-    delay_preset: str = Field(description="the delay's preset name, or custom")
+    delay_preset: Literal[(*DELAY_PRESETS, "custom")] = Field(
+        description="the delay's preset name, or custom"
+    )
     state_delay_ms: tuple[float, float] | None = Field(
         description="[min, max] ms for constant and uniform delays, else null"
     )
     obs_delay_ms: float
     action_delay_ms: float
     loss: float
-    receiver: str
-    leader_mode: str
+    receiver: Literal[RECEIVERS]
+    leader_mode: Literal[LEADER_MODES]
     speed: float
+    follower_predictor: Literal[FOLLOWER_PREDICTORS]
+    natural_freq_rad_s: float
+    faults: list[str] = Field(description="network faults of the state channel (fixed)")
     paused: bool
 
     @classmethod
     def of(cls, cfg: LiveCfg, paused: bool) -> ConfigOut:
-        return cls(**cfg.as_dict(), paused=paused)
+        return cls(**cfg.to_dict(), paused=paused)
 
 
 class TargetIn(_Strict):
@@ -124,23 +134,24 @@ class StateOut(BaseModel):
     last_divergence: Divergence | None
 
     @classmethod
-    def of(cls, s: Snapshot, cfg: LiveCfg, fk) -> StateOut:
-        est = None if s.estimate_q is None else tuple(fk(s.estimate_q).tolist())
+    def of(cls, s: Snapshot, cfg: LiveCfg) -> StateOut:
+        r = s.record
+        est = None if s.estimate_tcp_m is None else tuple(s.estimate_tcp_m.tolist())
         return cls(
             t=s.t_s,
             step=s.step,
             paused=s.paused,
             controller=cfg.controller,
-            delay=cfg.delay,
+            delay=cfg.loop.delay.text,
             leader=RobotState(
-                q=s.leader_q.tolist(), qd=s.leader_qd.tolist(), ee_m=tuple(s.leader_x_m)
+                q=r.leader_q.tolist(), qd=r.leader_qd.tolist(), ee_m=tuple(r.leader_x_m)
             ),
             follower=RobotState(
-                q=s.follower_q.tolist(), qd=s.follower_qd.tolist(), ee_m=tuple(s.follower_x_m)
+                q=r.follower_q.tolist(), qd=r.follower_qd.tolist(), ee_m=tuple(r.follower_x_m)
             ),
-            error_m=s.error_m,
+            error_m=r.error_m,
             sample_age_ms=s.sample_age_ms,
-            sample_ee_m=tuple(fk(s.sample_q).tolist()),
+            sample_ee_m=tuple(s.sample_tcp_m.tolist()),
             estimate_ee_m=est,
             target_m=tuple(s.target_m.tolist()),
             realtime_factor=s.realtime_factor,

@@ -1,7 +1,10 @@
-"""The playground's web server: a FastAPI app over one :class:`LiveRunner`, beside viser.
+"""The playground's web server: a FastAPI app over the simulation (a :class:`SimClient` of the
+simulation process, or a :class:`LiveRunner` in this process for tests), beside viser.
 
-``create_app`` builds the REST + WebSocket API and serves ``static/index.html`` and the
-benchmark results read-only; ``serve`` runs it all in one process (``drrl serve``).
+``create_app`` builds the REST + WebSocket API, serves ``static/index.html`` and the
+benchmark results read-only, and reaches the 3D view (viser, on loopback only) through its
+own port under ``/viser/`` (``app.proxy``, behind the token when there is one); ``serve``
+runs it all in one process (``drrl serve``).
 """
 
 from __future__ import annotations
@@ -29,10 +32,12 @@ from fastapi import (
     WebSocketDisconnect,
 )
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from app.live import LiveCfg, LiveRunner
+from app.live import LiveRunner
+from app.live_cfg import LiveCfg
+from app.proxy import VISER_HOST, add_view_proxy
 from app.schemas import (
     ConfigOut,
     ConfigPatch,
@@ -45,6 +50,7 @@ from app.schemas import (
     StepIn,
     TargetIn,
 )
+from app.sim_process import SimClient
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 STATIC_DIR = REPO_ROOT / "static"
@@ -58,16 +64,18 @@ class ServeCfg:
     """Where ``drrl serve`` listens."""
 
     host: str = "127.0.0.1"
-    """Bind address of both servers (loopback by default: nothing is exposed)."""
+    """Bind address of the API (loopback by default: nothing is exposed). viser always binds
+    127.0.0.1; the page reaches it through the API's port, under ``/viser/``."""
     port: int = 8000
     """FastAPI port."""
     viser_port: int = 8080
-    """viser port (the 3D view; the page embeds it from the same host)."""
+    """viser port on 127.0.0.1 (the 3D view; proxied at ``/viser/`` of the API's port)."""
     results_dir: Path = RESULTS_DIR
     """Benchmark results served read-only under ``/results/``."""
     token: str | None = None
-    """Required on every mutating API call when given; must be given to bind beyond
-    loopback (``drrl serve --host 0.0.0.0 --token T``)."""
+    """Required on every mutating API call and by the 3D view (``/login?token=T`` once)
+    when given; must be given to bind beyond loopback (``drrl serve --host 0.0.0.0 --token
+    T``)."""
 
     def __post_init__(self) -> None:
         if not is_loopback(self.host) and not self.token:
@@ -126,7 +134,7 @@ def _list_results(results_dir: Path) -> list[ResultsDir]:
 
 
 def create_app(
-    runner: LiveRunner,
+    runner: LiveRunner | SimClient,
     viser_port: int | None = None,
     results_dir: Path = RESULTS_DIR,
     static_dir: Path = STATIC_DIR,
@@ -134,7 +142,8 @@ def create_app(
     token: str | None = None,
 ) -> FastAPI:
     """The API over ``runner``. The runner's thread is started and stopped by the caller.
-    ``trace_root`` (default: the working directory) holds the delay traces the API may use."""
+    ``trace_root`` (default: the working directory) holds the delay traces the API may use.
+    With ``viser_port``, the 3D view on ``127.0.0.1:viser_port`` is proxied at ``/viser/``."""
     trace_root = Path.cwd() if trace_root is None else trace_root
     app = FastAPI(
         title="drrl playground",
@@ -172,7 +181,20 @@ def create_app(
     app.state.exiting = lambda: False  # Playground points this at uvicorn's should_exit
 
     def state() -> StateOut:
-        return StateOut.of(runner.snapshot(), runner.cfg, runner.fk.tcp_m)
+        return StateOut.of(runner.snapshot(), runner.cfg)
+
+    json_cache: dict = {"key": None, "text": ""}
+
+    def state_json() -> str:
+        """``state()`` as JSON, made once per published snapshot: the simulation process
+        publishes at 100 Hz, and fifty pollers need not serialise the same state fifty
+        times (a runner in this process gives a new snapshot each call: no reuse)."""
+        snap, cfg = runner.snapshot(), runner.cfg
+        key = (id(snap), id(cfg))
+        if json_cache["key"] != key:
+            text = StateOut.of(snap, cfg).model_dump_json()
+            json_cache.update(key=key, text=text, refs=(snap, cfg))  # refs keep the ids valid
+        return json_cache["text"]
 
     def config() -> ConfigOut:
         return ConfigOut.of(runner.cfg, runner.paused)
@@ -186,9 +208,9 @@ def create_app(
         return HealthOut(status="ok", viser_port=viser_port, sim_running=runner.running)
 
     @app.get("/api/state", response_model=StateOut)
-    def get_state() -> StateOut:
+    async def get_state() -> Response:
         """Simulation time, both robots, error, sample age, real-time factor."""
-        return state()
+        return Response(state_json(), media_type="application/json")
 
     @app.get("/api/config", response_model=ConfigOut)
     def get_config() -> ConfigOut:
@@ -266,12 +288,23 @@ def create_app(
         try:
             # Leave as soon as the server begins to stop, so a connected page never holds
             # up Ctrl-C until uvicorn's graceful-shutdown timeout.
+            period = 1.0 / STREAM_HZ
+            next_t = time.perf_counter()
             while not (app.state.shutdown.is_set() or app.state.exiting()):
-                await ws.send_text(state().model_dump_json())
-                await asyncio.sleep(1.0 / STREAM_HZ)
+                await ws.send_text(state_json())
+                # A fixed schedule, so that the time of sending does not lower the rate; a
+                # client that fell far behind restarts it instead of receiving a burst.
+                next_t += period
+                wait = next_t - time.perf_counter()
+                if wait < -period:
+                    next_t, wait = time.perf_counter(), 0.0
+                await asyncio.sleep(max(wait, 0.0))
         except (WebSocketDisconnect, RuntimeError):
             pass  # the client left, or the server is shutting down
 
+    if viser_port is not None:
+        add_view_proxy(app, viser_port, token,
+                       lambda: app.state.shutdown.is_set() or app.state.exiting())  # fmt: skip
     if results_dir.is_dir():
         # StaticFiles serves only files inside the folder (it refuses ../ and symlinks out).
         app.mount("/results", StaticFiles(directory=results_dir), name="results")
@@ -298,23 +331,19 @@ class _Server(uvicorn.Server):
 
 
 class Playground:
-    """The simulation thread, viser and FastAPI in one process (``drrl serve``)."""
+    """FastAPI here, the simulation and viser in a child process (``drrl serve``)."""
 
     def __init__(self, cfg: ServeCfg, live_cfg: LiveCfg | None = None):
-        from app.viewer import Viewer
-
         self.cfg = cfg
-        # A shorter GIL switch interval (default 5 ms, longer than a control period) lets the
-        # simulation thread in on time while the view and the web threads work.
-        sys.setswitchinterval(0.001)
-        self.runner = LiveRunner(live_cfg)
-        self.viewer = Viewer(self.runner, host=cfg.host, port=cfg.viser_port)
-        if cfg.viser_port and self.viewer.port != cfg.viser_port:
+        # The simulation and the 3D view run in a process of their own (app/sim_process.py):
+        # the API answers from the state it publishes and never waits on its interpreter.
+        self.runner = SimClient(live_cfg, viser_port=cfg.viser_port)
+        self.viser_port = self.runner.viser_port
+        if cfg.viser_port and self.viser_port != cfg.viser_port:
             # viser moves to the next free port on its own; the page asks /api/health.
-            print(
-                f"viser port {cfg.viser_port} was taken, using {self.viewer.port}", file=sys.stderr
-            )
-        self.app = create_app(self.runner, viser_port=self.viewer.port,
+            print(f"viser port {cfg.viser_port} was taken, using {self.viser_port}",
+                  file=sys.stderr)  # fmt: skip
+        self.app = create_app(self.runner, viser_port=self.viser_port,
                               results_dir=cfg.results_dir, token=cfg.token)  # fmt: skip
         for name, why in self.runner.unavailable.items():
             print(f"controller {name!r} unavailable: {why}", file=sys.stderr)
@@ -327,6 +356,7 @@ class Playground:
                 port=cfg.port,
                 log_level="warning",
                 timeout_graceful_shutdown=2,
+                ws_per_message_deflate=False,  # as viser: its proxied frames are compressed
             )
         )
         self.app.state.exiting = lambda: self.server.should_exit
@@ -340,13 +370,13 @@ class Playground:
     def run(self) -> int:
         """Serve until SIGINT/SIGTERM (uvicorn's handlers), then free both ports."""
         try:
-            self.runner.start()
-            self.viewer.start()
             print(
-                f"drrl playground: {self.url}  (3D view on port {self.viewer.port}, "
-                "API docs at /docs); Ctrl-C stops",
+                f"drrl playground: {self.url}  (3D view at /viser/, from viser on "
+                f"{VISER_HOST}:{self.viser_port}; API docs at /docs); Ctrl-C stops",
                 file=sys.stderr,
             )
+            if self.cfg.token:
+                print(f"the 3D view needs the token: open {self.url}login once", file=sys.stderr)
             self.server.run()
             return 0 if self.server.started else 1
         finally:
@@ -354,8 +384,6 @@ class Playground:
 
     def start_in_thread(self, timeout_s: float = 20.0) -> None:
         """Serve from a background thread (benchmarks, tests); :meth:`stop` ends it."""
-        self.runner.start()
-        self.viewer.start()
         self._thread = threading.Thread(target=self.server.run, name="drrl-http", daemon=True)
         self._thread.start()
         deadline = time.monotonic() + timeout_s
@@ -377,8 +405,7 @@ class Playground:
             return
         self._closed = True
         self.app.state.shutdown.set()
-        self.runner.stop()
-        self.viewer.stop()
+        self.runner.stop()  # the simulation process and its viser port
 
 
 def serve(cfg: ServeCfg, live_cfg: LiveCfg | None = None) -> int:

@@ -45,7 +45,7 @@ class SimProcessError(RuntimeError):
     """The simulation process failed to start or is gone."""
 
 
-def _state(runner, with_stats: bool) -> dict:
+def _state(runner, viewer, with_stats: bool) -> dict:
     out = {
         "snapshot": runner.snapshot(),
         "cfg": runner.cfg,
@@ -54,6 +54,8 @@ def _state(runner, with_stats: bool) -> dict:
         "divergences": runner.divergences,
         "realtime_factor": runner.realtime_factor,
         "running": runner.running,
+        "view_clients": 0 if viewer is None else len(viewer.server.get_clients()),
+        "view_frames": 0 if viewer is None else viewer.frames,
     }
     if with_stats:
         out["metrics"] = runner.metrics()
@@ -63,7 +65,12 @@ def _state(runner, with_stats: bool) -> dict:
 
 def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     """The simulation process: runner, view, publisher, command loop."""
+    import sys
+
     stop = threading.Event()
+    # A GIL switch interval below the control period lets the simulation thread in on time
+    # while the view's threads work (the default, 5 ms, is longer than a period).
+    sys.setswitchinterval(0.001)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     from app.live import LiveRunner
@@ -74,7 +81,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
         if viser_port is not None:
             from app.viewer import Viewer
 
-            viewer = Viewer(runner, host="127.0.0.1", port=viser_port)
+            viewer = Viewer(runner, port=viser_port)  # on 127.0.0.1 (app.proxy.VISER_HOST)
     except Exception as e:  # noqa: BLE001  (reported to the parent, which raises it)
         pub.send(("error", f"{type(e).__name__}: {e}"))
         return
@@ -92,7 +99,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     def publish() -> None:
         n = 0
         while not stop.is_set():
-            if not send(("state", _state(runner, n % STATS_EVERY == 0))):
+            if not send(("state", _state(runner, viewer, n % STATS_EVERY == 0))):
                 return
             n += 1
             stop.wait(1.0 / PUBLISH_HZ)
@@ -104,7 +111,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
         hello = {"viser_port": None if viewer is None else viewer.port,
                  "period_s": runner.period_s, "available": list(runner.available),
                  "unavailable": dict(runner.unavailable), "startup_note": runner.startup_note,
-                 **_state(runner, True)}  # fmt: skip
+                 **_state(runner, viewer, True)}  # fmt: skip
         send(("hello", hello))
         threading.Thread(target=publish, name="drrl-publish", daemon=True).start()
         while not stop.is_set():
@@ -118,9 +125,9 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
                 break
             try:
                 value = getattr(runner, name)(*args)
-                reply = ("ok", value, _state(runner, True))
+                reply = ("ok", value, _state(runner, viewer, True))
             except Exception as e:  # noqa: BLE001  (the parent re-raises it)
-                reply = ("err", type(e).__name__, str(e))
+                reply = ("err", [c.__name__ for c in type(e).__mro__], str(e))
             extra = {"available": list(runner.available), "unavailable": dict(runner.unavailable)}
             try:
                 cmd.send((*reply, extra))
@@ -208,6 +215,16 @@ class SimClient:
         return self._proc.is_alive() and self._state["running"]
 
     @property
+    def view_clients(self) -> int:
+        """Browsers connected to the 3D view (viser, in the child)."""
+        return self._state["view_clients"]
+
+    @property
+    def view_frames(self) -> int:
+        """Frames the view has drawn."""
+        return self._state["view_frames"]
+
+    @property
     def pid(self) -> int | None:
         return self._proc.pid
 
@@ -219,7 +236,7 @@ class SimClient:
 
     def chart_data(self, max_points: int = 500):
         t, e, a = self._state["chart"]
-        stride = max(1, len(t) // max_points)
+        stride = max(1, -(-len(t) // max_points))  # ceil: at most max_points
         return t[::stride], e[::stride], a[::stride]
 
     # -- changes: commands to the child -----------------------------------------------------
@@ -238,8 +255,8 @@ class SimClient:
         status, *rest, extra = reply
         self.available, self.unavailable = extra["available"], extra["unavailable"]
         if status == "err":
-            kind, msg = rest
-            raise _ERRORS.get(kind, RuntimeError)(msg)
+            kinds, msg = rest  # the error's class and its bases, most specific first
+            raise next((_ERRORS[k] for k in kinds if k in _ERRORS), RuntimeError)(msg)
         value, state = rest
         self._state = {**self._state, **state}
         return value

@@ -12,31 +12,28 @@ import threading
 import time
 from collections import deque
 
-import mujoco
 import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 
-from app.live import (
-    DELAY_PRESETS,
-    LEADER_MODES,
-    MAX_DELAY_MS,
-    RECEIVERS,
-    SPEED_RANGE,
-    LiveCfg,
-    LiveRunner,
-    clamp_target,
+from app.daemon import DaemonLoop
+from app.live import LiveRunner
+from app.live_cfg import DELAY_PRESETS, MAX_DELAY_MS, SPEED_RANGE, LiveCfg
+from app.proxy import VISER_HOST
+from app.scene import (
+    ESTIMATE_RGB,
+    FOLLOWER_TRAIL_RGB,
+    LEADER_TRAIL_RGB,
+    SAMPLE_RGB,
+    ScenePose,
+    base_offsets_m,
+    slider_range,
+    stats_text,
+    trail_segments,
 )
-from drrl_core import panda
+from drrl_core.channel import RECEIVERS
+from drrl_core.operator import LEADER_MODES, clamp_target
 
-SEPARATION_M = 1.0
-"""Distance between the two bases when side by side (leader at +y, follower at -y)."""
-LEADER_RGBA = (0.93, 0.50, 0.47, 1.0)
-FOLLOWER_RGBA = (0.50, 0.64, 0.97, 1.0)
-LEADER_TRAIL_RGB = (220, 30, 30)
-FOLLOWER_TRAIL_RGB = (30, 80, 230)
-SAMPLE_RGB = (255, 150, 0)
-ESTIMATE_RGB = (20, 190, 90)
 VIEW_HZ = 30.0
 SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
@@ -44,48 +41,19 @@ CHART_EVERY = 6  # frames: charts at 5 Hz
 STATS_EVERY = 10  # frames: stats at 3 Hz
 
 
-def scene_model() -> mujoco.MjModel:
-    """``panda.scene_spec`` with a slide joint under each base (so that the overlay toggle
-    can move the arms; mjviser draws bodies welded to the world once, never again) and the
-    leader and follower tinted apart."""
-    spec = panda.scene_spec(SEPARATION_M)
-    for base in ("leader_base", "follower_base"):
-        spec.body(base).add_joint(
-            name=f"{base}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 1, 0)
-        )
-    model = spec.compile()
-    link = np.asarray(panda.LINK_RGBA)
-    for g in range(model.ngeom):
-        name = model.body(model.geom_bodyid[g]).name
-        if np.allclose(model.geom_rgba[g], link):
-            if name.startswith(panda.LEADER_PREFIX):
-                model.geom_rgba[g] = LEADER_RGBA
-            elif name.startswith(panda.FOLLOWER_PREFIX):
-                model.geom_rgba[g] = FOLLOWER_RGBA
-    return model
-
-
-def _qpos_index(model: mujoco.MjModel, prefix: str) -> np.ndarray:
-    return np.array([model.joint(f"{prefix}{j}").qposadr[0] for j in panda.JOINT_NAMES])
-
-
 class Viewer:
     """A viser server drawing the runner's state at 30 Hz, with the playground's GUI."""
 
-    def __init__(self, runner: LiveRunner, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, runner: LiveRunner, port: int = 8080):
         self.runner = runner
+        # Loopback only, always: beyond this machine the view is reached through the API's
+        # port (``app.proxy``), where the server's token guards it.
         self.server = viser.ViserServer(
-            host=host, port=port, label="drrl playground", verbose=False
+            host=VISER_HOST, port=port, label="drrl playground", verbose=False
         )
         self.port = int(self.server.get_port())
-        self.model = scene_model()
-        self.data = mujoco.MjData(self.model)
-        self._leader_idx = _qpos_index(self.model, panda.LEADER_PREFIX)
-        self._follower_idx = _qpos_index(self.model, panda.FOLLOWER_PREFIX)
-        self._slides = (
-            self.model.joint("leader_base_slide").qposadr[0],
-            self.model.joint("follower_base_slide").qposadr[0],
-        )
+        self.pose = ScenePose()
+        self.model, self.data = self.pose.model, self.pose.data
         self.scene = ViserMujocoScene(self.server, self.model, num_envs=1)
         # World coordinates stay put: the gizmo, ghosts and trails are drawn in them.
         self.scene.camera_tracking_enabled = False
@@ -98,8 +66,7 @@ class Viewer:
         self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._error_msg = ""
         self.frames = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = DaemonLoop(self._run, "drrl-view")
         self._add_scene_overlays()
         self._add_gui()
         runner.add_listener(self._sync_gui)
@@ -108,10 +75,7 @@ class Viewer:
 
     def base_offsets_m(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions of the leader's and follower's bases."""
-        if self.overlay:
-            return np.zeros(3), np.zeros(3)
-        h = SEPARATION_M / 2
-        return np.array([0.0, h, 0.0]), np.array([0.0, -h, 0.0])
+        return base_offsets_m(self.overlay)
 
     # -- scene ----------------------------------------------------------------------------
 
@@ -146,25 +110,19 @@ class Viewer:
 
     def _draw(self) -> None:
         snap = self.runner.snapshot()
+        rec = snap.record
         lb, fb = self.base_offsets_m()
-        q = self.data.qpos
-        q[self._leader_idx] = snap.leader_q
-        q[self._follower_idx] = snap.follower_q
-        h = SEPARATION_M / 2
-        q[self._slides[0]] = -h if self.overlay else 0.0
-        q[self._slides[1]] = h if self.overlay else 0.0
-        mujoco.mj_kinematics(self.model, self.data)
+        self.pose.pose(rec.leader_q, rec.follower_q, self.overlay)
         self.scene.update_from_mjdata(self.data)
-        fk = self.runner.fk.tcp_m
-        self.sample_marker.position = tuple(fk(snap.sample_q) + lb)
-        if snap.estimate_q is not None:
-            self.estimate_marker.position = tuple(fk(snap.estimate_q) + lb)
-        self.estimate_marker.visible = snap.estimate_q is not None
+        self.sample_marker.position = tuple(snap.sample_tcp_m + lb)
+        if snap.estimate_tcp_m is not None:
+            self.estimate_marker.position = tuple(snap.estimate_tcp_m + lb)
+        self.estimate_marker.visible = snap.estimate_tcp_m is not None
         want = snap.target_m + lb
         if not self._dragging and np.linalg.norm(np.asarray(self.gizmo.position) - want) > 1e-3:
             self.gizmo.position = tuple(want)
-        self._trail_l.append(snap.leader_x_m + lb)
-        self._trail_f.append(snap.follower_x_m + fb)
+        self._trail_l.append(rec.leader_x_m + lb)
+        self._trail_f.append(rec.follower_x_m + fb)
         if self.frames % 3 == 0 and len(self._trail_l) > 2:
             self.trail_l = self._trail("/trails/leader", self._trail_l, LEADER_TRAIL_RGB)
             self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
@@ -183,42 +141,13 @@ class Viewer:
         self.frames += 1
 
     def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
-        p = np.asarray(pts, dtype=np.float32)
-        segs = np.stack([p[:-1], p[1:]], axis=1)
+        segs = trail_segments(pts)
         return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
 
     def _stats_text(self) -> str:
-        # Always the same five lines: a readout that changes height moves the controls
-        # below it under the user's pointer.
-        m = self.runner.metrics()
         s = self.runner.snapshot()
-        rtf = m["realtime_factor"]
-        if m["paused"]:
-            pace = "**paused**"
-        elif rtf < 0.95 and m["samples"] > 250:
-            pace = f"**slower than real time** ({rtf:.2f}): this machine cannot keep up"
-        else:
-            pace = f"real-time factor {rtf:.2f}"
-        lines = [f"**t** {m['t']:.1f} s · {pace}"]
-        if m["mean_error_m"] is not None:
-            lines.append(
-                f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "
-                f"P95 {m['p95_error_m'] * 1000:.1f} mm · now {s.error_m * 1000:.1f} mm"
-            )
-            lines.append(f"sample age: now {s.sample_age_ms:.0f} ms, "
-                         f"mean {m['mean_sample_age_ms']:.0f} ms")  # fmt: skip
-        else:
-            lines += ["error (last 10 s): -", "sample age: -"]
-        d = m["last_divergence"]
-        if d:
-            lines.append(
-                f"**resets after divergence: {m['divergences']}** (last at t = {d['t']:.1f} s, "
-                f"{d['controller']}: {d['reason']})"
-            )
-        else:
-            lines.append("resets after divergence: 0")
-        lines.append(f"refused: {self._error_msg}" if self._error_msg else "&nbsp;")
-        return "  \n".join(lines)
+        return stats_text(self.runner.metrics(), s.record.error_m, s.sample_age_ms,
+                          self._error_msg)  # fmt: skip
 
     # -- GUI ------------------------------------------------------------------------------
 
@@ -241,20 +170,20 @@ class Viewer:
                 "State delay (ms)", 0, int(MAX_DELAY_MS), 5, self._slider_range(cfg), min_range=0
             )
             self.obs_delay = gui.add_slider(
-                "Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.obs_delay_ms
+                "Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.obs_delay_ms
             )
             self.action_delay = gui.add_slider(
-                "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.action_delay_ms
+                "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.action_delay_ms
             )
-            self.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loss)
-            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.receiver)
+            self.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loop.loss)
+            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.loop.receiver)
         with gui.add_folder("Leader"):
             self.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
             self.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
             self.overlay_box = gui.add_checkbox("Overlay the robots", False)
         with gui.add_folder("Run"):
             self.paused_box = gui.add_checkbox("Paused", self.runner.paused)
-            self.step_button = gui.add_button("Step (4 ms)")
+            self.step_button = gui.add_button(f"Step ({self.runner.period_s * 1000:g} ms)")
             self.reset_button = gui.add_button("Reset")
         # The readout and charts change size as they update: below the controls, so that
         # nothing moves under the user's pointer.
@@ -311,8 +240,7 @@ class Viewer:
 
     @staticmethod
     def _slider_range(cfg: LiveCfg) -> tuple[int, int]:
-        r = cfg.state_delay_ms or (0.0, 0.0)
-        return (int(round(min(r[0], MAX_DELAY_MS))), int(round(min(r[1], MAX_DELAY_MS))))
+        return slider_range(cfg.state_delay_ms, MAX_DELAY_MS)
 
     def _preset_patch(self, preset: str) -> dict:
         if preset == "custom":
@@ -342,10 +270,10 @@ class Viewer:
             self.delay_preset.value = cfg.delay_preset
             if cfg.state_delay_ms is not None:
                 self.delay_range.value = self._slider_range(cfg)
-            self.obs_delay.value = cfg.obs_delay_ms
-            self.action_delay.value = cfg.action_delay_ms
-            self.loss.value = cfg.loss
-            self.receiver.value = cfg.receiver
+            self.obs_delay.value = cfg.loop.obs_delay_ms
+            self.action_delay.value = cfg.loop.action_delay_ms
+            self.loss.value = cfg.loop.loss
+            self.receiver.value = cfg.loop.receiver
             self.leader_mode.value = cfg.leader_mode
             self.speed.value = cfg.speed
             self.paused_box.value = self.runner.paused
@@ -354,9 +282,9 @@ class Viewer:
 
     # -- thread ---------------------------------------------------------------------------
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         next_t = time.perf_counter()
-        while not self._stop.is_set():
+        while not stop.is_set():
             # When the simulation falls behind real time, the view steps down to 10 Hz and
             # leaves it the CPU: motion matters more than frame rate.
             behind = 0 < self.runner.realtime_factor < 0.97 and not self.runner.paused
@@ -368,19 +296,13 @@ class Viewer:
             next_t += period
             delay = next_t - time.perf_counter()
             if delay > 0:
-                self._stop.wait(delay)
+                stop.wait(delay)
             else:
                 next_t = time.perf_counter()
 
     def start(self) -> None:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="drrl-view", daemon=True)
-            self._thread.start()
+        self._thread.start()
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        self._thread.stop()
         self.server.stop()

@@ -74,6 +74,8 @@ class LoopCfg:
             v = getattr(self, k)
             if not (math.isfinite(v) and 0 <= v <= 1000):
                 raise ValueError(f"{k} must be in [0, 1000] ms, got {v}")
+        if not (math.isfinite(self.natural_freq_rad_s) and self.natural_freq_rad_s > 0):
+            raise ValueError(f"natural_freq_rad_s must be > 0, got {self.natural_freq_rad_s}")
         if self.follower_predictor not in FOLLOWER_PREDICTORS:
             raise ValueError(
                 f"follower_predictor must be one of {FOLLOWER_PREDICTORS}, "

@@ -1,12 +1,13 @@
 """The runs of one ``drrl eval``: their grid, their identity, their cache, and where they run.
 
 A run is (controller, delay, seed) inside an :class:`~drrl_core.evaluate.EvalCfg`. Its
-identity (:func:`run_key`) is everything that decides its result: the controller and the
-content of the weights files it loads, the delay spec (a trace's delays included), the solved
-leader path (so a ``csv:`` file's content and the IK count), the seed, the trial length and
-every field of the loop setting. Finished runs are kept in ``OUT/.runs/`` (the run's entry of
-``results.json`` and its trace) as they end, so a re-run with the same ``--out`` skips them
-and an interrupted sweep loses nothing that finished.
+identity (:func:`run_key`) is everything that decides its result: the source of
+``drrl_core``, the controller and the content of the weights files it loads, the delay spec
+(a trace's delays included), the solved leader path (so a ``csv:`` file's content and the IK
+count), the seed, the trial length and every field of the loop setting. Finished runs are
+kept in ``OUT/.runs/`` (the run's entry of ``results.json`` and its trace) as they end, so a
+re-run with the same ``--out`` skips them and an interrupted sweep loses nothing that
+finished.
 
 The runs themselves go through :func:`drrl_core.parallel.run_tasks`: inline, in local
 processes, or as Ray tasks that carry their leader path and weights files.
@@ -14,6 +15,7 @@ processes, or as Ray tasks that carry their leader path and weights files.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import tempfile
@@ -56,6 +58,18 @@ def weights_digest(controller: str) -> dict[str, str]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 over the source of ``drrl_core``: a change of the code reruns every run (a
+    cached result is only as good as the code that made it)."""
+    root = Path(drrl_core.__file__).parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
 def run_key(spec: RunSpec, loop: LoopCfg, path: ik.LeaderPath, trajectory: str,
             num_steps: int) -> str:  # fmt: skip
     """A digest of everything that defines the run (see the module docstring)."""
@@ -72,6 +86,7 @@ def run_key(spec: RunSpec, loop: LoopCfg, path: ik.LeaderPath, trajectory: str,
         "steps": num_steps,
         "loop": loop_fields,
         "drrl": drrl_core.__version__,
+        "code": code_digest(),
     }  # fmt: skip
     return _sha(json.dumps(ident, sort_keys=True).encode())[:24]
 

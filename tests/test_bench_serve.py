@@ -10,9 +10,9 @@ from drrl_core.controllers import controller_names
 def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
     # Without the browser here (tests/test_browser.py drives the same page helpers): this
     # checks the report's form, and a headless Chromium's start-up would triple its time.
-    import app.bench_serve
+    import app.devtools.bench_serve
 
-    monkeypatch.setattr(app.bench_serve, "chromium_path", lambda: None)
+    monkeypatch.setattr(app.devtools.bench_serve, "chromium_path", lambda: None)
     out = tmp_path / "serve.json"
     assert main(["bench", "--serve", "--duration", "0.2", "--json", str(out)]) == 0
     res = json.loads(out.read_text())

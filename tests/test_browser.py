@@ -1,5 +1,8 @@
 """The playground in a real headless Chromium (Debian's package, driven by Playwright).
 
+The page at ``/`` embeds the 3D view from ``/viser/`` of the same port (viser itself listens
+on loopback only); with a token, the view opens after ``/login``.
+
 With ``DRRL_SCREENSHOT_DIR`` set, the scene test also writes ``playground.png`` there (the
 README's screenshot: ``DRRL_SCREENSHOT_DIR=docs pytest tests/test_browser.py``).
 """
@@ -12,8 +15,10 @@ import httpx
 import numpy as np
 import pytest
 
-from app.bench_serve import free_port
-from app.browser import (
+from app.devtools import free_port
+from app.devtools.browser import (
+    CHROMIUM_ARGS,
+    VIEWPORT,
     chromium_path,
     dismiss_notifications,
     open_page,
@@ -31,6 +36,41 @@ pytestmark = [
         reason="Debian's chromium is not installed at /usr/bin/chromium (apt-get install chromium)",
     ),
 ]
+
+
+TOKEN = "browser-test-token"
+
+
+def test_with_a_token_the_view_opens_after_login():
+    """First in the file: its server and browser run before the module's ones start."""
+    from playwright.sync_api import sync_playwright
+
+    pg = Playground(ServeCfg(port=free_port(), viser_port=free_port(), token=TOKEN))
+    pg.start_in_thread()
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium_path(),
+                                         args=list(CHROMIUM_ARGS), headless=True)  # fmt: skip
+            try:
+                page = browser.new_page(viewport=VIEWPORT)
+                page.goto(pg.url, timeout=60_000)
+                view = page.frame_locator("#view")
+                # No cookie yet: the frame holds the login form, not viser's client.
+                view.get_by_text("needs its token").wait_for(timeout=30_000)
+                assert view.locator("canvas").count() == 0
+                assert pg.runner.view_clients == 0
+                view.locator("input[name=token]").fill(TOKEN)
+                with page.expect_navigation(timeout=30_000):
+                    view.get_by_role("button").click()  # the form opens /login at the top
+                assert page.url == pg.url  # redirected back, the token left behind
+                view.locator("canvas").first.wait_for(state="visible", timeout=60_000)
+                wait_for_robots(page)
+                cookies = {c["name"]: c for c in page.context.cookies()}
+                assert cookies["drrl_view"]["httpOnly"] and TOKEN not in str(cookies)
+            finally:
+                browser.close()
+    finally:
+        pg.stop()
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +103,10 @@ def _wait_for(pred, timeout_s: float = 10.0):
 def test_the_page_shows_both_robots(page, playground):
     assert "drrl playground" in page.title()
     assert page.locator("a[href='/docs']").count() == 1
+    # The view comes through the API's port (the proxy), not viser's own.
+    assert page.locator("#view").get_attribute("src") == "/viser/"
+    # (viser's client adds ?websocket=... to its own URL once connected.)
+    assert any(f.url.startswith(playground.url + "viser/") for f in page.frames)
     full = wait_for_robots(page)
     c = scene_colours(full)
     rgb = scene_region(full)

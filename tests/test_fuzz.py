@@ -15,7 +15,8 @@ from app.server import create_app
 
 EXAMPLES = int(os.environ.get("DRRL_FUZZ_EXAMPLES", "60"))
 CONFIG_KEYS = ["controller", "state_delay_ms", "delay", "obs_delay_ms", "action_delay_ms",
-               "loss", "receiver", "leader_mode", "speed", "bogus"]  # fmt: skip
+               "loss", "receiver", "leader_mode", "speed", "follower_predictor",
+               "natural_freq_rad_s", "faults", "bogus"]  # fmt: skip
 
 scalars = st.one_of(
     st.none(),
@@ -24,7 +25,8 @@ scalars = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=40),
     st.sampled_from(["paper-low", "uniform:200:100", "trace:../../etc/passwd", "constant:-1",
-                     "normal:1e308:1", "pd", "oracle-ahead", "resample", "drag", "nan"]),
+                     "normal:1e308:1", "pd", "oracle-ahead", "resample", "drag", "nan",
+                     "model", "none"]),
 )  # fmt: skip
 values = st.recursive(scalars, lambda c: st.lists(c, max_size=4) | st.dictionaries(
     st.text(max_size=8), c, max_size=3), max_leaves=6)  # fmt: skip

@@ -1,19 +1,11 @@
-import math
+import time
 
 import numpy as np
 import pytest
 
-from app.live import (
-    START_TARGET_M,
-    LiveCfg,
-    LiveRunner,
-    TargetGenerator,
-    WorkspaceError,
-    check_target,
-    clamp_target,
-)
+from app.live import LiveRunner
 from drrl_core.controllers import controller_names
-from drrl_core.ik import LeaderIK
+from drrl_core.operator import WorkspaceError
 
 
 @pytest.fixture
@@ -23,85 +15,11 @@ def runner():
     r.stop()
 
 
-@pytest.mark.parametrize(
-    "patch, message",
-    [
-        ({"controller": "nope"}, "unknown controller"),
-        ({"state_delay_ms": [300, 100]}, "must not exceed"),
-        ({"state_delay_ms": [-10, 100]}, "negative"),
-        ({"state_delay_ms": [float("nan"), 100]}, "finite"),
-        ({"state_delay_ms": [0, 2000]}, "1000"),
-        ({"delay": "uniform:a:b"}, "must be a number"),
-        ({"delay": "paper-var", "state_delay_ms": [0, 10]}, "not both"),
-        ({"obs_delay_ms": -1}, "obs_delay_ms"),
-        ({"action_delay_ms": float("nan")}, "action_delay_ms"),
-        ({"loss": 1.0}, "loss"),
-        ({"receiver": "oldest"}, "receiver"),
-        ({"leader_mode": "spiral"}, "leader_mode"),
-        ({"speed": 0}, "speed"),
-        ({"colour": "red"}, "unknown config field"),
-    ],
-)
-def test_bad_patches_are_refused_naming_the_problem(patch, message):
-    with pytest.raises(ValueError, match=message):
-        LiveCfg().patched(patch)
-
-
-def test_state_delay_range_is_a_uniform_delay_and_zero_is_none():
-    cfg = LiveCfg().patched({"state_delay_ms": [100, 300]})
-    assert cfg.delay == "uniform:100:300"
-    assert cfg.state_delay_ms == (100.0, 300.0) and cfg.delay_preset == "custom"
-    assert LiveCfg().patched({"state_delay_ms": [0, 0]}).delay == "none"
-    assert LiveCfg(delay="paper-low").state_delay_ms == (120.0, 160.0)
-    assert LiveCfg(delay="normal:100:10").state_delay_ms is None
-
-
-def test_workspace_check_and_clamp():
-    check_target(START_TARGET_M)
-    for bad, message in [
-        ((0.4, 0.0, 2.0), "outside the workspace"),
-        ((0.0, 0.05, 0.4), "base axis"),
-        ((0.9, 0.0, 0.4), "reach"),
-        ((math.nan, 0.0, 0.4), "finite"),
-    ]:
-        with pytest.raises(WorkspaceError, match=message):
-            check_target(bad)
-    for p in [(0.0, 0.0, 0.0), (3.0, 0.0, 3.0), (0.9, 0.5, -1.0)]:
-        check_target(clamp_target(p))  # a clamped point is always accepted
-
-
-@pytest.mark.parametrize(
-    "p", [(0.2, 0.0, 0.3), (0.7, 0.0, 0.35), (0.0, 0.6, 0.3), (0.35, 0.35, 0.1), (0.3, 0.0, 0.8)]
-)
-def test_workspace_points_are_reachable_by_the_leader_ik(p):
-    ik = LeaderIK()
-    ik.solve(np.array(p), iterations=300)
-    assert np.linalg.norm(ik.tcp_position() - np.array(p)) < 0.01
-
-
-def test_target_generator_is_rate_limited_and_restarts_in_place():
-    gen = TargetGenerator(START_TARGET_M, mode="drag")
-    gen.goal_m = np.array(START_TARGET_M) + [0.0, 0.0, -0.3]
-    x1 = gen(0.004)
-    assert np.linalg.norm(x1 - START_TARGET_M) == pytest.approx(1.5 * 0.004)
-    for k in range(2, 200):
-        x = gen(0.004 * k)
-    assert np.allclose(x, gen.goal_m)
-    assert np.allclose(gen(0.0), x)  # loop time going back: same place
-
-
-def test_autopilot_eases_in_from_rest():
-    gen = TargetGenerator(START_TARGET_M, mode="lissajous")
-    xs = np.array([gen(0.004 * k) for k in range(1, 1000)])
-    v = np.linalg.norm(np.diff(xs, axis=0), axis=1) / 0.004
-    assert v[0] < 0.01 and v.max() > 0.3  # starts at rest, then really moves
-
-
 def test_runner_steps_and_reports(runner):
     runner.step(300)
     s = runner.snapshot()
     assert s.step == 300 and s.t_s == pytest.approx(1.2)
-    assert np.all(np.isfinite(s.leader_q)) and s.error_m >= 0
+    assert np.all(np.isfinite(s.record.leader_q)) and s.record.error_m >= 0
     assert 0 < s.sample_age_ms <= 244  # paper-var, rounded up to 4 ms steps
     m = runner.metrics()
     assert m["samples"] == 300 and m["p95_error_m"] >= m["mean_error_m"] > 0
@@ -141,7 +59,7 @@ def test_set_target_switches_to_drag_and_the_leader_follows(runner):
     runner.set_target(goal)
     assert runner.cfg.leader_mode == "drag"
     runner.step(400)
-    assert np.linalg.norm(runner.snapshot().leader_x_m - goal) < 0.01
+    assert np.linalg.norm(runner.snapshot().record.leader_x_m - goal) < 0.01
     with pytest.raises(WorkspaceError):
         runner.set_target([5.0, 0.0, 0.0])
     assert np.allclose(runner.target.goal_m, goal)
@@ -155,14 +73,14 @@ def test_non_finite_state_resets_and_is_reported(runner):
     assert "non-finite" in runner.last_divergence["reason"]
     runner.step(20)
     s = runner.snapshot()
-    assert np.all(np.isfinite(s.follower_q)) and runner.divergences == 1
+    assert np.all(np.isfinite(s.record.follower_q)) and runner.divergences == 1
 
 
 def test_pd_diverges_and_keeps_running(runner):
     runner.apply({"controller": "pd"})
-    runner.step(2500)  # pd has no follower-side predictor: BENCHMARK.md says it diverges
+    runner.step(2500)  # pd has no follower-side predictor: docs/benchmark.md says it diverges
     assert runner.divergences >= 1 and runner.last_divergence["controller"] == "pd"
-    assert np.all(np.isfinite(runner.snapshot().follower_q))
+    assert np.all(np.isfinite(runner.snapshot().record.follower_q))
 
 
 @pytest.mark.parametrize("name", controller_names())
@@ -176,12 +94,10 @@ def test_every_registered_controller_runs_live(runner, name):
         assert "could not be built" in str(e) and runner.cfg == before
         pytest.skip(str(e))
     runner.step(100)
-    assert np.all(np.isfinite(runner.snapshot().follower_q))
+    assert np.all(np.isfinite(runner.snapshot().record.follower_q))
 
 
 def test_realtime_thread_keeps_simulated_time_near_wall_time(runner):
-    import time
-
     runner.start()
     time.sleep(1.0)
     runner.set_paused(True)
@@ -191,3 +107,40 @@ def test_realtime_thread_keeps_simulated_time_near_wall_time(runner):
     # Not a speed test: only that the thread steps at all, and is paced rather than flat out
     # (unpaced, a step costs under 1 ms: thousands of steps in this second).
     assert 0 < k < 400
+
+
+def test_agent_belief_tcps_are_the_forward_kinematics_of_its_joints(runner):
+    from drrl_core.kinematics import TcpKinematics
+
+    fk = TcpKinematics()
+    s = runner.snapshot()  # at rest: the agent holds the leader's own state
+    assert s.sample_age_ms == 0 and s.estimate_tcp_m is None
+    assert np.linalg.norm(s.sample_tcp_m - s.record.leader_x_m) < 1e-6
+    runner.step(100)
+    s = runner.snapshot()
+    assert s.sample_tcp_m == pytest.approx(fk.tcp_m(s.record.sample.q))
+    est = runner.loop.controller.info.leader.q
+    assert s.estimate_tcp_m == pytest.approx(fk.tcp_m(est))  # extrapolate has an estimate
+    assert s.sample_age_ms == s.record.sample.age_steps * runner.period_s * 1000
+
+
+def test_gains_and_predictor_reach_the_loop_and_the_agent(runner):
+    loop = runner.loop
+    runner.apply({"natural_freq_rad_s": 40.0, "follower_predictor": "none"})
+    assert runner.loop is not loop
+    assert runner.loop.cfg.natural_freq_rad_s == 40.0
+    assert runner.loop.cfg.follower_predictor == "none"
+    nominal = runner.loop.controller.cfg
+    assert nominal.natural_freq_rad_s == 40.0 and nominal.follower_predictor is False
+
+
+def test_start_and_stop_are_idempotent(runner):
+    runner.start()
+    runner.start()
+    assert runner.running
+    runner.stop()
+    runner.stop()
+    assert not runner.running
+    k = runner.total_steps
+    time.sleep(0.05)
+    assert runner.total_steps == k

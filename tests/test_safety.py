@@ -1,11 +1,13 @@
 """Safety defaults of the playground (issue 7): loopback unless a token is given, the token
-on every mutating call, no file outside static/ and results/, broken controllers set aside."""
+on every mutating call and on the 3D view, no file outside static/ and results/, broken
+controllers set aside."""
 
 import pytest
 from fastapi.testclient import TestClient
 
-from app.live import LiveCfg, LiveRunner
-from app.server import ServeCfg, create_app, is_loopback
+from app.live import LiveRunner
+from app.live_cfg import LiveCfg
+from app.server import REPO_ROOT, ServeCfg, create_app, is_loopback
 from drrl_core.controllers import REGISTRY, register
 from drrl_core.policy_io import load_policy
 
@@ -51,6 +53,24 @@ def test_mutating_calls_need_the_token(guarded, method, path, body):
     assert c.get("/api/state").status_code == 200 and c.get("/api/config").status_code == 200
 
 
+def test_the_3d_view_needs_the_token_too(guarded):
+    """The view (``/viser``, proxied to viser on loopback) and its WebSocket: 401 without the
+    token, before viser is contacted (none listens here: past the check the answer is 502)."""
+    from starlette.testclient import WebSocketDenialResponse
+
+    runner, c = guarded
+    before = runner.cfg
+    for path in ("/viser/", "/viser/index.html"):
+        assert c.get(path).status_code == 401
+        assert c.get(path, headers={"Authorization": "Bearer wrong-token"}).status_code == 401
+        assert c.get(path, headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 502
+    for path in ("/viser", "/viser/"):
+        with pytest.raises(WebSocketDenialResponse) as e, c.websocket_connect(path):
+            pass
+        assert e.value.status_code == 401
+    assert runner.cfg == before
+
+
 def test_no_file_outside_static_and_results(tmp_path):
     runner = LiveRunner()
     with TestClient(create_app(runner, viser_port=18083)) as c:
@@ -59,7 +79,9 @@ def test_no_file_outside_static_and_results(tmp_path):
                      "/results/..%2fREADME.md"):  # fmt: skip
             r = c.get(path)
             assert r.status_code == 404, path
-            assert "drrl" not in r.text.lower() or r.status_code == 404
+            # The server's own 404 body, none of the file asked for (both files exist).
+            assert r.json() == {"detail": "Not Found"}, path
+            assert (REPO_ROOT / path.rsplit("/", 1)[-1].replace("..%2f", "")).is_file()
     runner.stop()
 
 

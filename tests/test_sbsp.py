@@ -198,3 +198,28 @@ def test_training_learns_the_one_step_map():
     hold = nxt[::20] - wins[::20, -1]
     # Far better than holding the last state (whose error is the one-step difference).
     assert np.sqrt(np.mean(err**2)) < 0.2 * np.sqrt(np.mean(hold**2))
+
+
+def test_after_an_outage_the_first_sample_reanchors_the_buffer():
+    """An outage past the horizon leaves the buffer holding at rest; the first new sample
+    restarts it from that sample (window at the sample's velocity) instead of shifting the
+    held, flat future by a constant."""
+    from drrl_core.estimators.sbsp import SBSPCfg
+    from drrl_core.timing import CONTROL_PERIOD_S
+
+    est = SBSPEstimator(FastSBSP(random_state(seed=1), NET), SBSPCfg(max_horizon_steps=20))
+    q0 = np.full(7, 0.1)
+    est.reset(q0)
+    for k in range(10):
+        est.estimate(EstimatorInput(k, Received(q0, np.zeros(7), k - 2, 2, True), 13))
+    held = Received(q0, np.zeros(7), 7, 0, False)
+    for k in range(10, 80):  # no news for 70 steps: past the 20-step horizon
+        est.estimate(EstimatorInput(k, held, 13))
+    assert est.end - est.newest > 20  # the buffer was holding
+    q, qd = q0 + 0.4, np.full(7, 0.3)
+    out = est.estimate(EstimatorInput(80, Received(q, qd, 78, 2, True), 13))
+    np.testing.assert_allclose(est.entry(78), np.concatenate([q, qd]))
+    np.testing.assert_allclose(est.entry(77)[:7], q - qd * CONTROL_PERIOD_S)
+    assert est.end == 93 and est.newest == 78
+    # The output is the model's prediction from the new anchor, not the sample shifted flat.
+    assert not np.allclose(out.q, q)

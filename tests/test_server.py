@@ -9,9 +9,10 @@ import time
 import httpx
 import numpy as np
 import pytest
+import viser
 from fastapi.testclient import TestClient
 
-from app.bench_serve import free_port
+from app.devtools import free_port
 from app.live import LiveRunner
 from app.server import create_app
 from drrl_core.controllers import controller_names
@@ -49,6 +50,7 @@ def test_health_index_docs(client):
     page = client.get("/")
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
     assert "<iframe" in page.text and "/docs" in page.text and "/results/" in page.text
+    assert 'src="/viser/"' in page.text  # the 3D view through this port, not viser's own
     assert client.get("/docs").status_code == 200
     paths = client.get("/openapi.json").json()["paths"]
     for p in ("/api/state", "/api/config", "/api/target", "/api/reset", "/api/pause",
@@ -81,6 +83,18 @@ def test_config_get_and_partial_put(client):
     assert client.get("/api/config").json()["delay"] == "paper-high"
 
 
+def test_config_carries_the_gains_predictor_and_faults(client, runner):
+    cfg = client.get("/api/config").json()
+    assert cfg["follower_predictor"] == "model" and cfg["natural_freq_rad_s"] == 30.0
+    assert cfg["faults"] == []
+    loop = runner.loop
+    r = client.put("/api/config", json={"follower_predictor": "none", "natural_freq_rad_s": 40})
+    assert r.status_code == 200, r.text
+    assert r.json()["follower_predictor"] == "none" and r.json()["natural_freq_rad_s"] == 40.0
+    assert runner.loop is not loop and runner.loop.cfg.natural_freq_rad_s == 40.0
+    assert runner.loop.cfg.follower_predictor == "none"
+
+
 BAD_CONFIGS = [
     ({"state_delay_ms": [300, 100]}, "must not exceed"),
     ({"state_delay_ms": [-5, 100]}, "negative"),
@@ -97,6 +111,10 @@ BAD_CONFIGS = [
     ({"receiver": "oldest"}, "receiver"),
     ({"leader_mode": "spiral"}, "leader_mode"),
     ({"speed": -1}, "speed"),
+    ({"follower_predictor": "crystal-ball"}, "follower_predictor"),
+    ({"natural_freq_rad_s": 0}, "natural_freq_rad_s"),
+    ({"natural_freq_rad_s": 1e4}, "natural_freq_rad_s"),
+    ({"faults": ["outage:1:1"]}, "faults"),
     ({"colour": "red"}, "colour"),
 ]
 
@@ -130,7 +148,7 @@ def test_trace_files_outside_the_trace_root_are_refused(client, runner, tmp_path
     r = client.put("/api/config", json={"delay": "trace:/etc/passwd"})
     assert r.status_code == 422 and "trace" in r.json()["detail"]
     assert "root" not in r.json()["detail"]  # no file content is echoed back
-    assert runner.cfg.delay == "paper-var"
+    assert runner.cfg.loop.delay.text == "paper-var"
 
 
 def test_bad_requests_leave_the_running_simulation_stepping(client, runner):
@@ -315,14 +333,20 @@ def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
                 time.sleep(0.2)
         assert h["viser_port"] == vport and h["sim_running"]
         assert httpx.get(f"http://127.0.0.1:{vport}/", timeout=5).status_code == 200
+        assert httpx.get(f"http://127.0.0.1:{port}/viser/", timeout=5).status_code == 200
         assert not _can_bind(port) and not _can_bind(vport)
-        # A page still streaming must not hold the stop up.
+        # A page still streaming, and a 3D view through the proxy, must not hold the stop up.
         from websockets.sync.client import connect
 
-        with connect(f"ws://127.0.0.1:{port}/api/stream") as ws:
+        view = connect(f"ws://127.0.0.1:{port}/viser", proxy=None, max_size=None,
+                       subprotocols=[f"viser-v{viser.__version__}"])  # fmt: skip
+        with view, connect(f"ws://127.0.0.1:{port}/api/stream", proxy=None) as ws:
             assert "leader" in json.loads(ws.recv())
+            assert isinstance(view.recv(timeout=10), bytes)  # viser's first messages
+            t0 = time.monotonic()
             proc.send_signal(sig)
             assert proc.wait(timeout=20) == 0
+            assert time.monotonic() - t0 < 8.0
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -2,7 +2,8 @@
 
 A server in a child process (``drrl serve`` on free loopback ports) gets pollers of
 ``/api/state``, WebSocket readers of ``/api/stream``, a config churn (delays, receivers,
-loss and the controller, ``pd`` included) and target drags to random workspace points, for
+loss and the controller, ``pd`` included) and target drags of a few centimetres at a time
+inside the workspace, for
 ``minutes``. Every ``sample_s`` it records the resident memory of the server's process tree
 (the API process and the simulation process), the real-time factor and the resets, counted
 per controller. Every loop is bounded by the duration and a per-request timeout; no address
@@ -23,7 +24,11 @@ from app.devtools.loadtest import CONFIG_CYCLE, served, server_tracebacks
 CONTROLLERS = ("extrapolate", "drrl-nominal", "drrl", "pmdc", "hold", "pd")
 """The controller churn: every predictor controller, and ``pd``, which diverges by design."""
 DRAG_BOX_M = ((0.35, 0.5), (-0.15, 0.15), (0.3, 0.45))
-"""Where the dragged target goes (leader base frame): inside the workspace, tool down."""
+"""Where the dragged target stays (leader base frame): inside the workspace, tool down."""
+DRAG_STEP_M = 0.05
+"""Each drag moves the target at most this far, as a hand on the gizmo does between two of
+its updates (jumps across the workspace are the estimator issue's stress case, not this
+soak's)."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,8 @@ async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
     errors: list[str] = []
     samples: list[dict] = []
     resets: dict[str, int] = {}
+    events: list[dict] = []
+    config = [{}]
     ws_msgs = [0]
     controller = ["extrapolate"]
 
@@ -128,14 +135,18 @@ async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
                     patch = {"controller": controller[0]}
                 else:
                     patch = CONFIG_CYCLE[i % len(CONFIG_CYCLE)]
-                await call("PUT", "/api/config", json=patch)
+                r = await call("PUT", "/api/config", json=patch)
+                if r is not None and r.status_code == 200:
+                    config[0] = r.json()
                 i += 1
                 await asyncio.sleep(cfg.config_period_s)
 
         async def dragger():
+            lo, hi = np.array(DRAG_BOX_M).T
+            goal = 0.5 * (lo + hi)
             while time.perf_counter() < end:
-                goal = [float(rng.uniform(lo, hi)) for lo, hi in DRAG_BOX_M]
-                await call("POST", "/api/target", json={"position": goal})
+                goal = np.clip(goal + rng.uniform(-1, 1, 3) * DRAG_STEP_M / np.sqrt(3), lo, hi)
+                await call("POST", "/api/target", json={"position": goal.tolist()})
                 await asyncio.sleep(cfg.drag_period_s)
 
         async def sampler():
@@ -148,8 +159,13 @@ async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
                     m = r.json()
                     new = m["divergences"] - prev_div
                     if new > 0:
-                        who = (m.get("last_divergence") or {}).get("controller", controller[0])
+                        div = m.get("last_divergence") or {}
+                        who = div.get("controller", controller[0])
                         resets[who] = resets.get(who, 0) + new
+                        if len(events) < 50:
+                            events.append({"t_s": round(time.perf_counter() - t0, 1),
+                                           "controller": who, "reason": div.get("reason"),
+                                           "config": config[0]})  # fmt: skip
                     prev_div = m["divergences"]
                     now = time.perf_counter()
                     rtf = None
@@ -171,6 +187,7 @@ async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
         "rtf_min": min(rtfs) if rtfs else None,
         "rtf_mean": float(np.mean(rtfs)) if rtfs else None,
         "resets": resets,
+        "reset_events": events,
         "status": status,
         "stream_messages": ws_msgs[0],
         "client_errors": errors[:20],

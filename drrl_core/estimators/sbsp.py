@@ -7,7 +7,7 @@ two hidden layers of 128, ReLU, Huber loss), each mapping a fixed-length window 
 the newest state of the window (normalised) and the window's ``window_steps - 1`` one-step
 differences; the output is the difference x(t+1) - x(t); both are scaled by statistics of
 the training data. The prediction is the ensemble mean. Inference runs in numpy (the members
-stacked into batched matrix products); training is in torch (:mod:`drrl_core.pmdc_training`).
+stacked into batched matrix products); training is in torch (:mod:`drrl_core.training.pmdc`).
 
 The buffer. A time-indexed buffer of predicted leader states runs ahead of the newest
 sample, to the target time now + lead. It is updated incrementally, never re-simulated
@@ -27,6 +27,13 @@ A sample older than the newest already used carries no news and is skipped (as i
 newest sample ever received. The acceleration output is zero: PMDC's law is a PD law and
 SBSP predicts no acceleration. Past ``max_horizon_steps`` beyond the newest sample (an
 outage) the buffer stops predicting and holds its last position at rest.
+
+After such a hold, the first new sample re-anchors the buffer instead of shifting it (ours,
+not PMDC's): its window is rebuilt from the sample at constant velocity and the future
+re-predicted from there. A constant shift would keep the held, flat future (qd = 0) and
+only move it: the output then jumps by the leader's whole motion during the outage and
+stays at rest while the leader moves, a step that PMDC's learned gains amplified past a
+joint limit in one of three outage trials (README, "Network faults").
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ import numpy as np
 
 from drrl_core.estimators.base import EstimatorInput, LeaderEstimate
 from drrl_core.panda import NUM_JOINTS
+from drrl_core.timing import CONTROL_PERIOD_S
 
 STATE_DIM = 2 * NUM_JOINTS
 
@@ -182,13 +190,27 @@ class SBSPEstimator:
         self.newest = j
         return r
 
+    def reanchor(self, sent_step: int, q: np.ndarray, qd: np.ndarray) -> None:
+        """Restart the buffer at a sample after an outage: the model's window before it at
+        the sample's velocity, the future re-predicted from it on the next extension."""
+        n, j = self.cfg.buffer_steps, sent_step
+        back = np.arange(self._L - 1, -1, -1)[:, None] * CONTROL_PERIOD_S
+        window = np.concatenate([q - back * qd, np.tile(qd, (self._L, 1))], axis=1)
+        self.buf[np.arange(j - self._L + 1, j + 1) % n] = window
+        self.end = j
+        self.newest = j
+
     def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
         target = inp.step + inp.lead_steps
         self._extend(target)  # one model evaluation per control step in steady state
         s = inp.sample
         if s.sent_step > self.newest:  # news: recalibrate, refresh the held output
-            self._extend(s.sent_step)
-            self.recalibrate(s.sent_step, s.q, s.qd)
+            if self.end - self.newest > self.cfg.max_horizon_steps:
+                self.reanchor(s.sent_step, s.q, s.qd)  # the buffer was holding: an outage
+                self._extend(target)
+            else:
+                self._extend(s.sent_step)
+                self.recalibrate(s.sent_step, s.q, s.qd)
             x = self.buf[target % self.cfg.buffer_steps]
             n = NUM_JOINTS
             self._out = LeaderEstimate(x[:n].copy(), x[n:].copy(), np.zeros(n))

@@ -1,7 +1,8 @@
 """A headless Chromium on the playground page (Playwright for Python, Debian's chromium).
 
-Shared by the browser test, ``tools/screenshot.py`` and ``drrl bench --serve``, so the
-README's screenshot and the benchmark's browser load come from the code the test checks.
+Shared by the browser test (which also writes docs/playground.png when
+``DRRL_SCREENSHOT_DIR`` is set) and ``drrl bench --serve``, so the screenshot and the
+benchmark's browser load come from the code the test checks.
 Playwright is a development dependency: it is imported only when a browser is wanted.
 """
 

@@ -12,9 +12,9 @@ per-request timeout; no address other than 127.0.0.1 is ever contacted.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -22,6 +22,9 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from app.devtools import free_port
+from app.server import STREAM_HZ
 
 HOST = "127.0.0.1"
 CONFIG_CYCLE = (
@@ -62,13 +65,7 @@ class LoadCfg:
             raise ValueError("config_period_s must be >= 0.01")
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return s.getsockname()[1]
-
-
-def _pct(xs: list[float]) -> dict:
+def latency_summary(xs: list[float]) -> dict:
     if not xs:
         return {"n": 0}
     a = np.asarray(xs) * 1000.0
@@ -154,27 +151,29 @@ async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
         "rtf_loaded": loaded,
         "rtf_ratio": loaded / unloaded if unloaded > 0 else 0.0,
         "status": status,
-        "state_latency": _pct(lat_state),
-        "config_latency": _pct(lat_config),
+        "state_latency": latency_summary(lat_state),
+        "config_latency": latency_summary(lat_config),
         "stream_messages": ws_msgs[0],
         "client_errors": errors[:20],
         "client_error_count": len(errors),
     }
 
 
-def run_loadtest(cfg: LoadCfg) -> dict:
-    """Start a server, load it, stop it; return the report (``ok`` says whether it passed)."""
-    port, vport = free_port(), free_port()
+@contextlib.contextmanager
+def served(controller: str):
+    """``drrl serve`` in a child process on free loopback ports until the block ends; yields
+    (base URL, the process, its log file)."""
+    import httpx
+
+    port, vport = free_port(HOST), free_port(HOST)
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
     cmd = [sys.executable, "-m", "app.cli", "serve", "--host", HOST, "--port", str(port),
-           "--viser-port", str(vport), "--controller", cfg.controller]  # fmt: skip
+           "--viser-port", str(vport), "--controller", controller]  # fmt: skip
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     base = f"http://{HOST}:{port}"
     try:
-        import httpx
-
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 90
         while True:
             if proc.poll() is not None:
                 raise RuntimeError(f"drrl serve exited with {proc.returncode}; log {log.name}")
@@ -184,18 +183,30 @@ def run_loadtest(cfg: LoadCfg) -> dict:
             except httpx.HTTPError:
                 pass
             if time.monotonic() > deadline:
-                raise RuntimeError(f"drrl serve did not answer within 60 s; log {log.name}")
+                raise RuntimeError(f"drrl serve did not answer within 90 s; log {log.name}")
             time.sleep(0.3)
-        report = asyncio.run(_run(cfg, base, f"ws://{HOST}:{port}/api/stream"))
+        yield base, proc, log
     finally:
         proc.terminate()
         try:
             proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def server_tracebacks(log) -> int:
     log.seek(0)
-    server_log = log.read()
-    tracebacks = server_log.count("Traceback (most recent call last)")
+    return log.read().count("Traceback (most recent call last)")
+
+
+def run_loadtest(cfg: LoadCfg) -> dict:
+    """Start a server, load it, stop it; return the report (``ok`` says whether it passed)."""
+    with served(cfg.controller) as (base, _proc, log):
+        ws = base.replace("http://", "ws://") + "/api/stream"
+        report = asyncio.run(_run(cfg, base, ws))
+    tracebacks = server_tracebacks(log)
+    expected_msgs = cfg.streams * cfg.duration_s * STREAM_HZ
+    report["stream_delivery"] = report["stream_messages"] / expected_msgs if expected_msgs else 1.0
     report.update(cfg=asdict(cfg), server_tracebacks=tracebacks, server_log=log.name)
     report["ok"] = bool(
         report["status"].get("5xx", 0) == 0
@@ -215,12 +226,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=30.0, metavar="S")
     p.add_argument("--controller", default="pd")
     p.add_argument("--json", default=None, metavar="FILE")
+    p.add_argument("--soak", type=float, default=None, metavar="MINUTES",
+                   help="drive the server this long instead (pollers, streams, config churn, "
+                   "target drags) and report memory over time, resets, errors and RTF")  # fmt: skip
     args = p.parse_args(argv)
     try:
-        cfg = LoadCfg(args.clients, args.streams, args.duration, controller=args.controller)
+        if args.soak is not None:
+            from app.devtools.soak import SoakCfg, run_soak
+
+            soak = SoakCfg(minutes=args.soak, clients=min(args.clients, 100),
+                           streams=min(args.streams, 20))  # fmt: skip
+        else:
+            cfg = LoadCfg(args.clients, args.streams, args.duration, controller=args.controller)
     except ValueError as e:
         p.error(str(e))
-    report = run_loadtest(cfg)
+    report = run_soak(soak) if args.soak is not None else run_loadtest(cfg)
     text = json.dumps(report, indent=1)
     if args.json:
         with open(args.json, "w") as f:

@@ -7,20 +7,14 @@ the simulated time it covered is divided by the wall time.
 
 from __future__ import annotations
 
-import socket
 import sys
 import time
 from contextlib import ExitStack, redirect_stdout
 
-from app.browser import chromium_path, open_page, wait_for_robots
+from app.devtools import free_port
+from app.devtools.browser import chromium_path, open_page, wait_for_robots
 from app.server import Playground, ServeCfg
 from drrl_core.controllers import controller_names
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 def run_serve_bench(
@@ -72,7 +66,7 @@ def run_serve_bench(
     return {
         "duration_s": duration_s,
         "browser": "chromium (headless, swiftshader)" if use_browser else None,
-        "view_frames": pg.viewer.frames,
+        "view_frames": pg.runner.view_frames,
         "wall_s": time.perf_counter() - t_start,
         "controllers": results,
     }

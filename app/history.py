@@ -1,0 +1,143 @@
+"""What the playground's readers see of the loop: the latest step and the last 10 s of them.
+
+:class:`Snapshot` wraps the loop's own :class:`StepRecord` and adds what only the live
+playground knows. The TCPs of what the agent believes (its delayed sample, its estimator's
+prediction) are computed here, once per step, so the API and the 3D view show the same
+numbers without each running forward kinematics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from drrl_core.channel import Received
+from drrl_core.kinematics import TcpKinematics
+from drrl_core.loop import StepRecord, TeleopLoop
+
+STATS_WINDOW_S = 10.0
+"""Mean / P95 error and the charts cover the last 10 s of simulated time."""
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The latest step, for readers (API, stream, viewer)."""
+
+    record: StepRecord
+    """The loop's step: both robots, their TCPs and error, the agent's sample."""
+    t_s: float
+    """Simulated time since the playground started (loop rebuilds do not restart it)."""
+    step: int
+    """Steps since the playground started."""
+    sample_age_ms: float
+    sample_tcp_m: np.ndarray
+    """TCP of the delayed sample the agent holds (leader base frame)."""
+    estimate_tcp_m: np.ndarray | None
+    """TCP of the estimator's prediction; None for a controller without one."""
+    target_m: np.ndarray | None = None
+    paused: bool = False
+    realtime_factor: float = 0.0
+    divergences: int = 0
+    last_divergence: dict | None = None
+
+    @classmethod
+    def of_step(
+        cls,
+        rec: StepRecord,
+        estimate_q: np.ndarray | None,
+        fk: TcpKinematics,
+        period_s: float,
+        t_s: float,
+        step: int,
+    ) -> Snapshot:
+        return cls(
+            record=rec,
+            t_s=t_s,
+            step=step,
+            sample_age_ms=rec.sample.age_steps * period_s * 1000.0,
+            sample_tcp_m=fk.tcp_m(rec.sample.q),
+            estimate_tcp_m=None if estimate_q is None else fk.tcp_m(estimate_q),
+        )
+
+    def live(self, **live_fields) -> Snapshot:
+        """This step with the runner's current target, pause, pace and counters."""
+        return replace(self, **live_fields)
+
+
+def rest_record(loop: TeleopLoop) -> StepRecord:
+    """The loop before its next step as a record: both robots at rest where they are, the
+    agent holding the leader's own state (after a build, reset or divergence)."""
+    k = loop.step_index
+    lq, lqd, _ = loop.leader.state(k)
+    lx = loop.leader.tcp_m(k)
+    fx = loop.follower_tcp_m()
+    sample = Received(q=lq.copy(), qd=lqd.copy(), sent_step=k, age_steps=0, new=True)
+    return StepRecord(
+        step=k,
+        t_s=k * loop.cfg.period_s,
+        leader_q=lq.copy(),
+        leader_qd=lqd.copy(),
+        leader_x_m=np.array(lx),
+        follower_q=loop.data.qpos.copy(),
+        follower_qd=loop.data.qvel.copy(),
+        follower_x_m=fx,
+        error_m=float(np.linalg.norm(lx - fx)),
+        tau_cmd_nm=np.zeros_like(lq),
+        sample=sample,
+        diverged=False,
+    )
+
+
+class History:
+    """A ring of per-step (t, error, sample age, step cost) over the stats window."""
+
+    def __init__(self, period_s: float, window_s: float = STATS_WINDOW_S):
+        self.period_s = period_s
+        self.n = int(round(window_s / period_s))
+        self.t_s = np.zeros(self.n)
+        self.error_m = np.zeros(self.n)
+        self.age_ms = np.zeros(self.n)
+        self.cost_ms = np.zeros(self.n)
+        self.count = 0
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def push(self, snap: Snapshot, cost_ms: float) -> None:
+        i = self.count % self.n
+        self.t_s[i] = snap.t_s
+        self.error_m[i] = snap.record.error_m
+        self.age_ms[i] = snap.sample_age_ms
+        self.cost_ms[i] = cost_ms
+        self.count += 1
+
+    def ordered(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(t s, error m, sample age ms, step cost ms), oldest first, as copies."""
+        m = min(self.count, self.n)
+        idx = np.arange(self.count - m, self.count) % self.n
+        return self.t_s[idx], self.error_m[idx], self.age_ms[idx], self.cost_ms[idx]
+
+    def chart(self, max_points: int = 500) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t s, error m, sample age ms), thinned to about ``max_points``."""
+        t, e, a, _ = self.ordered()
+        stride = max(1, len(t) // max_points)
+        return t[::stride], e[::stride], a[::stride]
+
+    def stats(self) -> dict:
+        """Mean / P95 / max error, mean sample age and step cost over the window."""
+        t, e, a, c = self.ordered()
+        if len(e) == 0:
+            return {"window_s": 0.0, "samples": 0, "mean_error_m": None, "p95_error_m": None,
+                    "max_error_m": None, "mean_sample_age_ms": None,
+                    "step_cost_median_ms": None, "step_cost_p99_ms": None}  # fmt: skip
+        return {
+            "window_s": float(t[-1] - t[0] + self.period_s),
+            "samples": int(len(e)),
+            "mean_error_m": float(np.mean(e)),
+            "p95_error_m": float(np.percentile(e, 95)),
+            "max_error_m": float(np.max(e)),
+            "mean_sample_age_ms": float(np.mean(a)),
+            "step_cost_median_ms": float(np.median(c)),
+            "step_cost_p99_ms": float(np.percentile(c, 99)),
+        }

@@ -1,0 +1,122 @@
+"""The 3D view's pure parts: the scene model, where each arm stands, colours, trails and the
+readout text. No viser handles here, so all of it runs (and is tested) without a server."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from drrl_core import panda
+
+SEPARATION_M = 1.0
+"""Distance between the two bases when side by side (leader at +y, follower at -y)."""
+LEADER_RGBA = (0.93, 0.50, 0.47, 1.0)
+FOLLOWER_RGBA = (0.50, 0.64, 0.97, 1.0)
+LEADER_TRAIL_RGB = (220, 30, 30)
+FOLLOWER_TRAIL_RGB = (30, 80, 230)
+SAMPLE_RGB = (255, 150, 0)
+ESTIMATE_RGB = (20, 190, 90)
+
+
+def scene_model() -> mujoco.MjModel:
+    """``panda.scene_spec`` with a slide joint under each base (so that the overlay toggle
+    can move the arms; mjviser draws bodies welded to the world once, never again) and the
+    leader and follower tinted apart."""
+    spec = panda.scene_spec(SEPARATION_M)
+    for base in ("leader_base", "follower_base"):
+        spec.body(base).add_joint(
+            name=f"{base}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=(0, 1, 0)
+        )
+    model = spec.compile()
+    link = np.asarray(panda.LINK_RGBA)
+    for g in range(model.ngeom):
+        name = model.body(model.geom_bodyid[g]).name
+        if np.allclose(model.geom_rgba[g], link):
+            if name.startswith(panda.LEADER_PREFIX):
+                model.geom_rgba[g] = LEADER_RGBA
+            elif name.startswith(panda.FOLLOWER_PREFIX):
+                model.geom_rgba[g] = FOLLOWER_RGBA
+    return model
+
+
+def qpos_index(model: mujoco.MjModel, prefix: str) -> np.ndarray:
+    """The qpos addresses of one arm's seven joints in the scene model."""
+    return np.array([model.joint(f"{prefix}{j}").qposadr[0] for j in panda.JOINT_NAMES])
+
+
+def base_offsets_m(overlay: bool) -> tuple[np.ndarray, np.ndarray]:
+    """World positions of the leader's and follower's bases: side by side, or both at 0."""
+    if overlay:
+        return np.zeros(3), np.zeros(3)
+    h = SEPARATION_M / 2
+    return np.array([0.0, h, 0.0]), np.array([0.0, -h, 0.0])
+
+
+class ScenePose:
+    """The scene model and its state: both arms posed, bases slid together or apart."""
+
+    def __init__(self):
+        self.model = scene_model()
+        self.data = mujoco.MjData(self.model)
+        self._leader_idx = qpos_index(self.model, panda.LEADER_PREFIX)
+        self._follower_idx = qpos_index(self.model, panda.FOLLOWER_PREFIX)
+        self._slides = (
+            self.model.joint("leader_base_slide").qposadr[0],
+            self.model.joint("follower_base_slide").qposadr[0],
+        )
+
+    def pose(self, leader_q: np.ndarray, follower_q: np.ndarray, overlay: bool) -> None:
+        q = self.data.qpos
+        q[self._leader_idx] = leader_q
+        q[self._follower_idx] = follower_q
+        # The bases stand at +-SEPARATION_M / 2; overlaid, each slides back to y = 0.
+        h = SEPARATION_M / 2
+        q[self._slides[0]] = -h if overlay else 0.0
+        q[self._slides[1]] = h if overlay else 0.0
+        mujoco.mj_kinematics(self.model, self.data)
+
+
+def trail_segments(points_m) -> np.ndarray:
+    """A polyline as (N - 1, 2, 3) float32 segments (viser's line segments)."""
+    p = np.asarray(points_m, dtype=np.float32)
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def slider_range(state_delay_ms: tuple[float, float] | None, max_ms: float) -> tuple[int, int]:
+    """A [min, max] delay as the range slider's whole milliseconds, within its scale."""
+    r = state_delay_ms or (0.0, 0.0)
+    return (int(round(min(r[0], max_ms))), int(round(min(r[1], max_ms))))
+
+
+def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str) -> str:
+    """The readout under the controls, in markdown."""
+    # Always the same five lines: a readout that changes height moves the controls below it
+    # under the user's pointer.
+    m = metrics
+    rtf = m["realtime_factor"]
+    if m["paused"]:
+        pace = "**paused**"
+    elif rtf < 0.95 and m["samples"] > 250:
+        pace = f"**slower than real time** ({rtf:.2f}): this machine cannot keep up"
+    else:
+        pace = f"real-time factor {rtf:.2f}"
+    lines = [f"**t** {m['t']:.1f} s · {pace}"]
+    if m["mean_error_m"] is not None:
+        lines.append(
+            f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "
+            f"P95 {m['p95_error_m'] * 1000:.1f} mm · now {error_m * 1000:.1f} mm"
+        )
+        lines.append(f"sample age: now {sample_age_ms:.0f} ms, "
+                     f"mean {m['mean_sample_age_ms']:.0f} ms")  # fmt: skip
+    else:
+        lines += ["error (last 10 s): -", "sample age: -"]
+    d = m["last_divergence"]
+    if d:
+        lines.append(
+            f"**resets after divergence: {m['divergences']}** (last at t = {d['t']:.1f} s, "
+            f"{d['controller']}: {d['reason']})"
+        )
+    else:
+        lines.append("resets after divergence: 0")
+    lines.append(f"refused: {refused}" if refused else "&nbsp;")
+    return "  \n".join(lines)

@@ -1,0 +1,111 @@
+"""The operator's side: the workspace (the IK's reach and the live target's box) and the
+live target generator."""
+
+import math
+
+import numpy as np
+import pytest
+
+from drrl_core import ik, references
+from drrl_core.ik import LeaderIK
+from drrl_core.operator import (
+    LEADER_MODES,
+    REACH_M,
+    SHOULDER_M,
+    START_TARGET_M,
+    TARGET_SPEED_LIMIT_M_S,
+    WRIST_ABOVE_TCP_M,
+    WRIST_REACH_M,
+    TargetGenerator,
+    WorkspaceError,
+    autopilot_paths,
+    check_reachable,
+    check_target,
+    clamp_target,
+)
+from drrl_core.references import ReferenceError
+from drrl_core.timing import CONTROL_PERIOD_S
+
+DT = CONTROL_PERIOD_S
+
+
+def test_workspace_check_and_clamp():
+    check_target(START_TARGET_M)
+    for bad, message in [
+        ((0.4, 0.0, 2.0), "outside the workspace"),
+        ((0.0, 0.05, 0.4), "base axis"),
+        ((0.9, 0.0, 0.4), "reach"),
+        ((math.nan, 0.0, 0.4), "finite"),
+        ((0.4, 0.0), "shape"),
+    ]:
+        with pytest.raises(WorkspaceError, match=message):
+            check_target(bad)
+    for p in [(0.0, 0.0, 0.0), (3.0, 0.0, 3.0), (0.9, 0.5, -1.0), (math.inf, 0.0, 0.3)]:
+        check_target(clamp_target(p))  # a clamped point is always accepted
+    assert clamp_target((0.5, 0.1, 0.3)) == pytest.approx((0.5, 0.1, 0.3))  # inside: as is
+
+
+@pytest.mark.parametrize(
+    "p", [(0.2, 0.0, 0.3), (0.7, 0.0, 0.35), (0.0, 0.6, 0.3), (0.35, 0.35, 0.1), (0.3, 0.0, 0.8)]
+)
+def test_workspace_points_are_reachable_by_the_leader_ik(p):
+    ik_ = LeaderIK()
+    ik_.solve(np.array(p), iterations=300)
+    assert np.linalg.norm(ik_.tcp_position() - np.array(p)) < 0.01
+
+
+def test_the_live_box_lies_inside_the_ik_reach():
+    # Every point the playground accepts passes the IK's own reachability check.
+    rng = np.random.default_rng(0)
+    pts = np.array([clamp_target(p) for p in rng.uniform([-1, -1, -0.5], [1, 1, 1.5], (500, 3))])
+    check_reachable(np.zeros(len(pts)), pts)
+    assert np.linalg.norm(pts - SHOULDER_M, axis=1).max() <= REACH_M + 1e-9
+
+
+def test_check_reachable_names_the_first_bad_point():
+    t = np.array([0.0, 0.5, 1.0, 1.5])
+    far_z = SHOULDER_M[2] - WRIST_ABOVE_TCP_M
+    x = np.array([[0.4, 0.0, 0.4], [WRIST_REACH_M + 0.01, 0.0, far_z], [0.4, 0.0, -0.1],
+                  [0.4, 0.0, 0.4]])  # fmt: skip
+    with pytest.raises(ReferenceError) as e:
+        check_reachable(t, x)
+    assert str(e.value) == (
+        "reference unreachable at t=0.500 s: point [0.87 , 0.   , 0.123] m is beyond the "
+        "arm's reach"
+    )
+    with pytest.raises(ReferenceError, match=r"t=1.000 s: .* is below the base plane"):
+        check_reachable(t[2:], x[2:])
+    check_reachable(t[:1], x[:1])
+    # Just inside the wrist reach passes.
+    check_reachable(t[:1], np.array([[WRIST_REACH_M - 0.01, 0.0, far_z]]))
+
+
+def test_the_ik_refuses_an_unreachable_reference_with_the_same_check():
+    ref = references.Reference("far", lambda s: np.zeros(np.shape(s) + (3,)) + [1.2, 0.0, 0.4])
+    with pytest.raises(ReferenceError, match="beyond the arm's reach"):
+        ik.solve_path(ref, 10, DT)
+
+
+def test_target_generator_is_rate_limited_and_restarts_in_place():
+    gen = TargetGenerator(START_TARGET_M, mode="drag")
+    gen.goal_m = np.array(START_TARGET_M) + [0.0, 0.0, -0.3]
+    x1 = gen(DT)
+    assert np.linalg.norm(x1 - START_TARGET_M) == pytest.approx(TARGET_SPEED_LIMIT_M_S * DT)
+    for k in range(2, 200):
+        x = gen(DT * k)
+    assert np.allclose(x, gen.goal_m)
+    assert np.allclose(gen(0.0), x)  # loop time going back: same place
+
+
+def test_autopilot_eases_in_from_rest():
+    gen = TargetGenerator(START_TARGET_M, mode="lissajous")
+    xs = np.array([gen(DT * k) for k in range(1, 1000)])
+    v = np.linalg.norm(np.diff(xs, axis=0), axis=1) / DT
+    assert v[0] < 0.01 and v.max() > 0.3  # starts at rest, then really moves
+
+
+def test_every_autopilot_path_stays_in_the_live_workspace():
+    assert set(autopilot_paths()) == set(LEADER_MODES) - {"drag"}
+    for path in autopilot_paths().values():
+        for s in np.linspace(0.0, 20.0, 401):
+            check_target(path(s))

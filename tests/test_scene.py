@@ -1,0 +1,66 @@
+"""The 3D view's pure parts, without a viser server."""
+
+import numpy as np
+import pytest
+
+from app.scene import (
+    FOLLOWER_RGBA,
+    LEADER_RGBA,
+    SEPARATION_M,
+    ScenePose,
+    base_offsets_m,
+    qpos_index,
+    scene_model,
+    slider_range,
+    stats_text,
+    trail_segments,
+)
+from drrl_core import panda
+
+
+def test_scene_model_tints_the_two_arms_apart():
+    m = scene_model()
+    names = [m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)]
+    rgba = m.geom_rgba
+    leader = [g for g, n in enumerate(names) if n.startswith(panda.LEADER_PREFIX)]
+    follower = [g for g, n in enumerate(names) if n.startswith(panda.FOLLOWER_PREFIX)]
+    assert any(np.allclose(rgba[g], LEADER_RGBA) for g in leader)
+    assert any(np.allclose(rgba[g], FOLLOWER_RGBA) for g in follower)
+    assert not any(np.allclose(rgba[g], FOLLOWER_RGBA) for g in leader)
+    li, fi = qpos_index(m, panda.LEADER_PREFIX), qpos_index(m, panda.FOLLOWER_PREFIX)
+    assert len(li) == len(fi) == 7 and not set(li) & set(fi)
+
+
+def test_pose_puts_the_bases_side_by_side_or_together():
+    lb, fb = base_offsets_m(False)
+    assert lb[1] == pytest.approx(SEPARATION_M / 2) and fb[1] == pytest.approx(-SEPARATION_M / 2)
+    assert all((b == 0).all() for b in base_offsets_m(True))
+    pose = ScenePose()
+    base = (pose.model.body("leader_base").id, pose.model.body("follower_base").id)
+    q = panda.HOME_Q_RAD
+    pose.pose(q, q, overlay=False)
+    assert pose.data.xpos[base[0]][:2] == pytest.approx(lb[:2])
+    assert pose.data.xpos[base[1]][:2] == pytest.approx(fb[:2])
+    pose.pose(q, q, overlay=True)
+    assert pose.data.xpos[base[0]] == pytest.approx(pose.data.xpos[base[1]])
+
+
+def test_trails_sliders_and_the_readout():
+    segs = trail_segments([[0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    assert segs.shape == (2, 2, 3) and segs.dtype == np.float32
+    assert segs[1].tolist() == [[1, 0, 0], [1, 1, 0]]
+    assert slider_range((40.0, 240.4), 1000.0) == (40, 240)
+    assert slider_range((900.0, 5000.0), 1000.0) == (900, 1000)
+    assert slider_range(None, 1000.0) == (0, 0)
+    empty = {"realtime_factor": 0.0, "paused": True, "samples": 0, "t": 0.0,
+             "mean_error_m": None, "last_divergence": None, "divergences": 0}  # fmt: skip
+    full = {**empty, "paused": False, "realtime_factor": 0.5, "samples": 2500, "window_s": 10,
+            "mean_error_m": 0.01, "p95_error_m": 0.02, "mean_sample_age_ms": 140.0,
+            "divergences": 1, "last_divergence": {"t": 3.0, "controller": "pd",
+                                                  "reason": "mean error above 1 m"}}  # fmt: skip
+    a = stats_text(empty, 0.0, 0.0, "")
+    b = stats_text(full, 0.012, 150.0, "speed must be in [0.05, 3.0]")
+    # Always five lines: a readout that changes height moves the controls under the pointer.
+    assert len(a.split("  \n")) == len(b.split("  \n")) == 5
+    assert "paused" in a and "slower than real time" in b and "12.0 mm" in b
+    assert "resets after divergence: 1" in b and "refused: speed" in b
