@@ -131,7 +131,7 @@ def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
     # The keyboard, as a user could: open the list, one up from paper-var (the options are
     # paper-low, paper-high, paper-var, ...), Enter. Clicking an option is flaky here: the
     # list's opening transition keeps its items overlapping under a software renderer.
-    box.click()
+    box.click(timeout=90_000)  # a software renderer on 2 busy cores: slow, not broken
     box.press("ArrowUp")
     box.press("Enter")
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-high")
