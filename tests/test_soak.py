@@ -32,7 +32,10 @@ def test_a_short_soak_reports_memory_resets_and_errors():
     # design; whether a predictor does under drags is the soak's finding, not asserted here).
     assert sum(r["resets"].values()) >= len(r["reset_events"])
     assert all(e["controller"] and e["reason"] for e in r["reset_events"])
-    assert r["ok"] == (r["rss_growth_after_1min_mb"] <= 50)
+    # ``ok`` is the acceptance: memory, tracebacks, 5xx and resets other than pd's.
+    want = (r["rss_growth_after_1min_mb"] <= 50 and r["server_tracebacks"] == 0
+            and "5xx" not in r["status"] and set(r["resets"]) <= {"pd"})  # fmt: skip
+    assert r["ok"] == want
 
 
 def test_soak_sizes_are_bounded():
