@@ -24,7 +24,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -301,8 +300,6 @@ class SimClient:
             self._proc.join()
         self._cmd.close()
         self._pub.close()
-        deadline = time.monotonic() + 2.0
-        while getattr(self, "_reader", None) is not None and self._reader.is_alive():
-            if time.monotonic() > deadline:
-                break
-            time.sleep(0.01)
+        reader = getattr(self, "_reader", None)  # absent when the start itself failed
+        if reader is not None:
+            reader.join(2.0)

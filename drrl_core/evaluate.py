@@ -245,7 +245,7 @@ def run_eval(
     cache = runs.RunCache(out_dir)
     specs = [runs.RunSpec(c, d, s) for d in cfg.delays for c in cfg.controllers for s in cfg.seeds]
     done: dict[int, tuple[dict, Trace]] = {}
-    tasks, task_index, keys = [], [], {}
+    tasks, keys = [], {}
     payload = {}  # weights files per controller, only for Ray
     for i, spec in enumerate(specs):
         loop_cfg = cfg.loop_cfg(spec.delay)
@@ -261,14 +261,13 @@ def run_eval(
             payload[spec.controller] = weights.file_bytes(list(get_spec(spec.controller).weights))
         extra = (payload[spec.controller],) if ray is not None else ()
         args = (spec.controller, loop_cfg, path, cfg.num_steps, spec.seed, *extra)
-        tasks.append(parallel.Task(spec.label, runs.trial, args))
-        task_index.append(i)
+        # Keyed by grid position: a grid may repeat a controller, delay or seed.
+        tasks.append(parallel.Task(str(i), runs.trial, args))
     skipped = len(done)
     failed: list[dict] = []
-    by_label = {t.key: i for t, i in zip(tasks, task_index, strict=True)}
 
     def finished(outcome: parallel.Outcome) -> None:
-        i = by_label[outcome.key]
+        i = int(outcome.key)
         spec = specs[i]
         if not outcome.ok:
             failed.append({"controller": spec.controller, "delay": spec.delay.text,

@@ -5,7 +5,6 @@ Real servers on free loopback ports: a ``Playground`` with a token (as one bound
 loopback must have) and one without.
 """
 
-import socket
 import time
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import zstandard
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from app.devtools import free_port
+from app.devtools import can_bind, free_port
 from app.proxy import COOKIE
 from app.server import Playground, ServeCfg
 
@@ -184,17 +183,6 @@ def test_viser_listens_on_loopback_only_whatever_the_api_binds():
         pg.close()
 
 
-def _can_bind(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-            s.listen()
-        except OSError:
-            return False
-    return True
-
-
 def test_on_loopback_without_a_token_the_view_needs_none_and_a_stop_closes_it():
     pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
     pg.start_in_thread()
@@ -216,4 +204,4 @@ def test_on_loopback_without_a_token_the_view_needs_none_and_a_stop_closes_it():
         ws.close()
     finally:
         pg.stop()
-    assert _can_bind(pg.cfg.port) and _can_bind(pg.viser_port)
+    assert can_bind(pg.cfg.port) and can_bind(pg.viser_port)

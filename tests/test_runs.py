@@ -99,3 +99,11 @@ def test_ray_gives_the_same_metrics(serial):
         ray.shutdown()
     assert _metrics(out) == _metrics(serial)
     assert _metrics(remote) == _metrics(run_eval(learned, workers=1))
+
+
+def test_a_repeated_setting_is_run_as_often_as_asked():
+    cfg = EvalCfg(controllers=("hold",), delays=("paper-var", "paper-var"), seeds=(0,),
+                  duration_s=0.4)  # fmt: skip
+    out = run_eval(cfg, workers=2)
+    runs = out.results["runs"]
+    assert len(runs) == 2 and runs[0]["metrics"] == runs[1]["metrics"]

@@ -1,7 +1,6 @@
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,7 +11,7 @@ import pytest
 import viser
 from fastapi.testclient import TestClient
 
-from app.devtools import free_port
+from app.devtools import can_bind, free_port
 from app.live import LiveRunner
 from app.server import create_app
 from drrl_core.controllers import controller_names
@@ -297,19 +296,6 @@ def test_gui_and_api_change_the_same_state(client, runner):
         viewer.stop()
 
 
-def _can_bind(port: int) -> bool:
-    """As a server binds: SO_REUSEADDR lets closed connections linger in TIME_WAIT, but a
-    socket still listening on the port makes the bind fail."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-            s.listen()
-        except OSError:
-            return False
-    return True
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
@@ -334,7 +320,7 @@ def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
         assert h["viser_port"] == vport and h["sim_running"]
         assert httpx.get(f"http://127.0.0.1:{vport}/", timeout=5).status_code == 200
         assert httpx.get(f"http://127.0.0.1:{port}/viser/", timeout=5).status_code == 200
-        assert not _can_bind(port) and not _can_bind(vport)
+        assert not can_bind(port) and not can_bind(vport)
         # A page still streaming, and a 3D view through the proxy, must not hold the stop up.
         from websockets.sync.client import connect
 
@@ -350,7 +336,7 @@ def test_drrl_serve_stops_cleanly_and_frees_both_ports(sig):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert _can_bind(port) and _can_bind(vport)
+    assert can_bind(port) and can_bind(vport)
 
 
 def test_a_controller_that_cannot_be_built_is_422(client, runner, monkeypatch):
