@@ -183,9 +183,14 @@ def _train_residual_parser(sub) -> None:
     p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
                    help="cpu: fits the CPU budget here (default); paper: Table 1")  # fmt: skip
     p.add_argument("--steps", type=int, default=None, help="override the preset's budget")
+    p.add_argument("--design", choices=["mismatch", "paper"], default="mismatch",
+                   help="mismatch: observes the predictor's innovation, shifted and "
+                   "normalised reward, randomised plants (default); paper: Sec. 3.2 as "
+                   "first shipped")  # fmt: skip
     p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
-                   help="residual torque bound on joints 1-6 (default 1 Nm)")  # fmt: skip
-    p.add_argument("--plant", default=None, metavar="SPEC", help=PLANT_HELP + " (per episode)")
+                   help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
+    p.add_argument("--plant", default=None, metavar="SPEC",
+                   help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
     _add_run_flags(p, "policy", "runs/residual", 0, "checkpoint.zip")
     p.set_defaults(func=_cmd_train_residual)
 
@@ -257,11 +262,11 @@ def _cmd_train_estimator(args, parser) -> int:
 def _cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
-    from drrl_core.controllers.residual import ResidualCfg
     from drrl_core.training import residual
 
     try:
-        cfg = residual.ResidualTrainCfg.from_preset(args.preset, seed=args.seed)
+        cfg = residual.ResidualTrainCfg.from_preset(args.preset, seed=args.seed,
+                                                    design=args.design)  # fmt: skip
         sac = cfg.sac
         if args.steps is not None:
             sac = replace(sac, total_steps=args.steps)
@@ -269,7 +274,7 @@ def _cmd_train_residual(args, parser) -> int:
             sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
         cfg = replace(cfg, sac=sac)
         if args.bound_nm is not None:
-            cfg = replace(cfg, residual=ResidualCfg(bound_nm=(args.bound_nm,) * 6))
+            cfg = replace(cfg, residual=replace(cfg.residual, bound_nm=(args.bound_nm,) * 6))
         if args.plant is not None:
             cfg = replace(cfg, episode=replace(cfg.episode, plant=args.plant))
     except ValueError as e:

@@ -62,6 +62,9 @@ class NominalAgent:
     """tau = M(q_f) qdd_ref + C(q_f, qd_f) qd_f + D qd_f + g(q_f) (Eq. 3), with
     qdd_ref = qdd_l + Kd (qd_l - qd_f) + Kp (q_l - q_f) (Eq. 4) on the estimated leader."""
 
+    replay_residual = True
+    """Whether the follower-side predictor replays the residual part of the sent torques."""
+
     def __init__(self, name: str, estimator: Estimator, cfg: NominalCfg, dyn: ArmDynamics):
         self.name = name
         self.estimator = estimator
@@ -143,7 +146,10 @@ class NominalAgent:
         if not np.all(np.isfinite(tau)):
             # A non-finite command must never reach the arm: hold the last one.
             tau = self._prev_tau
-        self._sent.append(tau)
+        # A residual that cancels an unmodelled torque does not move the arm: replayed, the
+        # predictor would see it do so (ResidualCfg.replay_residual).
+        replay = tau if residual is None or self.replay_residual else tau - residual
+        self._sent.append(replay)
         self._prev_tau = tau
         res = np.zeros_like(tau) if residual is None else residual
         info.torque_nm = {"nominal": nominal, "residual": res, "total": tau}

@@ -13,6 +13,12 @@ import numpy as np
 from drrl_core.controllers.base import AgentInfo
 
 QD_SCALE, EQ_SCALE, EQD_SCALE = 0.5, 10.0, 1.0
+# The mismatch block of the residual (drrl_core.controllers.innovation), each of order one
+# where it matters: position innovations of 0.01 rad, velocity innovations of 0.2 rad/s, an
+# unmodelled torque of 5 Nm (a 1 kg payload on joint 2), a 200 ms old sample, a 0.05 rad
+# re-anchor gap.
+INNOV_Q_SCALE, INNOV_QD_SCALE, D_HAT_SCALE_PER_NM = 100.0, 5.0, 0.2
+AGE_SCALE_PER_STEP, GAP_SCALE = 1.0 / 50.0, 20.0
 OBS_LIMIT = 50.0
 """Observations are clipped here (only a diverging arm reaches it)."""
 

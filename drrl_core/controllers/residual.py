@@ -20,6 +20,7 @@ This module is what runs beside the follower; the reward and the gym spaces are 
 from __future__ import annotations
 
 import json
+from collections import deque
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -27,11 +28,21 @@ import numpy as np
 
 from drrl_core import panda
 from drrl_core.controllers import weights
+from drrl_core.controllers.innovation import InnovationTracker
 from drrl_core.controllers.learned import lstm_estimator
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
-from drrl_core.controllers.observation import QD_SCALE, observation, tracking_features
+from drrl_core.controllers.observation import (
+    AGE_SCALE_PER_STEP,
+    D_HAT_SCALE_PER_NM,
+    GAP_SCALE,
+    INNOV_Q_SCALE,
+    INNOV_QD_SCALE,
+    QD_SCALE,
+    observation,
+    tracking_features,
+)
 from drrl_core.controllers.registry import AgentContext, register
-from drrl_core.dynamics import ArmDynamics
+from drrl_core.dynamics import ArmDynamics, DynamicsCfg
 from drrl_core.estimators import KalmanExtrapolator
 from drrl_core.estimators.base import Estimator
 from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy
@@ -50,6 +61,19 @@ class ResidualCfg:
     """Residual torque bound on joints 1-6 (Nm); joint 7 gets none."""
     history_steps: int = 3
     """Follower history length N of Sec. 3.2.1 (control steps)."""
+    observe_mismatch: bool = False
+    """Also observe what the nominal model gets wrong: the follower-side predictor's
+    innovation and its disturbance estimate (:mod:`drrl_core.controllers.innovation`), the
+    sample's age, the estimator's re-anchor gap and the previous action. Off: Sec. 3.2.1's
+    observation alone (the first shipped policy)."""
+    replay_residual: bool = True
+    """Let the follower-side predictor replay the residual as if the nominal model moved the
+    arm with it. A residual that cancels an unmodelled torque must not be replayed."""
+    law_friction: bool = False
+    """Build on the law with the identified Coulomb friction fed forward (``drrl-nominal-ff``,
+    the strongest hand-written law) instead of Eq. (3)'s."""
+    d_hat_filter_steps: float = 10.0
+    """Time constant (control periods) of the disturbance estimate's low-pass filter."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -62,7 +86,8 @@ class ResidualCfg:
 
     @property
     def obs_dim(self) -> int:
-        return 6 * N + 2 * N * self.history_steps
+        mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
+        return 6 * N + 2 * N * self.history_steps + mismatch
 
     @property
     def act_dim(self) -> int:
@@ -83,6 +108,17 @@ class ResidualCfg:
         return cls(**kw)
 
 
+MISMATCH_RESIDUAL = ResidualCfg(
+    # A 1 kg payload needs about 5 Nm on joint 2 against gravity, 20 % more link mass about
+    # 8 Nm; joints 5-6 carry the wrist (limit 12 Nm).
+    bound_nm=(12.0, 12.0, 8.0, 8.0, 2.0, 2.0),
+    observe_mismatch=True,
+    replay_residual=False,
+    law_friction=True,
+)
+"""The residual of the mismatch design (``drrl train-residual --design mismatch``)."""
+
+
 class ResidualAgent(NominalAgent):
     """A nominal agent whose command adds the residual of ``policy`` (None while training:
     the environment supplies the action)."""
@@ -99,7 +135,13 @@ class ResidualAgent(NominalAgent):
         super().__init__(name, estimator, cfg, dyn)
         self.rcfg = rcfg
         self.policy = policy
+        self.replay_residual = rcfg.replay_residual
         self._bound_nm = np.append(rcfg.bound_nm, 0.0)  # per joint; joint 7 gets none
+        self.innovation = (
+            InnovationTracker(dyn, self.horizon_steps, dyn.cfg.timestep_s, rcfg.d_hat_filter_steps)
+            if rcfg.observe_mismatch
+            else None
+        )
 
     def reset(self, q0: np.ndarray) -> np.ndarray:
         tau0 = super().reset(q0)
@@ -107,11 +149,40 @@ class ResidualAgent(NominalAgent):
         self._hist_q = np.tile(np.asarray(q0, float), (h, 1))
         self._hist_qd = np.zeros((h, N))
         self.last_residual_nm = np.zeros(N)
+        self._last_action = np.zeros(self.rcfg.act_dim)
+        # The residuals in flight, as the predictor's window holds the torques.
+        self._sent_residual = deque([np.zeros(N)] * self.horizon_steps,
+                                    maxlen=max(self.horizon_steps, 1))  # fmt: skip
+        if self.innovation is not None:
+            self.innovation.reset(q0)
         return tau0
+
+    def prepare(self, obs) -> None:
+        super().prepare(obs)
+        if self.innovation is not None:
+            tr, info = self.innovation, self.info
+            tr.observe(obs.follower_q, obs.follower_qd)
+            unreplayed = (
+                np.zeros(N) if self.replay_residual else np.mean(self._sent_residual, axis=0)
+            )
+            tr.predicted(info.follower_q, info.follower_qd, unreplayed)
+            self._age_steps = obs.sample.age_steps
 
     def policy_observation(self) -> np.ndarray:
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
-        return observation(tracking_features(self.info) + hist)
+        parts = tracking_features(self.info) + hist
+        if self.innovation is not None:
+            tr = self.innovation
+            gap = getattr(self.estimator, "reanchor_gap_q", None)
+            parts += [
+                INNOV_Q_SCALE * tr.innovation_q,
+                INNOV_QD_SCALE * tr.innovation_qd,
+                D_HAT_SCALE_PER_NM * tr.d_hat_nm,
+                [AGE_SCALE_PER_STEP * self._age_steps],
+                np.zeros(N) if gap is None else GAP_SCALE * gap,
+                self._last_action,
+            ]
+        return observation(parts)
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         info = self.info
@@ -119,6 +190,8 @@ class ResidualAgent(NominalAgent):
         tau = self.command(residual=res)
         info.torque_nm["bound"] = self._bound_nm
         self.last_residual_nm = res
+        self._sent_residual.append(res)
+        self._last_action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         if self.rcfg.history_steps:
             # Shift the follower history: the newest (this step's prediction) first.
             self._hist_q = np.roll(self._hist_q, 1, axis=0)
@@ -141,6 +214,11 @@ def make_estimator(kind: str, ctx: AgentContext) -> Estimator:
     if kind != "lstm":
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {kind!r}")
     return lstm_estimator(ctx, "lstm")
+
+
+def agent_dynamics(ctx: AgentContext, rcfg: ResidualCfg) -> ArmDynamics:
+    """The agent's nominal model, with the friction feed-forward when ``rcfg`` asks for it."""
+    return ArmDynamics(DynamicsCfg(law_friction=True)) if rcfg.law_friction else ctx.dyn()
 
 
 def _load_policy(path: Path) -> tuple[NumpyPolicy, ResidualCfg]:
@@ -166,4 +244,28 @@ def shipped_policy(path: Path | None = None) -> tuple[NumpyPolicy, ResidualCfg]:
 def _drrl(ctx: AgentContext) -> ResidualAgent:
     policy, rcfg = shipped_policy()
     est = make_estimator("lstm", ctx)
-    return ResidualAgent("drrl", est, ctx.nominal, ctx.dyn(), rcfg, policy)
+    return ResidualAgent("drrl", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
+
+
+class DisturbanceCancel:
+    """A hand-written residual: minus the disturbance estimate, within the bound (the
+    rival a learned residual that observes it has to beat)."""
+
+    def __init__(self, agent: ResidualAgent):
+        self.agent = agent
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        rcfg = self.agent.rcfg
+        d_hat = self.agent.innovation.d_hat_nm[: rcfg.act_dim]
+        return np.clip(-d_hat / np.asarray(rcfg.bound_nm), -1.0, 1.0)
+
+
+@register("drrl-nominal-dob", "drrl-nominal-ff plus minus the follower-side predictor's "
+          "disturbance estimate as the residual (hand-written; no learning)",
+          weights=("estimator.pt",))  # fmt: skip
+def _drrl_nominal_dob(ctx: AgentContext) -> ResidualAgent:
+    rcfg = MISMATCH_RESIDUAL
+    est = make_estimator("lstm", ctx)
+    agent = ResidualAgent("drrl-nominal-dob", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
+    agent.policy = DisturbanceCancel(agent)
+    return agent

@@ -256,6 +256,12 @@ class LSTMEstimator:
         self._r_s = self._r_s + self.net.increment_p(self._r_h[-1], px)
         self._r_len += 1
 
+    @property
+    def reanchor_gap_q(self) -> np.ndarray:
+        """The part of the last re-anchor's jump (rad per joint) the blend still holds back:
+        what a residual sees of how far the new anchor moved the estimate."""
+        return self._gap[0]
+
     def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
         raw, anchored = self._estimate(inp)
         if not self._decay:

@@ -24,11 +24,14 @@ import numpy as np
 
 from drrl_core import panda
 from drrl_core.controllers.base import AgentInfo
+from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.registry import AgentContext
 from drrl_core.controllers.residual import (
     ESTIMATORS,
+    MISMATCH_RESIDUAL,
     ResidualAgent,
     ResidualCfg,
+    agent_dynamics,
     make_estimator,
 )
 from drrl_core.controllers.weights import RESIDUAL_POLICY_FILE
@@ -75,11 +78,19 @@ PRESETS = {
 
 @dataclass(frozen=True)
 class RewardCfg:
-    """The residual's reward (see the module docstring)."""
+    """The residual's reward (see the module docstring). The defaults are the paper's
+    weights on raw errors (rad, rad/s) and a residual in Nm; :data:`MISMATCH_REWARD`
+    normalises them."""
 
     lambda_p: float = 10.0
     lambda_v: float = 5.0
     lambda_a: float = 0.01
+    q_scale_rad: float = 1.0
+    """Joint position error that costs lambda_p a step."""
+    qd_scale_rad_s: float = 1.0
+    """Joint velocity error that costs lambda_v a step."""
+    action_normalised: bool = False
+    """Regularise the residual as a fraction of its bound instead of in Nm."""
     rho: float = -5.0
     """Per-step safety penalty."""
     eps_track_rad: float = 0.5
@@ -89,17 +100,42 @@ class RewardCfg:
     def __post_init__(self) -> None:
         if self.reward_clip[0] >= self.reward_clip[1]:
             raise ValueError(f"reward_clip must be (low, high), got {self.reward_clip}")
+        if not (self.q_scale_rad > 0 and self.qd_scale_rad_s > 0):
+            raise ValueError("q_scale_rad and qd_scale_rad_s must be > 0")
+
+
+# The mismatch design (the residual issue): at the paper's weights the velocity term (-3.4 a
+# step at a zero residual, mostly the estimator's noise) drowned the position term (-0.3).
+# Here a 0.02 rad joint error (about 15 mm at the tool) costs 1 a step, velocity errors a
+# tenth as much per 0.5 rad/s, and a residual at its bound 0.05.
+MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.05, q_scale_rad=0.02,
+                            qd_scale_rad_s=0.5, action_normalised=True)  # fmt: skip
+# Domain randomisation of the follower (drawn per episode from its channel seed). Ranges,
+# not the evaluation's values: a payload up to 1.5 kg, link masses -20 % to +30 %, friction
+# half to 2.5x, an actuator lag up to 8 ms, encoder noise up to 2e-4 rad and actuator noise
+# up to 0.1 Nm; each range includes the nominal value, so near-nominal plants are drawn too.
+TRAINING_PLANTS = (
+    "random:payload:0:1.5+random:mass:0.8:1.3+random:friction:0.5:2.5+random:torque-lag:0:8"
+    "+random:sensor-noise:0:0.0002+random:torque-noise:0:0.1"
+)
+# Beside the paper's figure-8s and the Lissajous curves, the operator families the estimator
+# trains on, so that the residual learns to leave slow, operator-like paths alone.
+MISMATCH_BANK = BankCfg(circle=4, reaches=8, spline=4)
+# The reward shift: the first recorded state a torque moves is one step after it acts.
+REWARD_SHIFT_STEPS = NominalCfg().action_delay_steps + 1
 
 
 def residual_reward(
     rcfg: RewardCfg, record: StepRecord, residual_nm: np.ndarray, info: AgentInfo,
-    leader: LeaderSource, act_dim: int = 6,
+    leader: LeaderSource, act_dim: int = 6, bound_nm=(1.0,) * 6,
 ) -> tuple[float, dict]:  # fmt: skip
     """Sec. 3.2.3's reward for the step ``record`` describes (see the module docstring)."""
-    e_q = record.leader_q - record.follower_q
-    e_qd = record.leader_qd - record.follower_qd
+    e_q = (record.leader_q - record.follower_q) / rcfg.q_scale_rad
+    e_qd = (record.leader_qd - record.follower_qd) / rcfg.qd_scale_rad_s
     r_track = -rcfg.lambda_p * float(e_q @ e_q) - rcfg.lambda_v * float(e_qd @ e_qd)
     a = residual_nm[:act_dim]
+    if rcfg.action_normalised:
+        a = a / np.asarray(bound_nm)
     r_reg = -rcfg.lambda_a * float(np.mean(a * a))
     lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
     q_f = record.follower_q
@@ -133,11 +169,15 @@ class ResidualTask:
 
     def make_agent(self, ctx: AgentContext) -> ResidualAgent:
         est = make_estimator(self.estimator, ctx)
-        return ResidualAgent("drrl", est, ctx.nominal, ctx.dyn(), self.residual, self.policy)
+        dyn = agent_dynamics(ctx, self.residual)
+        return ResidualAgent("drrl", est, ctx.nominal, dyn, self.residual, self.policy)
 
     def reward(self, agent: ResidualAgent, record: StepRecord, action, leader) -> float:
         return residual_reward(self.reward_cfg, record, agent.last_residual_nm, agent.info,
-                               leader, self.act_dim)[0]  # fmt: skip
+                               leader, self.act_dim, self.residual.bound_nm)[0]  # fmt: skip
+
+
+DESIGNS = ("mismatch", "paper")
 
 
 @dataclass(frozen=True)
@@ -149,6 +189,9 @@ class ResidualTrainCfg:
     episode: EpisodeCfg = field(default_factory=EpisodeCfg)
     residual: ResidualCfg = field(default_factory=ResidualCfg)
     reward: RewardCfg = field(default_factory=RewardCfg)
+    design: str = "paper"
+    """``paper``: Sec. 3.2's observation and reward on the nominal plant (the first shipped
+    policy); ``mismatch``: see :meth:`from_preset`."""
     estimator: str = "lstm"
     """``lstm`` (DR-RL) or ``extrapolate`` (smoke tests)."""
     validation_episodes: int = 4
@@ -168,8 +211,22 @@ class ResidualTrainCfg:
             raise ValueError(f"estimator must be one of {ESTIMATORS}: {self.estimator!r}")
 
     @classmethod
-    def from_preset(cls, name: str, seed: int = 0, **overrides) -> ResidualTrainCfg:
-        return cls(preset=name, sac=run.pick_preset(PRESETS, name, seed=seed), **overrides)
+    def from_preset(cls, name: str, seed: int = 0, design: str = "mismatch",
+                    **overrides) -> ResidualTrainCfg:  # fmt: skip
+        """The preset's SAC under ``design``: ``mismatch`` (the default) observes the
+        predictor's innovation and disturbance estimate, builds on the friction
+        feed-forward law, scores each action by the state it reaches (the reward shifted by
+        the action delay, normalised terms) and trains under :data:`TRAINING_PLANTS`;
+        ``paper`` is Sec. 3.2 as first shipped."""
+        if design not in DESIGNS:
+            raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
+        sac = run.pick_preset(PRESETS, name, seed=seed)
+        if design == "mismatch":
+            sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS)
+            kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
+                  "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip
+            overrides = {**kw, **overrides}
+        return cls(preset=name, sac=sac, design=design, **overrides)
 
     @property
     def task(self) -> ResidualTask:
@@ -177,7 +234,10 @@ class ResidualTrainCfg:
 
     @property
     def validation_bank(self) -> BankCfg:
-        return replace(self.episode.bank, seed=self.validation_bank_seed, figure8=2, lissajous=2)
+        bank = self.episode.bank
+        fewer = {k: min(n, 1) for k, n in bank.counts.items()}  # one of each other family
+        return replace(bank, **{**fewer, "figure8": 2, "lissajous": 2},
+                       seed=self.validation_bank_seed)  # fmt: skip
 
 
 def validation_return(cfg: ResidualTrainCfg, policy: NumpyPolicy, env: TeleopEnv) -> float:
@@ -201,7 +261,8 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
     def on_best(policy: NumpyPolicy, info: dict) -> None:
         meta = {"what": "DR-RL residual SAC actor (deterministic)", "preset": cfg.preset,
                 "seed": cfg.sac.seed, "budget_steps": cfg.sac.total_steps,
-                "estimator": cfg.estimator, "residual": asdict(cfg.residual),
+                "estimator": cfg.estimator, "design": cfg.design,
+                "residual": asdict(cfg.residual),
                 "reward": asdict(cfg.reward), "zero_residual_validation_return": zero_return,
                 **info}  # fmt: skip
         save_policy(policy, rd / "best_policy.pt", meta)

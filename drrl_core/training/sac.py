@@ -51,6 +51,10 @@ class SACCfg:
     """A safety stop: training ends (keeping the best policy) once this much time passed."""
     threads: int = 1
     """Torch threads."""
+    reward_shift_steps: int = 0
+    """Store each transition with the reward this many steps later
+    (:mod:`drrl_core.training.shifted_buffer`): a torque that acts only after the action
+    delay is scored by what it reached. 0: as the environment gave it."""
 
     def __post_init__(self) -> None:
         for k in ("total_steps", "batch_size", "buffer_size", "validate_every",
@@ -60,6 +64,8 @@ class SACCfg:
         for k in ("lr", "alpha_lr", "alpha_init", "max_wall_s"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"SACCfg.{k} must be > 0, got {getattr(self, k)}")
+        if self.reward_shift_steps < 0:
+            raise ValueError(f"SACCfg.reward_shift_steps must be >= 0: {self.reward_shift_steps}")
         if not (0 < self.gamma < 1 and 0 < self.tau <= 1):
             raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
         if not self.net_arch or min(self.net_arch) < 1:
@@ -100,6 +106,8 @@ def train_sac(
     from stable_baselines3.common.monitor import Monitor
     from tqdm import tqdm
 
+    from drrl_core.training.shifted_buffer import ShiftedRewardBuffer
+
     torch.set_num_threads(cfg.threads)
     run = RunDir(out, resume, checkpoint="checkpoint.zip")
     run.write_json("sac_config.json", asdict(cfg))
@@ -128,6 +136,8 @@ def train_sac(
             gradient_steps=cfg.gradient_steps,
             policy_kwargs={"net_arch": list(cfg.net_arch)},
             ent_coef=f"auto_{cfg.alpha_init}",
+            replay_buffer_class=ShiftedRewardBuffer,
+            replay_buffer_kwargs={"reward_shift_steps": cfg.reward_shift_steps},
             seed=cfg.seed,
             device="cpu",
             verbose=0,
