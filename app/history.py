@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import mujoco
 import numpy as np
 
 from drrl_core.channel import Received
@@ -45,6 +46,11 @@ class Snapshot:
     """The command's parts (AgentInfo.torque_nm) and, for a residual, its ``bound``."""
     gains: dict | None = None
     """Per-joint ``kp`` and ``kd`` where a policy sets them (PMDC)."""
+    estimate_q: np.ndarray | None = None
+    """The estimator's prediction (joints), for the view's belief arm."""
+    compare: dict | None = None
+    """The compare follower (A/B) at this step: ``controller``, ``q``, ``qd``, ``x_m``,
+    ``error_m``; None when off."""
 
     @classmethod
     def of_step(
@@ -57,9 +63,12 @@ class Snapshot:
         step: int,
         torque_nm: dict | None = None,
         gains: dict | None = None,
+        compare: dict | None = None,
     ) -> Snapshot:
         return cls(
             record=rec,
+            estimate_q=estimate_q,
+            compare=compare,
             torque_nm=torque_nm,
             gains=gains,
             t_s=t_s,
@@ -98,8 +107,26 @@ def rest_record(loop: TeleopLoop) -> StepRecord:
     )
 
 
+def compare_view(loop: TeleopLoop) -> dict | None:
+    """The loop's compare follower as :attr:`Snapshot.compare` (None without one): the
+    record of the step just run, or its state at rest (after a start or a reset)."""
+    c = loop.compare
+    if c is None:
+        return None
+    rec = loop.compare_record
+    if rec is not None:
+        return {"controller": c.name, "q": rec.follower_q, "qd": rec.follower_qd,
+                "x_m": rec.follower_x_m, "error_m": rec.error_m}  # fmt: skip
+    mujoco.mj_kinematics(c.model, c.data)
+    x = c.data.site_xpos[c._site].copy()
+    error_m = float(np.linalg.norm(loop.leader.tcp_m(loop.step_index) - x))
+    return {"controller": c.name, "q": c.data.qpos.copy(), "qd": c.data.qvel.copy(),
+            "x_m": x, "error_m": error_m}  # fmt: skip
+
+
 class History:
-    """A ring of per-step (t, error, sample age, step cost) over the stats window."""
+    """A ring of per-step (t, error, sample age, step cost, compare error) over the stats
+    window (the compare error is NaN while no compare follower runs)."""
 
     def __init__(self, period_s: float, window_s: float = STATS_WINDOW_S):
         self.period_s = period_s
@@ -108,6 +135,7 @@ class History:
         self.error_m = np.zeros(self.n)
         self.age_ms = np.zeros(self.n)
         self.cost_ms = np.zeros(self.n)
+        self.compare_m = np.full(self.n, np.nan)
         self.count = 0
 
     def clear(self) -> None:
@@ -119,28 +147,35 @@ class History:
         self.error_m[i] = snap.record.error_m
         self.age_ms[i] = snap.sample_age_ms
         self.cost_ms[i] = cost_ms
+        self.compare_m[i] = np.nan if snap.compare is None else snap.compare["error_m"]
         self.count += 1
 
-    def ordered(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(t s, error m, sample age ms, step cost ms), oldest first, as copies."""
+    def ordered(self) -> tuple[np.ndarray, ...]:
+        """(t s, error m, sample age ms, step cost ms, compare error m), oldest first."""
         m = min(self.count, self.n)
         idx = np.arange(self.count - m, self.count) % self.n
-        return self.t_s[idx], self.error_m[idx], self.age_ms[idx], self.cost_ms[idx]
+        return (self.t_s[idx], self.error_m[idx], self.age_ms[idx], self.cost_ms[idx],
+                self.compare_m[idx])  # fmt: skip
 
-    def chart(self, max_points: int = 500) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t s, error m, sample age ms), thinned to about ``max_points``."""
-        t, e, a, _ = self.ordered()
+    def chart(self, max_points: int = 500) -> tuple[np.ndarray, ...]:
+        """(t s, error m, sample age ms, compare error m), thinned to about ``max_points``."""
+        t, e, a, _, ce = self.ordered()
         stride = max(1, len(t) // max_points)
-        return t[::stride], e[::stride], a[::stride]
+        return t[::stride], e[::stride], a[::stride], ce[::stride]
 
     def stats(self) -> dict:
-        """Mean / P95 / max error, mean sample age and step cost over the window."""
-        t, e, a, c = self.ordered()
+        """Mean / P95 / max error, mean sample age and step cost over the window, and the
+        compare follower's mean / P95 error over the steps it ran (None without one)."""
+        t, e, a, c, ce = self.ordered()
         if len(e) == 0:
             return {"window_s": 0.0, "samples": 0, "mean_error_m": None, "p95_error_m": None,
                     "max_error_m": None, "mean_sample_age_ms": None,
-                    "step_cost_median_ms": None, "step_cost_p99_ms": None}  # fmt: skip
+                    "step_cost_median_ms": None, "step_cost_p99_ms": None,
+                    "compare_mean_error_m": None, "compare_p95_error_m": None}  # fmt: skip
+        ce = ce[np.isfinite(ce)]
         return {
+            "compare_mean_error_m": float(np.mean(ce)) if len(ce) else None,
+            "compare_p95_error_m": float(np.percentile(ce, 95)) if len(ce) else None,
             "window_s": float(t[-1] - t[0] + self.period_s),
             "samples": int(len(e)),
             "mean_error_m": float(np.mean(e)),

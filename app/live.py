@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from app.daemon import DaemonLoop
-from app.history import History, Snapshot, rest_record
+from app.history import History, Snapshot, compare_view, rest_record
 from app.live_cfg import LiveCfg
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
@@ -65,6 +65,9 @@ class LiveRunner:
         self.last_divergence: dict | None = None
         self.run_divergences = 0  # since the loop was last built (a change or a reset)
         self.divergences_by_controller: dict[str, int] = {}
+        self.compare_divergences = 0  # the compare follower's, counted apart (A/B)
+        self.run_compare_divergences = 0
+        self.last_compare_divergence: dict | None = None
         self.realtime_factor = 0.0
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
         self._thread = DaemonLoop(self._run, "drrl-sim")
@@ -77,7 +80,11 @@ class LiveRunner:
                 f"({self.unavailable[self.cfg.controller]}); started with {fallback!r}"
             )
             self.cfg = replace(self.cfg, controller=fallback)
-        self._build(self.cfg, self._make_controller(self.cfg))
+        if self.cfg.compare in self.unavailable:
+            why = self.unavailable[self.cfg.compare]
+            self.startup_note += f"; compare {self.cfg.compare!r} is unavailable ({why}): off"
+            self.cfg = replace(self.cfg, compare=None)
+        self._build(self.cfg, self._make_controller(self.cfg), self._make_compare(self.cfg))
 
     def refresh_controllers(self) -> list[str]:
         """Build every registered controller once (cached by name): the ones that work are
@@ -103,12 +110,26 @@ class LiveRunner:
                 f"controller {cfg.controller!r} could not be built: {type(e).__name__}: {e}"
             ) from e
 
-    def _build(self, cfg: LiveCfg, controller: Controller) -> None:
-        """A new loop, the follower at rest in the leader's current configuration. Oracles
-        read the leader's future: the leader looks ahead by the action delay."""
+    def _make_compare(self, cfg: LiveCfg) -> Controller | None:
+        """The compare follower's controller (None when off); ``ValueError`` as above."""
+        if cfg.compare is None:
+            return None
+        try:
+            return make_controller(cfg.compare, AgentContext.for_loop(cfg.loop, self._dyn))
+        except Exception as e:
+            raise ValueError(
+                f"compare controller {cfg.compare!r} could not be built: {type(e).__name__}: {e}"
+            ) from e
+
+    def _build(self, cfg: LiveCfg, controller: Controller, compare: Controller | None) -> None:
+        """A new loop, the follower (and the compare follower) at rest in the leader's
+        current configuration. Oracles read the leader's future: the leader looks ahead by
+        the action delay."""
         leader = LiveLeader(self.target, cfg.loop.period_s, cfg.loop.action_delay_steps)
         self.loop = TeleopLoop(cfg.loop, controller, leader)
+        self.loop.attach_compare(compare)
         self.run_divergences = 0
+        self.run_compare_divergences = 0
         self.injected_faults: list[dict] = []  # a new channel holds none
         self.history.clear()
         self._rtf_marks.clear()
@@ -118,7 +139,8 @@ class LiveRunner:
         """The latest snapshot: the loop before its next step (after a build or reset)."""
         rec = rest_record(self.loop)
         self._latest = Snapshot.of_step(rec, None, self.fk, self.period_s, self.t_s,
-                                        self.total_steps)  # fmt: skip
+                                        self.total_steps,
+                                        compare=compare_view(self.loop))  # fmt: skip
 
     # -- stepping -------------------------------------------------------------------------
 
@@ -132,10 +154,13 @@ class LiveRunner:
         if rec.diverged or not math.isfinite(rec.error_m):
             self._diverged(self.loop.diverged_reason or "non-finite error")
             return
+        crec = self.loop.compare_record
+        if crec is not None and (crec.diverged or not math.isfinite(crec.error_m)):
+            self._compare_diverged(crec.reason or "non-finite error")
         info = self.loop.controller.info
         est = info.leader.q if info.leader is not None else None
         snap = Snapshot.of_step(rec, est, self.fk, self.period_s, self.t_s, self.total_steps,
-                                info.torque_nm, info.gains)  # fmt: skip
+                                info.torque_nm, info.gains, compare_view(self.loop))  # fmt: skip
         timing = self.loop.timing_s
         cost_ms = (timing.get("total", 0.0) + timing.get("leader", 0.0)) * 1000.0
         self._latest = snap
@@ -155,6 +180,20 @@ class LiveRunner:
         }
         self.loop.reset(self.seed)
         self._at_rest()
+
+    def _compare_diverged(self, reason: str) -> None:
+        """Reset the compare follower alone (at rest on the leader) and count it apart: the
+        main follower runs on untouched."""
+        self.compare_divergences += 1
+        self.run_compare_divergences += 1
+        self.last_compare_divergence = {
+            "t": self.t_s,
+            "controller": self.cfg.compare or "",
+            "reason": reason,
+            "wall_time": time.time(),
+        }
+        self.loop.compare.reset(self.loop, self.loop.step_index)
+        self.loop.compare_record = None
 
     @property
     def t_s(self) -> float:
@@ -228,10 +267,19 @@ class LiveRunner:
             new = self.cfg.patched(patch)
             if new == self.cfg:
                 return new
-            controller = self._make_controller(new) if new.needs_new_loop(self.cfg) else None
+            rebuild = new.needs_new_loop(self.cfg)
+            controller = self._make_controller(new) if rebuild else None
+            compare_changed = new.compare != self.cfg.compare
+            compare = self._make_compare(new) if rebuild or compare_changed else None
             with self._lock:
-                if controller is not None:
-                    self._build(new, controller)
+                if rebuild:
+                    self._build(new, controller, compare)
+                elif compare_changed:
+                    # The compare follower starts at rest on the leader from the next step;
+                    # the main one is not touched.
+                    self.loop.attach_compare(compare)
+                    self.run_compare_divergences = 0
+                    self._latest = replace(self._latest, compare=compare_view(self.loop))
                 self.target.mode = new.leader_mode
                 self.target.speed = new.speed
                 self.cfg = new
@@ -275,8 +323,9 @@ class LiveRunner:
         """Restart the loop with the current config (the follower at rest on the leader)."""
         with self._apply_lock:
             controller = self._make_controller(self.cfg)
+            compare = self._make_compare(self.cfg)
             with self._lock:
-                self._build(self.cfg, controller)
+                self._build(self.cfg, controller, compare)
 
     def set_paused(self, paused: bool) -> None:
         self.paused = bool(paused)
@@ -294,10 +343,13 @@ class LiveRunner:
                 divergences=self.divergences,
                 last_divergence=self.last_divergence,
                 run_divergences=self.run_divergences,
-            )
+                compare=None if self._latest.compare is None else {
+                    **self._latest.compare, "divergences": self.run_compare_divergences},
+            )  # fmt: skip
 
     def chart_data(self, max_points: int = 500):
-        """(t s, error m, sample age ms) over the stats window, thinned to ``max_points``."""
+        """(t s, error m, sample age ms, compare error m) over the stats window, thinned to
+        ``max_points``."""
         with self._lock:
             return self.history.chart(max_points)
 
@@ -317,4 +369,8 @@ class LiveRunner:
                 "run_divergences": self.run_divergences,
                 "divergences_by_controller": dict(self.divergences_by_controller),
                 "injected_faults": [dict(f) for f in self.injected_faults],
+                "compare": self.cfg.compare,
+                "compare_divergences": self.compare_divergences,
+                "run_compare_divergences": self.run_compare_divergences,
+                "last_compare_divergence": self.last_compare_divergence,
             }

@@ -35,7 +35,7 @@ only shows resets."""
 LOOP_PATCH_FIELDS = ("delay", "obs_delay_ms", "action_delay_ms", "loss", "receiver",
                      "follower_predictor", "natural_freq_rad_s", "plant")  # fmt: skip
 """The fields of :class:`LoopCfg` a patch may change (not the period, physics or faults)."""
-LIVE_FIELDS = ("controller", "leader_mode", "speed", "sim_speed")
+LIVE_FIELDS = ("controller", "leader_mode", "speed", "sim_speed", "compare")
 PATCH_FIELDS = (*LIVE_FIELDS, *LOOP_PATCH_FIELDS, "state_delay_ms")
 
 
@@ -83,11 +83,19 @@ class LiveCfg:
     sim_speed: float = 1.0
     """Slow motion: the whole simulation at this fraction of real time (the leader's path
     speed apart), so that a class can watch a re-anchor happen."""
+    compare: str | None = None
+    """A second controller driving a second follower on the same packet stream (A/B), or
+    None; changing it leaves the main follower as it is."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.loop, LoopCfg):
             raise ValueError(f"loop must be a LoopCfg, got {type(self.loop).__name__}")
         get_spec(self.controller)  # names the unknown controller and the registered ones
+        if self.compare is not None:
+            try:
+                get_spec(self.compare)
+            except ValueError as e:
+                raise ValueError(f"compare: {e}") from None
         if self.leader_mode not in LEADER_MODES:
             raise ValueError(f"leader_mode must be one of {LEADER_MODES}, got {self.leader_mode!r}")
         if not (math.isfinite(self.speed) and SPEED_RANGE[0] <= self.speed <= SPEED_RANGE[1]):

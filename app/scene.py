@@ -17,6 +17,14 @@ LEADER_TRAIL_RGB = (220, 30, 30)
 FOLLOWER_TRAIL_RGB = (30, 80, 230)
 SAMPLE_RGB = (255, 150, 0)
 ESTIMATE_RGB = (20, 190, 90)
+COMPARE_RGB = (170, 60, 230)
+"""The compare follower (A/B): its arm, trail and error curve."""
+GHOSTS = ("compare", "sample", "estimate")
+"""The translucent arms, in batch order: the compare follower (on the follower's base), the
+agent's delayed sample and its estimate (on the leader's base)."""
+GHOST_RGB = {"compare": COMPARE_RGB, "sample": SAMPLE_RGB, "estimate": ESTIMATE_RGB}
+GHOST_OPACITY = 0.35
+GHOST_BODIES = ("link0", *(f"link{i}" for i in range(1, panda.NUM_JOINTS + 1)), "hand")
 
 
 def scene_model() -> mujoco.MjModel:
@@ -77,6 +85,37 @@ class ScenePose:
         mujoco.mj_kinematics(self.model, self.data)
 
 
+def ghost_meshes(model: mujoco.MjModel) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(body, vertices, faces) of each link of the scene's leader, as its convex hull: a
+    translucent arm needs the shape, not the detail, and a hull has a few hundred faces where
+    the STL has thousands (the browser draws three more arms)."""
+    from mjviser.conversions import merge_geoms
+
+    out = []
+    for name in GHOST_BODIES:
+        body = model.body(f"{panda.LEADER_PREFIX}{name}").id
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+        hull = merge_geoms(model, geoms).convex_hull
+        out.append((name, np.asarray(hull.vertices, np.float32), np.asarray(hull.faces, np.uint32)))
+    return out
+
+
+class GhostPoser:
+    """World poses of one Panda's links (:data:`GHOST_BODIES`) for a joint configuration on
+    a base at some world position: the ghost arms, posed from joints alone."""
+
+    def __init__(self):
+        self.model = panda.arm_model(panda.PandaCfg(visual_meshes=False), actuated=False)
+        self.data = mujoco.MjData(self.model)
+        self._ids = np.array([self.model.body(n).id for n in GHOST_BODIES])
+
+    def poses(self, q: np.ndarray, base_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (links, 3), wxyz quaternions (links, 4))."""
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.xpos[self._ids] + base_m, self.data.xquat[self._ids].copy()
+
+
 def trail_segments(points_m) -> np.ndarray:
     """A polyline as (N - 1, 2, 3) float32 segments (viser's line segments)."""
     p = np.asarray(points_m, dtype=np.float32)
@@ -97,7 +136,7 @@ def preset_hint() -> str:
 
 def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str) -> str:
     """The readout under the controls, in markdown."""
-    # Always the same five lines: a readout that changes height moves the controls below it
+    # Always the same six lines: a readout that changes height moves the controls below it
     # under the user's pointer.
     m = metrics
     rtf = m["realtime_factor"]
@@ -128,6 +167,14 @@ def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str
         )
     else:
         lines.append("resets after divergence (this run): 0")
+    if m.get("compare") and m.get("compare_mean_error_m") is not None:
+        lines.append(
+            f"compare ({m['compare']}): mean {m['compare_mean_error_m'] * 1000:.1f} mm · "
+            f"P95 {m['compare_p95_error_m'] * 1000:.1f} mm · "
+            f"resets {m.get('run_compare_divergences', 0)}"
+        )
+    else:
+        lines.append("compare: off" if not m.get("compare") else f"compare ({m['compare']}): -")
     lines.append(f"refused: {refused}" if refused else "&nbsp;")
     return "  \n".join(lines)
 

@@ -73,8 +73,16 @@ class ConfigPatch(_Strict):
         "sensor-noise:RAD, torque-lag:MS, random:KIND:LO:HI, joined by +"
     )  # fmt: skip
 
+    compare: StrictStr | None = Field(
+        None, description="a second controller driving a second follower on the same packet "
+        "stream (A/B); null turns it off"
+    )  # fmt: skip
+
     def as_patch(self) -> dict:
-        return self.model_dump(exclude_none=True)
+        out = self.model_dump(exclude_none=True)
+        if "compare" in self.model_fields_set:
+            out["compare"] = self.compare  # null is a value here: compare off
+        return out
 
 
 class ConfigOut(BaseModel):
@@ -99,6 +107,7 @@ class ConfigOut(BaseModel):
     natural_freq_rad_s: float
     plant: str = Field(description="the follower plant's spec")
     faults: list[str] = Field(description="network faults of the state channel (fixed)")
+    compare: str | None = Field(None, description="the compare follower's controller (A/B)")
     paused: bool
 
     @classmethod
@@ -160,6 +169,15 @@ class GainsOut(BaseModel):
     kd: list[float] = Field(description="per-joint damping of the law (1/s)")
 
 
+class CompareOut(BaseModel):
+    controller: str = Field(description="the compare follower's controller")
+    follower: RobotState = Field(description="the compare follower (the follower's base frame)")
+    error_m: float = Field(description="||leader TCP - compare follower TCP||, m")
+    divergences: int = Field(
+        0, description="its resets after divergence this run (the main follower is not reset)"
+    )
+
+
 class StateOut(BaseModel):
     t: float = Field(description="simulation time since the server started, s")
     step: int
@@ -183,6 +201,9 @@ class StateOut(BaseModel):
     )
     torque: TorqueOut | None = Field(None, description="the last command's parts")
     gains: GainsOut | None = Field(None, description="per-joint gains, where a policy sets them")
+    compare: CompareOut | None = Field(
+        None, description="the compare follower on the same packet stream (A/B); null when off"
+    )
 
     @classmethod
     def of(cls, s: Snapshot, cfg: LiveCfg) -> StateOut:
@@ -213,7 +234,20 @@ class StateOut(BaseModel):
             gains=None if s.gains is None else GainsOut(
                 kp=np.asarray(s.gains["kp"]).tolist(), kd=np.asarray(s.gains["kd"]).tolist()
             ),
+            compare=_compare(s.compare),
         )  # fmt: skip
+
+
+def _compare(c: dict | None) -> CompareOut | None:
+    if c is None:
+        return None
+    return CompareOut(
+        controller=c["controller"],
+        follower=RobotState(q=np.asarray(c["q"]).tolist(), qd=np.asarray(c["qd"]).tolist(),
+                            ee_m=tuple(np.asarray(c["x_m"]).tolist())),
+        error_m=c["error_m"],
+        divergences=c.get("divergences", 0),
+    )  # fmt: skip
 
 
 def _torque(t: dict | None) -> TorqueOut | None:
@@ -248,6 +282,16 @@ class MetricsOut(BaseModel):
     divergences_by_controller: dict[str, int]
     injected_faults: list[FaultOut] = Field(description="faults injected since the loop was built")
     sim_speed: float = Field(description="slow motion: simulated s per wall s")
+    compare: str | None = Field(None, description="the compare follower's controller, if any")
+    compare_mean_error_m: float | None = Field(
+        None, description="the compare follower's mean error over the window (the steps it ran)"
+    )
+    compare_p95_error_m: float | None = None
+    compare_divergences: int = Field(
+        0, description="the compare follower's resets after divergence, since the server started"
+    )
+    run_compare_divergences: int = 0
+    last_compare_divergence: Divergence | None = None
 
 
 class ControllerOut(BaseModel):

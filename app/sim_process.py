@@ -234,9 +234,9 @@ class SimClient:
         return self._state["metrics"]
 
     def chart_data(self, max_points: int = 500):
-        t, e, a = self._state["chart"]
-        stride = max(1, -(-len(t) // max_points))  # ceil: at most max_points
-        return t[::stride], e[::stride], a[::stride]
+        chart = self._state["chart"]
+        stride = max(1, -(-len(chart[0]) // max_points))  # ceil: at most max_points
+        return tuple(c[::stride] for c in chart)
 
     # -- changes: commands to the child -----------------------------------------------------
 

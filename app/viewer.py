@@ -2,8 +2,10 @@
 
 Leader (reddish) and follower (bluish) Pandas side by side or overlaid, a gizmo on the
 leader's target, ghost markers of what the agent believes (the delayed sample it holds and
-the estimator's prediction), end-effector trails (leader red, follower blue, as the paper's
-Fig. 3), and controls that change the same config as ``PUT /api/config``.
+the estimator's prediction, as spheres and, on request, as translucent arms, with the
+estimator's rollout as a line), the compare follower of an A/B run (a translucent purple arm
+over the follower), end-effector trails (leader red, follower blue, as the paper's Fig. 3;
+compare purple), and controls that change the same config as ``PUT /api/config``.
 """
 
 from __future__ import annotations
@@ -28,12 +30,18 @@ from app.live_cfg import (
 )
 from app.proxy import VISER_HOST
 from app.scene import (
+    COMPARE_RGB,
     ESTIMATE_RGB,
     FOLLOWER_TRAIL_RGB,
+    GHOST_OPACITY,
+    GHOST_RGB,
+    GHOSTS,
     LEADER_TRAIL_RGB,
     SAMPLE_RGB,
+    GhostPoser,
     ScenePose,
     base_offsets_m,
+    ghost_meshes,
     preset_hint,
     slider_range,
     stats_text,
@@ -57,6 +65,8 @@ FAULT_BUTTONS = {
 """One click, one fault from now (the specs of ``drrl eval --fault``)."""
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
+COMPARE_OFF = "off"
+"""The compare dropdown's entry for no compare follower."""
 
 
 class Viewer:
@@ -82,6 +92,10 @@ class Viewer:
         self._syncing = False
         self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self._trail_c: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self.trail_c = None
+        self._ghost_poser = GhostPoser()
+        self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
         self._error_msg = ""
         self.frames = 0
         self._thread = DaemonLoop(self._run, "drrl-view")
@@ -123,6 +137,20 @@ class Viewer:
         )
         self.trail_l = None
         self.trail_f = None
+        # The translucent arms: one batched mesh per link, one instance per ghost (GHOSTS),
+        # hidden by a zero scale, so that all of them cost one update per link and frame.
+        n = len(GHOSTS)
+        colours = np.array([GHOST_RGB[g] for g in GHOSTS], np.uint8)
+        self.ghost_links = [
+            s.add_batched_meshes_simple(
+                f"/ghosts/{name}", verts, faces,
+                batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                batched_positions=np.zeros((n, 3)), batched_scales=np.zeros(n),
+                batched_colors=colours, opacity=GHOST_OPACITY, cast_shadow=False,
+                receive_shadow=False, lod="off", visible=False,
+            )
+            for name, verts, faces in ghost_meshes(self.model)
+        ]  # fmt: skip
 
     def _on_gizmo(self, event) -> None:
         phase = getattr(event, "phase", "update")
@@ -147,16 +175,31 @@ class Viewer:
         want = snap.target_m + lb
         if not self._dragging and np.linalg.norm(np.asarray(self.gizmo.position) - want) > 1e-3:
             self.gizmo.position = tuple(want)
+        self._draw_ghosts(snap, lb, fb)
         self._trail_l.append(rec.leader_x_m + lb)
         self._trail_f.append(rec.follower_x_m + fb)
+        if snap.compare is not None:
+            self._trail_c.append(np.asarray(snap.compare["x_m"]) + fb)
+        elif self._trail_c:
+            self._trail_c.clear()
+            if self.trail_c is not None:
+                self.trail_c.remove()
+                self.trail_c = None
         if self.frames % 3 == 0 and len(self._trail_l) > 2:
             self.trail_l = self._trail("/trails/leader", self._trail_l, LEADER_TRAIL_RGB)
             self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
+            if len(self._trail_c) > 2:
+                self.trail_c = self._trail("/trails/compare", self._trail_c, COMPARE_RGB)
         if self.frames % CHART_EVERY == 0:
-            t, e, a = self.runner.chart_data()
+            t, e, a, ce = self.runner.chart_data()
             if len(t) >= 2:
                 self.error_plot.data = (t, e * 1000.0)
                 self.age_plot.data = (t, a)
+            both = np.isfinite(ce)
+            self.ab_plot.visible = snap.compare is not None
+            if snap.compare is not None and both.sum() >= 2:
+                # The A/B chart covers the steps both followers ran.
+                self.ab_plot.data = (t[both], e[both] * 1000.0, ce[both] * 1000.0)
         if self.frames % STATS_EVERY == 0:
             self.stats.content = self._stats_text()
             if self.torque_box.value:
@@ -166,7 +209,41 @@ class Viewer:
             names = tuple(self.runner.refresh_controllers())
             if tuple(self.controller.options) != names:
                 self.controller.options = names
+                self.compare.options = (COMPARE_OFF, *names)
         self.frames += 1
+
+    def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
+        """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
+        rec = snap.record
+        shown = {
+            "compare": (None if snap.compare is None or not self.compare_arm_box.value
+                        else (snap.compare["q"], fb)),
+            "sample": (rec.sample.q, lb) if self.sample_arm_box.value else None,
+            "estimate": (None if snap.estimate_q is None or not self.estimate_arm_box.value
+                         else (snap.estimate_q, lb)),
+        }  # fmt: skip
+        scales = np.array([0.0 if shown[g] is None else 1.0 for g in GHOSTS], np.float32)
+        if not scales.any():
+            if self._ghost_scales.any():
+                for h in self.ghost_links:
+                    h.visible = False
+                self._ghost_scales = scales
+            return
+        nl = len(self.ghost_links)
+        pos = np.zeros((len(GHOSTS), nl, 3))
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(GHOSTS), nl, 1))
+        for i, g in enumerate(GHOSTS):
+            if shown[g] is not None:
+                pos[i], quat[i] = self._ghost_poser.poses(*shown[g])
+        changed = not np.array_equal(scales, self._ghost_scales)
+        with self.server.atomic():
+            for j, h in enumerate(self.ghost_links):
+                h.batched_positions = pos[:, j]
+                h.batched_wxyzs = quat[:, j]
+                if changed:
+                    h.batched_scales = scales
+                    h.visible = True
+        self._ghost_scales = scales
 
     def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
         segs = trail_segments(pts)
@@ -191,6 +268,12 @@ class Viewer:
             self.controller = gui.add_dropdown(
                 "Controller", tuple(self.runner.available), initial_value=cfg.controller
             )
+            self.compare = gui.add_dropdown(
+                "Compare with", (COMPARE_OFF, *self.runner.available),
+                initial_value=cfg.compare or COMPARE_OFF,
+                hint="A/B: a second follower (purple) driven by this controller on the same "
+                "leader and the same delayed samples",
+            )  # fmt: skip
             self.delay_preset = gui.add_dropdown(
                 "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset,
                 hint=preset_hint(),
@@ -217,6 +300,18 @@ class Viewer:
             self.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
             self.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
             self.overlay_box = gui.add_checkbox("Overlay the robots", False)
+        with gui.add_folder("What the agent believes"):
+            self.sample_arm_box = gui.add_checkbox(
+                "Arm at its sample", False, hint="a translucent orange Panda at the delayed "
+                "sample the agent holds, on the leader's base",
+            )  # fmt: skip
+            self.estimate_arm_box = gui.add_checkbox(
+                "Arm at its estimate", False, hint="a translucent green Panda at the "
+                "estimator's prediction for the time the torque acts",
+            )  # fmt: skip
+            self.compare_arm_box = gui.add_checkbox(
+                "Compare arm", True, hint="the compare follower (purple) when one runs"
+            )
         with gui.add_folder("Run"):
             self.sim_speed = gui.add_slider(
                 "Slow motion", SIM_SPEED_RANGE[0], SIM_SPEED_RANGE[1], 0.05, cfg.sim_speed,
@@ -242,6 +337,13 @@ class Viewer:
             ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5}),
             title="Tracking error", scales={"x": {"time": False}}, aspect=2.0,
         )  # fmt: skip
+        self.ab_plot = gui.add_uplot(
+            (np.zeros(2), np.zeros(2), np.zeros(2)),
+            ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
+             {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
+            title="A/B: tracking error of both followers", scales={"x": {"time": False}},
+            aspect=2.0, visible=False,
+        )  # fmt: skip
         self.age_plot = gui.add_uplot(
             empty,
             ({"label": "t (s)"}, {"label": "sample age (ms)", "stroke": "#ff9900", "width": 1.5}),
@@ -256,6 +358,7 @@ class Viewer:
                 self._apply(make_patch(handle.value))
 
         on(self.controller, lambda v: {"controller": v})
+        on(self.compare, lambda v: {"compare": None if v == COMPARE_OFF else v})
         on(self.delay_preset, self._preset_patch)
         on(self.delay_range, lambda v: {"state_delay_ms": [float(v[0]), float(v[1])]})
         on(self.obs_delay, lambda v: {"obs_delay_ms": float(v)})
@@ -272,6 +375,7 @@ class Viewer:
             self.overlay = bool(self.overlay_box.value)
             self._trail_l.clear()
             self._trail_f.clear()
+            self._trail_c.clear()
 
         @self.paused_box.on_update
         def _(_event) -> None:
@@ -331,6 +435,9 @@ class Viewer:
             if cfg.controller not in self.controller.options:
                 self.controller.options = tuple(self.runner.refresh_controllers())
             self.controller.value = cfg.controller
+            if cfg.compare is not None and cfg.compare not in self.compare.options:
+                self.compare.options = (COMPARE_OFF, *self.controller.options)
+            self.compare.value = cfg.compare or COMPARE_OFF
             self.delay_preset.value = cfg.delay_preset
             if cfg.state_delay_ms is not None:
                 self.delay_range.value = self._slider_range(cfg)

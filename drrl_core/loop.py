@@ -4,7 +4,9 @@ reference --IK--> leader --(state delay)--> agent's estimator --> controller
 follower --(observation delay)--> agent; torque --(action delay)--> follower physics
 
 The benchmark, the training environments and the server all call this one object, so a
-number in the table and a motion on screen are the same thing.
+number in the table and a motion on screen are the same thing. A :class:`CompareFollower`
+(the playground's A/B) is a second follower on the same packet stream; without one (every
+other caller) the loop is what it always was.
 """
 
 from __future__ import annotations
@@ -142,6 +144,9 @@ class TeleopLoop:
         self._build_plant(cfg.plant.draw(np.random.default_rng(0)))
         self.channel = StateChannel(cfg.channel_cfg(), dim=panda.NUM_JOINTS)
         self.timing_s: dict[str, float] = {}
+        self.compare: CompareFollower | None = None
+        """A second follower on this loop's packet stream (A/B), or None."""
+        self.compare_record: CompareRecord | None = None
         self.reset(seed=0)
 
     def _build_plant(self, params: PlantParams) -> None:
@@ -176,6 +181,9 @@ class TeleopLoop:
         self.error_sum_m = 0.0
         self.diverged = False
         self.diverged_reason = ""
+        self._seed = seed
+        if self.compare is not None:
+            self.compare.reset(self, 0)
 
     def follower_tcp_m(self) -> np.ndarray:
         mujoco.mj_kinematics(self.model, self.data)
@@ -187,7 +195,18 @@ class TeleopLoop:
         t0 = time.perf_counter()
         tau = self.controller.act(obs)
         self._t_agent = time.perf_counter() - t0
-        return self.apply(tau)
+        rec = self.apply(tau)
+        if self.compare is not None:
+            t1 = time.perf_counter()
+            self.compare_record = self.compare.step(obs, rec.leader_x_m)
+            self.timing_s["compare"] = time.perf_counter() - t1
+        return rec
+
+    def attach_compare(self, controller: Controller | None) -> None:
+        """Drive a second follower by ``controller`` from the next step on (None: none), at
+        rest on the leader's configuration of that step; the main follower is untouched."""
+        self.compare = None if controller is None else CompareFollower(self, controller)
+        self.compare_record = None
 
     def observe(self) -> AgentObservation:
         """The first half of a step: the leader moves, its state enters the channel, and the
@@ -246,11 +265,113 @@ class TeleopLoop:
     def _check(self, q: np.ndarray, qd: np.ndarray, err: float) -> None:
         if self.diverged:
             return
-        lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
-        warn = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(err)) or warn:
-            self.diverged, self.diverged_reason = True, "non-finite state"
-        elif np.any(q < lo - DIVERGE_JOINT_MARGIN_RAD) or np.any(q > hi + DIVERGE_JOINT_MARGIN_RAD):
-            self.diverged, self.diverged_reason = True, "left its joint limits by more than 0.1 rad"
-        elif self.error_sum_m / (self.step_index + 1) > DIVERGE_MEAN_ERROR_M:
-            self.diverged, self.diverged_reason = True, "mean error above 1 m"
+        why = divergence_reason(self.data, q, qd, err, self.error_sum_m / (self.step_index + 1))
+        if why:
+            self.diverged, self.diverged_reason = True, why
+
+
+def divergence_reason(
+    data: mujoco.MjData, q: np.ndarray, qd: np.ndarray, err: float, mean_err: float
+) -> str:
+    """Why a follower counts as diverged ("" when it does not): the loop's rules."""
+    lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
+    warn = data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(err)) or warn:
+        return "non-finite state"
+    if np.any(q < lo - DIVERGE_JOINT_MARGIN_RAD) or np.any(q > hi + DIVERGE_JOINT_MARGIN_RAD):
+        return "left its joint limits by more than 0.1 rad"
+    if mean_err > DIVERGE_MEAN_ERROR_M:
+        return "mean error above 1 m"
+    return ""
+
+
+@dataclass
+class CompareRecord:
+    """One step of the compare follower (at the step's start, as :class:`StepRecord`)."""
+
+    follower_q: np.ndarray
+    follower_qd: np.ndarray
+    follower_x_m: np.ndarray
+    error_m: float
+    tau_cmd_nm: np.ndarray
+    diverged: bool
+    reason: str = ""
+
+
+class _ShiftedTruth:
+    """The true leader on the compare follower's clock (it may start after step 0)."""
+
+    def __init__(self, truth, offset: int):
+        self.truth, self.offset = truth, offset
+
+    def state(self, step: int):
+        return self.truth.state(step + self.offset)
+
+
+class CompareFollower:
+    """A second follower for A/B comparisons: its own controller, plant state (the same
+    plant, drawn from the same seed), observation and action delay lines and physics, fed the
+    loop's leader and the very samples the loop's agent receives (one channel realisation).
+
+    It may start at any loop step (``start_step``): its controller then sees a clock that
+    starts at 0 there (steps and send steps shifted), since every estimator assumes it was
+    reset at step 0. A divergence of this follower is reported in its record; the caller
+    resets it alone (:meth:`reset`), the main follower never notices.
+    """
+
+    def __init__(self, loop: TeleopLoop, controller: Controller):
+        self.controller = controller
+        self.name = getattr(controller, "name", "")
+        self.reset(loop, loop.step_index)
+
+    def reset(self, loop: TeleopLoop, start_step: int) -> None:
+        """At rest on the leader's configuration at ``start_step`` (the next step to run)."""
+        cfg = loop.cfg
+        self.cfg = cfg
+        if getattr(self, "model", None) is not loop.model:
+            self.model = loop.model  # shared read-only; the state is this follower's own
+            self.data = mujoco.MjData(self.model)
+            self._site = self.model.site(panda.TCP_SITE).id
+        q0 = np.array(loop.leader.state(start_step)[0], dtype=float)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        tau0 = np.asarray(self.controller.reset(q0), dtype=float)
+        self.plant = PlantEffects(loop.plant_params, cfg.physics_dt_s, loop._seed, len(q0))
+        self.plant.reset(tau0)
+        self._obs = DelayLine(cfg.obs_delay_steps, np.concatenate([q0, np.zeros_like(q0)]))
+        self._act = DelayLine(cfg.action_delay_steps, tau0)
+        self.start_step = start_step
+        self.steps = 0
+        self.error_sum_m = 0.0
+        self.diverged = False
+        self.diverged_reason = ""
+
+    def step(self, obs: AgentObservation, leader_x_m: np.ndarray) -> CompareRecord:
+        """One control step on the loop's observation ``obs`` (its leader sample and truth)."""
+        fq, fqd = self.data.qpos.copy(), self.data.qvel.copy()
+        mujoco.mj_kinematics(self.model, self.data)
+        fx = self.data.site_xpos[self._site].copy()
+        n = panda.NUM_JOINTS
+        delayed = self._obs.push(np.concatenate([self.plant.sense(fq), fqd]))
+        k0, s = self.start_step, obs.sample
+        sample = s if k0 == 0 else Received(s.q, s.qd, s.sent_step - k0, s.age_steps, s.new)
+        truth = obs.truth if (k0 == 0 or obs.truth is None) else _ShiftedTruth(obs.truth, k0)
+        mine = AgentObservation(obs.step - k0, sample, delayed[:n], delayed[n:], truth=truth)
+        err = float(np.linalg.norm(leader_x_m - fx))
+        try:
+            tau = np.asarray(self.controller.act(mine), dtype=float)
+            arriving = self.plant.command(self._act.push(tau))
+            for _ in range(self.cfg.substeps):
+                self.data.ctrl[:] = self.plant.actuate(arriving)
+                mujoco.mj_step(self.model, self.data)
+        except Exception as e:  # its failure is its own: the main follower runs on
+            tau = np.full(n, np.nan)
+            self.diverged, self.diverged_reason = True, f"{type(e).__name__}: {e}"
+        self.steps += 1
+        self.error_sum_m += err
+        if not self.diverged:
+            why = divergence_reason(self.data, fq, fqd, err, self.error_sum_m / self.steps)
+            self.diverged, self.diverged_reason = bool(why), why
+        return CompareRecord(fq, fqd, fx, err, tau, self.diverged, self.diverged_reason)

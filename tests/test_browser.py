@@ -190,3 +190,34 @@ def test_a_fault_button_reaches_the_simulation(page, playground):
     assert specs == ["outage:0:2"]
     assert oldest >= 1000  # the paper delays alone never hold a sample past 244 ms
     _api(playground, "DELETE", "/api/fault")
+
+
+def _purple_pixels(page) -> int:
+    """Pixels of the compare follower's purple (arm and trail) in the 3D area."""
+    from app.devtools.browser import view_pixels
+
+    x = scene_region(view_pixels(page)).astype(int)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    return int(np.sum((r > g + 40) & (b > g + 60) & (r > 90)))
+
+
+def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playground):
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"compare": None})
+    before = _purple_pixels(page)
+    select = page.locator("#compare")
+    _wait_for(lambda: select.locator("option[value=hold]").count() == 1)
+    select.select_option("hold")  # the header's dropdown, as a user would
+    _wait_for(lambda: (_api(playground, "GET", "/api/state")["compare"] or {}).get(
+        "controller") == "hold")  # fmt: skip
+    # The header reads out both errors; the view draws the purple compare arm and trail.
+    _wait_for(lambda: "compare (hold)" in page.locator("#status").inner_text(), timeout_s=20)
+    _wait_for(lambda: _purple_pixels(page) > before + 300, timeout_s=30)
+    # An API change shows in both GUIs (viser's dropdown and the page's).
+    _api(playground, "PUT", "/api/config", json={"compare": "oracle"})
+    box = page.frame_locator("#view").get_by_label("Compare with", exact=True)
+    _wait_for(lambda: box.input_value() == "oracle", timeout_s=20)
+    _wait_for(lambda: select.input_value() == "oracle", timeout_s=20)
+    assert _api(playground, "GET", "/api/state")["divergences"] == 0
+    _api(playground, "PUT", "/api/config", json={"compare": None})
+    _wait_for(lambda: select.input_value() == "", timeout_s=20)

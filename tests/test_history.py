@@ -70,7 +70,8 @@ def test_history_keeps_the_window_oldest_first_and_its_stats_match_numpy():
     for k in range(25):
         snap = Snapshot.of_step(_record(k, errors[k], k % 7), None, fk, DT, (k + 1) * DT, k + 1)
         h.push(snap, costs[k])
-    t, e, a, c = h.ordered()
+    t, e, a, c, ce = h.ordered()
+    assert np.isnan(ce).all() and h.stats()["compare_mean_error_m"] is None  # no compare
     assert t == pytest.approx(np.arange(16, 26) * DT)  # the last 10, oldest first
     assert e == pytest.approx(errors[15:]) and c == pytest.approx(costs[15:])
     assert a == pytest.approx([(k % 7) * DT * 1000 for k in range(15, 25)])
@@ -81,7 +82,7 @@ def test_history_keeps_the_window_oldest_first_and_its_stats_match_numpy():
     assert s["p95_error_m"] == pytest.approx(np.sort(errors[15:])[8] * 0.45 +
                                              np.sort(errors[15:])[9] * 0.55)  # fmt: skip
     assert s["step_cost_median_ms"] == pytest.approx(np.median(costs[15:]))
-    tc, ec, ac = h.chart(max_points=5)
+    tc, ec, ac, cc = h.chart(max_points=5)
     assert len(tc) == 5 and tc == pytest.approx(t[::2]) and ec == pytest.approx(e[::2])
     h.clear()
     assert h.stats()["samples"] == 0 and len(h.chart()[0]) == 0

@@ -67,6 +67,8 @@ def test_a_patch_keeps_every_loop_field_it_does_not_name():
     assert not base.patched({"speed": 2.0, "leader_mode": "drag"}).needs_new_loop(base)
     assert base.patched({"controller": "hold"}).needs_new_loop(base)
     assert base.patched({}) == base
+    # The compare follower changes in place: the main loop stays.
+    assert not base.patched({"compare": "hold"}).needs_new_loop(base)
 
 
 def test_to_dict_is_the_flat_config_of_the_api():
@@ -76,6 +78,7 @@ def test_to_dict_is_the_flat_config_of_the_api():
         "leader_mode": "lissajous",
         "speed": 1.0,
         "sim_speed": 1.0,
+        "compare": None,
         "delay": "uniform:100:300",
         "obs_delay_ms": 50.0,
         "action_delay_ms": 50.0,
@@ -94,5 +97,5 @@ def test_names_come_from_their_single_sources():
     assert DELAY_PRESETS == (*PAPER_DELAYS, "none")
     assert set(LOOP_PATCH_FIELDS) <= {f.name for f in fields(LoopCfg)}
     assert set(PATCH_FIELDS) - set(LOOP_PATCH_FIELDS) == {
-        "controller", "leader_mode", "speed", "sim_speed", "state_delay_ms"
+        "controller", "leader_mode", "speed", "sim_speed", "compare", "state_delay_ms"
     }  # fmt: skip

@@ -61,8 +61,12 @@ def test_trails_sliders_and_the_readout():
                                 "reason": "mean error above 1 m"}}  # fmt: skip
     a = stats_text(empty, 0.0, 0.0, "")
     b = stats_text(full, 0.012, 150.0, "speed must be in [0.05, 3.0]")
-    # Always five lines: a readout that changes height moves the controls under the pointer.
-    assert len(a.split("  \n")) == len(b.split("  \n")) == 5
+    # Always six lines: a readout that changes height moves the controls under the pointer.
+    ab_metrics = {**full, "compare": "hold", "compare_mean_error_m": 0.1,
+                  "compare_p95_error_m": 0.2, "run_compare_divergences": 2}  # fmt: skip
+    ab = stats_text(ab_metrics, 0.012, 150.0, "")
+    assert len(a.split("  \n")) == len(b.split("  \n")) == len(ab.split("  \n")) == 6
+    assert "compare: off" in b and "compare (hold): mean 100.0 mm" in ab and "resets 2" in ab
     assert "paused" in a and "slower than real time" in b and "12.0 mm" in b
     assert "resets after divergence (this run): 1" in b and "refused: speed" in b
     # A new run (a change or a reset) shows none, whatever happened before it.
@@ -95,3 +99,23 @@ def test_torque_bars_show_each_part_against_its_scale():
     )
     assert "kp 900, kd 60" in g and "residual" not in g
     assert torque_text(None, None, lim) == "torques: -"
+
+
+def test_ghost_arms_are_light_hulls_posed_like_the_scene_arms():
+    from app.scene import GHOST_BODIES, GhostPoser, ScenePose, ghost_meshes
+
+    pose = ScenePose()
+    meshes = ghost_meshes(pose.model)
+    assert [m[0] for m in meshes] == list(GHOST_BODIES)
+    for _, verts, faces in meshes:
+        assert verts.dtype == np.float32 and faces.max() < len(verts)
+        assert 4 <= len(faces) < 3000  # a hull: far fewer faces than the STL meshes
+    # Posed from joints alone, each link lands where the scene's leader link is.
+    q = panda.HOME_Q_RAD + 0.1
+    pose.pose(q, q, overlay=False)
+    lb, _ = base_offsets_m(False)
+    pos, quat = GhostPoser().poses(q, lb)
+    for i, name in enumerate(GHOST_BODIES):
+        b = pose.model.body(f"{panda.LEADER_PREFIX}{name}").id
+        assert pos[i] == pytest.approx(pose.data.xpos[b], abs=1e-9)
+        assert abs(np.dot(quat[i], pose.data.xquat[b])) == pytest.approx(1.0, abs=1e-9)

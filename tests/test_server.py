@@ -120,6 +120,8 @@ BAD_CONFIGS = [
     ({"controller": 3}, "controller"),
     ({"plant": "payload:9"}, "payload must be in"),
     ({"plant": "wind:3"}, "unknown plant"),
+    ({"compare": "nope"}, "compare: unknown controller 'nope'"),
+    ({"compare": 3}, "compare"),
 ]
 
 
@@ -405,3 +407,39 @@ def test_a_fault_on_a_button_reaches_the_channel_and_a_bad_one_is_422(client, ru
     assert bad.status_code == 422 and "outage" in bad.json()["detail"]
     assert client.delete("/api/fault").status_code == 200
     assert not runner.loop.channel.faults
+
+
+def test_compare_runs_a_second_follower_on_the_same_stream(client, runner):
+    from app.viewer import Viewer
+
+    viewer = Viewer(runner, port=free_port())
+    try:
+        assert client.get("/api/state").json()["compare"] is None
+        loop = runner.loop
+        r = client.put("/api/config", json={"compare": "hold"})
+        assert r.status_code == 200 and r.json()["compare"] == "hold"
+        assert runner.loop is loop  # the main follower runs on
+        assert viewer.compare.value == "hold"  # the API's change shows in the GUI
+        client.post("/api/step", json={"n": 400})  # the autopilot eases in: let it move
+        s = client.get("/api/state").json()
+        c = s["compare"]
+        assert c["controller"] == "hold" and len(c["follower"]["q"]) == 7
+        assert len(c["follower"]["ee_m"]) == 3 and c["error_m"] >= 0 and c["divergences"] == 0
+        assert c["follower"]["q"] != s["follower"]["q"]  # its own follower
+        m = client.get("/api/metrics").json()
+        assert m["compare"] == "hold" and m["compare_mean_error_m"] > 0
+        viewer.compare_arm_box.value = True
+        viewer._draw()  # the compare arm is posed on the follower's base
+        assert viewer._ghost_scales.tolist() == [1.0, 0.0, 0.0]
+        assert viewer.ghost_links[0].visible
+        viewer.compare.value = "off"  # as a user picking it in the GUI
+        assert client.get("/api/config").json()["compare"] is None
+        assert client.get("/api/state").json()["compare"] is None
+        viewer._draw()
+        assert not viewer._ghost_scales.any()
+        # Absent and null differ: a patch without compare leaves it as it is.
+        client.put("/api/config", json={"compare": "oracle"})
+        client.put("/api/config", json={"speed": 1.5})
+        assert client.get("/api/config").json()["compare"] == "oracle"
+    finally:
+        viewer.stop()
