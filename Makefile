@@ -36,11 +36,12 @@ ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
 PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 # Out-of-family references (the estimator issue): the classical predictor, the learned one
 # with and without the residual, and the floor.
-OOF := extrapolate drrl-nominal drrl oracle-ahead
+OOF := extrapolate drrl-nominal drrl-nominal-ff drrl oracle-ahead
 # Follower plants the agent's model does not know (the mismatch issue).
 PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2real
 eval: venv
-	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff $(PAPER) --out results/resample
+	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff drrl-nominal-dob $(PAPER) \
+	  --out results/resample
 	$(VENV)/bin/drrl eval --controller $(ALL) $(PAPER) --receiver newest --out results/newest
 	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-now drrl-nominal-hold \
 	  drrl-nominal-unblended $(PAPER) --out results/estimator
@@ -54,9 +55,10 @@ eval: venv
 	  --out results/oof-circle-slow
 	$(VENV)/bin/drrl eval --controller $(OOF) \
 	  --trajectory csv:results/references/operator-drag.csv $(PAPER) --duration 30 --out results/oof-operator
-	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff drrl \
-	  --delay paper-var --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
-	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl --delay uniform:90:290 \
+	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
+	  drrl-nominal-dob drrl --delay paper-var --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
+	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob drrl \
+	  --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real
 	$(VENV)/bin/drrl eval --controller pmdc pmdc-fixed $(PAPER) --out results/pmdc
 	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate drrl $(PAPER) \

@@ -162,3 +162,84 @@ def test_training_smoke_run_resume_and_ship(tmp_path):
 
     policy, rcfg = shipped_policy(dest)
     assert rcfg.bound_nm == (0.5,) * 6 and policy.obs_dim == rcfg.obs_dim
+
+
+def test_normalised_reward_counts_the_position_error():
+    from drrl_core.training.residual import MISMATCH_REWARD
+
+    q = panda.HOME_Q_RAD
+    e = np.zeros(N)
+    e[1] = 0.02  # rad: MISMATCH_REWARD.q_scale_rad
+    ed = np.zeros(N)
+    ed[1] = 0.5  # rad/s: qd_scale_rad_s
+    res = np.array([12.0, 0, 0, 0, 0, 0, 0])  # joint 1 at its bound
+    _, terms = residual_reward(MISMATCH_REWARD, record(q + e, q, lqd=ed), res, info_with(q),
+                               Truth(q), 6, (12.0, 12.0, 8.0, 8.0, 2.0, 2.0))  # fmt: skip
+    assert terms["track"] == pytest.approx(-1.0 - 0.1)  # position counts ten times velocity
+    assert terms["reg"] == pytest.approx(-0.05 / 6)
+    with pytest.raises(ValueError, match="q_scale_rad"):
+        RewardCfg(q_scale_rad=0.0)
+    # A divergence costs the floor over the horizon: ending early must not pay.
+    from dataclasses import replace
+
+    diverged = replace(record(q + e, q, lqd=ed), diverged=True)
+    r, _ = residual_reward(MISMATCH_REWARD, diverged, res, info_with(q), Truth(q), 6,
+                           (12.0, 12.0, 8.0, 8.0, 2.0, 2.0))  # fmt: skip
+    assert r == pytest.approx(-1.1 - 0.05 / 6 - 20.0 * 100)
+
+
+def test_designs_of_the_training_command():
+    from drrl_core.training.residual import MISMATCH_REWARD, TRAINING_PLANTS
+
+    mism = ResidualTrainCfg.from_preset("cpu", seed=3)
+    assert mism.design == "mismatch" and mism.sac.reward_shift_steps == 14
+    assert mism.residual.observe_mismatch and not mism.residual.replay_residual
+    assert mism.reward == MISMATCH_REWARD and mism.episode.plant == TRAINING_PLANTS
+    # Training ranges hold no evaluation seed and the validation bank no training one.
+    assert mism.validation_bank.seed != mism.episode.bank.seed
+    paper = ResidualTrainCfg.from_preset("cpu", seed=3, design="paper")
+    assert paper.sac.reward_shift_steps == 0 and paper.residual == ResidualCfg()
+    assert paper.episode.plant == "nominal" and paper.reward == RewardCfg()
+    with pytest.raises(ValueError, match="design"):
+        ResidualTrainCfg.from_preset("cpu", design="magic")
+
+
+def test_a_policy_file_without_the_new_fields_keeps_the_first_design(tmp_path):
+    """The first shipped policy's .json predates the mismatch fields: it loads with Sec.
+    3.2.1's observation, and a mismatch policy with its own."""
+    from drrl_core.controllers.residual import MISMATCH_RESIDUAL, shipped_policy
+
+    for rcfg, name in ((ResidualCfg(bound_nm=(0.5,) * 6), "old"), (MISMATCH_RESIDUAL, "new")):
+        d = {"bound_nm": list(rcfg.bound_nm), "history_steps": rcfg.history_steps}
+        if name == "new":
+            d.update(observe_mismatch=True, replay_residual=False, law_friction=True)
+        pol = NumpyPolicy([np.zeros((6, rcfg.obs_dim))], [np.zeros(6)], rcfg.obs_dim, 6)
+        save_policy(pol, tmp_path / f"{name}.pt", {"residual": d})
+        _, back = shipped_policy(tmp_path / f"{name}.pt")
+        assert back.obs_dim == rcfg.obs_dim and back.observe_mismatch == (name == "new")
+    assert MISMATCH_RESIDUAL.obs_dim == ResidualCfg().obs_dim + 4 * N + 1 + 6
+
+
+def test_the_mismatch_observation_carries_the_innovation_block():
+    from drrl_core.controllers import AgentContext, AgentObservation
+    from drrl_core.controllers.residual import MISMATCH_RESIDUAL, agent_dynamics
+    from drrl_core.loop import LoopCfg
+
+    ctx = AgentContext.for_loop(LoopCfg())
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, MISMATCH_RESIDUAL), MISMATCH_RESIDUAL)  # fmt: skip
+    assert agent.dyn.cfg.law_friction  # built on drrl-nominal-ff's law
+    q0 = panda.HOME_Q_RAD
+    agent.reset(q0)
+    s = Received(q0, np.zeros(N), 0, 30, True)
+    agent.prepare(AgentObservation(5, s, q0, np.zeros(N)))
+    agent.command_from_action(np.full(6, 0.5))
+    nominal = agent.info.torque_nm["nominal"]
+    agent.prepare(AgentObservation(6, s, q0, np.zeros(N)))
+    o = agent.policy_observation()
+    assert o.shape == (MISMATCH_RESIDUAL.obs_dim,)
+    base = ResidualCfg().obs_dim
+    assert o[base + 3 * N] == pytest.approx(30 / 50)  # the sample's age, scaled
+    np.testing.assert_allclose(o[-6:], 0.5)  # the previous action
+    # Not replayed: the predictor's window holds the nominal part of the sent torque only.
+    np.testing.assert_allclose(agent._sent[-1], nominal, atol=1e-9)

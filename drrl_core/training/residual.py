@@ -96,20 +96,28 @@ class RewardCfg:
     eps_track_rad: float = 0.5
     eps_est_rad: float = 0.3
     reward_clip: tuple[float, float] = (-20.0, 5.0)
+    divergence_steps: int = 0
+    """A divergence ends the episode; it also costs the clip's floor for this many steps.
+    Without it an episode of negative rewards pays the policy to diverge early (0: the
+    paper design, whose small rewards hid that)."""
 
     def __post_init__(self) -> None:
         if self.reward_clip[0] >= self.reward_clip[1]:
             raise ValueError(f"reward_clip must be (low, high), got {self.reward_clip}")
         if not (self.q_scale_rad > 0 and self.qd_scale_rad_s > 0):
             raise ValueError("q_scale_rad and qd_scale_rad_s must be > 0")
+        if self.divergence_steps < 0:
+            raise ValueError(f"divergence_steps must be >= 0, got {self.divergence_steps}")
 
 
 # The mismatch design (the residual issue): at the paper's weights the velocity term (-3.4 a
 # step at a zero residual, mostly the estimator's noise) drowned the position term (-0.3).
 # Here a 0.02 rad joint error (about 15 mm at the tool) costs 1 a step, velocity errors a
-# tenth as much per 0.5 rad/s, and a residual at its bound 0.05.
+# tenth as much per 0.5 rad/s, and a residual at its bound 0.05. A divergence costs the
+# floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
 MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.05, q_scale_rad=0.02,
-                            qd_scale_rad_s=0.5, action_normalised=True)  # fmt: skip
+                            qd_scale_rad_s=0.5, action_normalised=True,
+                            divergence_steps=100)  # fmt: skip
 # Domain randomisation of the follower (drawn per episode from its channel seed). Ranges,
 # not the evaluation's values: a payload up to 1.5 kg, link masses -20 % to +30 %, friction
 # half to 2.5x, an actuator lag up to 8 ms, encoder noise up to 2e-4 rad and actuator noise
@@ -130,7 +138,8 @@ def residual_reward(
     leader: LeaderSource, act_dim: int = 6, bound_nm=(1.0,) * 6,
 ) -> tuple[float, dict]:  # fmt: skip
     """Sec. 3.2.3's reward for the step ``record`` describes (see the module docstring)."""
-    e_q = (record.leader_q - record.follower_q) / rcfg.q_scale_rad
+    e_q_rad = record.leader_q - record.follower_q
+    e_q = e_q_rad / rcfg.q_scale_rad
     e_qd = (record.leader_qd - record.follower_qd) / rcfg.qd_scale_rad_s
     r_track = -rcfg.lambda_p * float(e_q @ e_q) - rcfg.lambda_v * float(e_qd @ e_qd)
     a = residual_nm[:act_dim]
@@ -140,14 +149,17 @@ def residual_reward(
     lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
     q_f = record.follower_q
     p_joint = rcfg.rho if np.any((q_f < lo) | (q_f > hi)) else 0.0
-    p_track = rcfg.rho if np.linalg.norm(e_q) > rcfg.eps_track_rad else 0.0
+    p_track = rcfg.rho if np.linalg.norm(e_q_rad) > rcfg.eps_track_rad else 0.0
     q_true_at_target = leader.state(info.target_step)[0]
     e_est = float(np.linalg.norm(info.leader.q - q_true_at_target))
     p_est = rcfg.rho if e_est > rcfg.eps_est_rad else 0.0
     total = r_track + r_reg + p_joint + p_track + p_est
     terms = {"track": r_track, "reg": r_reg, "joint": p_joint, "track_pen": p_track,
              "est_pen": p_est}  # fmt: skip
-    return float(np.clip(total, *rcfg.reward_clip)), terms
+    total = float(np.clip(total, *rcfg.reward_clip))
+    if record.diverged:
+        total += rcfg.reward_clip[0] * rcfg.divergence_steps
+    return total, terms
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,97 @@
+"""The follower-side predictor's innovation and its disturbance estimate."""
+
+import numpy as np
+import pytest
+
+from drrl_core import evaluate as ev
+from drrl_core.channel import parse_delay
+from drrl_core.controllers import AgentContext
+from drrl_core.controllers.innovation import InnovationTracker
+from drrl_core.controllers.residual import (
+    MISMATCH_RESIDUAL,
+    DisturbanceCancel,
+    ResidualAgent,
+    agent_dynamics,
+    make_estimator,
+)
+from drrl_core.leader import PathLeader
+from drrl_core.loop import LoopCfg, TeleopLoop
+from drrl_core.plants import parse_plant
+
+
+def _run(plant: str, steps: int = 400, cancel: bool = False, rcfg=MISMATCH_RESIDUAL):
+    """An extrapolate-based residual agent at rest on ``plant`` (with ``cancel``, its residual
+    is minus the disturbance estimate); returns it and the loop after ``steps``."""
+    cfg = LoopCfg(delay=parse_delay("constant:40"), plant=parse_plant(plant))
+    ctx = AgentContext.for_loop(cfg)
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
+    if cancel:
+        agent.policy = DisturbanceCancel(agent)
+    path = ev.PathCache().get("circle:0.001:0.02", 0, steps + 50, cfg.period_s)[0]
+    loop = TeleopLoop(cfg, agent, PathLeader(path))
+    loop.reset(0)
+    for _ in range(steps):
+        loop.step()
+    return agent, loop
+
+
+def test_nominal_plant_has_no_disturbance_and_a_payload_shows_as_its_gravity():
+    agent, _ = _run("nominal")
+    assert np.max(np.abs(agent.innovation.d_hat_nm)) < 0.2  # Nm: the model is the plant's
+    agent, loop = _run("payload:1.0")
+    d_hat = agent.innovation.d_hat_nm
+    # The payload's gravity torque at the arm's pose, from the agent's model with and
+    # without 1 kg at the tool: what d_hat estimates (the arm holds still).
+    q = loop.data.qpos.copy()
+    jac = np.zeros((3, loop.model.nv))
+    import mujoco
+
+    mujoco.mj_jacSite(loop.model, loop.data, jac, None, loop._site)
+    expected = -jac.T @ np.array([0.0, 0.0, -9.81 * 1.0])  # what the arm must add
+    assert np.all(np.isfinite(q))
+    assert np.linalg.norm(expected[:4]) > 2.0  # a real load on the shoulder and elbow
+    np.testing.assert_allclose(-d_hat[:4], expected[:4], atol=0.25 * np.abs(expected[:4]).max())
+
+
+def test_the_estimate_holds_whatever_the_residual_does():
+    """With the residual not replayed, d_hat = M dqd / T - r_bar stays the plant's
+    disturbance while the residual cancels it (no loop through its own output)."""
+    free, free_loop = _run("payload:1.0")
+    agent, loop = _run("payload:1.0", cancel=True)
+    # (within 20 %: the free arm sags into a pose where the payload pulls a little less)
+    np.testing.assert_allclose(agent.innovation.d_hat_nm[:4], free.innovation.d_hat_nm[:4],
+                               rtol=0.2, atol=0.1)  # fmt: skip
+    assert np.abs(agent.last_residual_nm[:4]).max() > 2.0  # it did act
+    # ... and the sag the payload caused is gone (the tool error at rest).
+    assert loop.error_sum_m < 0.5 * free_loop.error_sum_m
+
+
+def test_tracker_alignment_by_hand():
+    """The observation of step k meets the prediction made horizon steps earlier."""
+    from drrl_core.dynamics import ArmDynamics
+
+    dyn = ArmDynamics()
+    tr = InnovationTracker(dyn, horizon_steps=3, period_s=0.004, filter_steps=0.0)
+    q0 = np.zeros(7)
+    tr.reset(q0)
+    for k in range(3):
+        tr.observe(q0, np.zeros(7))
+        tr.predicted(q0 + k, np.full(7, float(k)), np.zeros(7))
+    assert np.all(tr.innovation_q == 0)  # nothing predicted for these instants yet
+    tr.observe(q0 + 0.5, np.full(7, 0.5))  # meets the prediction of step 0
+    np.testing.assert_allclose(tr.innovation_q, 0.5)
+    np.testing.assert_allclose(tr.d_hat_nm, dyn.mass_matrix(q0 + 0.5) @ np.full(7, 0.5 / 0.012))
+    with pytest.raises(ValueError, match="horizon"):
+        InnovationTracker(dyn, horizon_steps=0, period_s=0.004)
+
+
+def test_a_replayed_residual_biases_the_predictor():
+    """Replayed, a residual that cancels the payload is rolled out as if it moved the arm:
+    the law then tracks a follower that is not where it predicts."""
+    from dataclasses import replace
+
+    _, kept_out = _run("payload:1.0", cancel=True)
+    _, replayed = _run("payload:1.0", cancel=True,
+                       rcfg=replace(MISMATCH_RESIDUAL, replay_residual=True))  # fmt: skip
+    assert kept_out.error_sum_m < 0.5 * replayed.error_sum_m
