@@ -51,6 +51,10 @@ class Snapshot:
     compare: dict | None = None
     """The compare follower (A/B) at this step: ``controller``, ``q``, ``qd``, ``x_m``,
     ``error_m``; None when off."""
+    recording: dict | None = None
+    """The recording running (``id``, ``t_s``, ``steps``), if any."""
+    replay: dict | None = None
+    """The replay running (:meth:`app.recording.Replay.status`), if any."""
 
     @classmethod
     def of_step(

@@ -18,6 +18,7 @@ import numpy as np
 from app.daemon import DaemonLoop
 from app.history import History, Snapshot, compare_view, rest_record
 from app.live_cfg import LiveCfg
+from app.recording import COL, Recording, RecordingStore, Replay, row_of
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
@@ -33,9 +34,32 @@ CATCH_UP_S = 0.5
 """Up to this far behind the wall clock, missed steps are made up at once (a busy machine
 deschedules the thread for a few ms now and then); further behind, the schedule restarts
 from now and the loss shows as a real-time factor below 1."""
+TARGET_RING = 256
+"""Steps of IK targets kept (for each step's row of a recording): more than the look-ahead."""
 RTF_MARK_S = 0.5
 RTF_WINDOW_MARKS = 5
 """The real-time factor spans the last 4 marks, 0.5 s apart: about 2 s of wall time."""
+
+
+class PlaygroundLeader(LiveLeader):
+    """:class:`LiveLeader` with the derivatives of ``drrl eval``'s leader: velocity and
+    acceleration as central differences over the solved joints (``ik.solve_path``'s), one
+    step more of look-ahead solved for them. A recorded run exported as a ``csv:``
+    reference then gives ``drrl eval`` the very leader the playground had, and the same mean
+    error to the digit; the backward differences of LiveLeader lag the velocity by half a
+    step (0.1 to 1.5 mm of mean error on a 4 s recording)."""
+
+    def advance(self, step: int) -> None:
+        super().advance(step + 1)
+
+    def state(self, step: int):
+        k = self._known(step)
+        if k + 1 > self._solved:  # not after advance(); kept for a caller that looks further
+            return super().state(step)
+        n, dt = self.n, self.period_s
+        q, qn = self._q[k % n], self._q[(k + 1) % n]
+        qp = q if k == 0 else self._q[(k - 1) % n]  # at rest before step 0, as solve_path
+        return q.copy(), (qn - qp) / (2 * dt), (qn - 2 * q + qp) / dt**2
 
 
 class LiveRunner:
@@ -70,6 +94,12 @@ class LiveRunner:
         self.last_compare_divergence: dict | None = None
         self.realtime_factor = 0.0
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
+        self.recordings = RecordingStore()
+        self._recording: Recording | None = None
+        self._replay: Replay | None = None
+        self._live_cfg = self.cfg  # the config to return to after a replay
+        self._targets = np.zeros((TARGET_RING, 3))  # the IK's target of each recent step
+        self._notify_pending = False
         self._thread = DaemonLoop(self._run, "drrl-sim")
         self.refresh_controllers()
         if self.cfg.controller in self.unavailable:
@@ -125,7 +155,8 @@ class LiveRunner:
         """A new loop, the follower (and the compare follower) at rest in the leader's
         current configuration. Oracles read the leader's future: the leader looks ahead by
         the action delay."""
-        leader = LiveLeader(self.target, cfg.loop.period_s, cfg.loop.action_delay_steps)
+        leader = PlaygroundLeader(self._target_call, cfg.loop.period_s,
+                                  cfg.loop.action_delay_steps)  # fmt: skip
         self.loop = TeleopLoop(cfg.loop, controller, leader)
         self.loop.attach_compare(compare)
         self.run_divergences = 0
@@ -134,6 +165,19 @@ class LiveRunner:
         self.history.clear()
         self._rtf_marks.clear()
         self._at_rest()
+
+    def _target_call(self, t_s: float) -> np.ndarray:
+        """The leader's target at loop time ``t_s``: the generator's (drag, autopilot), or in
+        a replay the recorded one; recorded while a recording runs."""
+        x = self._replay.next_target(t_s) if self._replay is not None else self.target(t_s)
+        if self._recording is not None:
+            self._recording.targets.append((float(t_s), x.copy()))
+        k = int(round(t_s / self.period_s))
+        if k == 0:  # a (re)start: the leader rests on it through its look-ahead
+            self._targets[:] = x
+        else:
+            self._targets[k % TARGET_RING] = x
+        return x
 
     def _at_rest(self) -> None:
         """The latest snapshot: the loop before its next step (after a build or reset)."""
@@ -145,22 +189,37 @@ class LiveRunner:
     # -- stepping -------------------------------------------------------------------------
 
     def _step_locked(self) -> None:
+        rp = self._replay
+        if rp is not None:
+            if rp.done:
+                return
+            for event in rp.due_events():
+                self._replay_event(event)
         try:
             rec = self.loop.step()
         except Exception as e:  # a failing controller or IK is handled like a divergence
             self._diverged(f"{type(e).__name__}: {e}")
             return
         self.total_steps += 1
+        info = self.loop.controller.info
+        est = info.leader.q if info.leader is not None else None
+        compare = compare_view(self.loop)
+        if self._recording is not None:
+            target = self._targets[rec.step % TARGET_RING]
+            self._recording.add_row(row_of(rec, target, est, compare, self.t_s, self.period_s))
+            if self._recording.full:
+                self._stop_recording("full")
+        if rp is not None:
+            rp.check(rec.follower_q)
         if rec.diverged or not math.isfinite(rec.error_m):
             self._diverged(self.loop.diverged_reason or "non-finite error")
             return
         crec = self.loop.compare_record
         if crec is not None and (crec.diverged or not math.isfinite(crec.error_m)):
             self._compare_diverged(crec.reason or "non-finite error")
-        info = self.loop.controller.info
-        est = info.leader.q if info.leader is not None else None
+            compare = compare_view(self.loop)
         snap = Snapshot.of_step(rec, est, self.fk, self.period_s, self.t_s, self.total_steps,
-                                info.torque_nm, info.gains, compare_view(self.loop))  # fmt: skip
+                                info.torque_nm, info.gains, compare)  # fmt: skip
         timing = self.loop.timing_s
         cost_ms = (timing.get("total", 0.0) + timing.get("leader", 0.0)) * 1000.0
         self._latest = snap
@@ -178,6 +237,8 @@ class LiveRunner:
             "reason": reason,
             "wall_time": time.time(),
         }
+        if self._recording is not None:
+            self._recording.event("divergence", reason=reason)
         self.loop.reset(self.seed)
         self._at_rest()
 
@@ -192,6 +253,8 @@ class LiveRunner:
             "reason": reason,
             "wall_time": time.time(),
         }
+        if self._recording is not None:
+            self._recording.event("compare_divergence", reason=reason)
         self.loop.compare.reset(self.loop, self.loop.step_index)
         self.loop.compare_record = None
 
@@ -205,6 +268,7 @@ class LiveRunner:
         with self._lock:
             for _ in range(n):
                 self._step_locked()
+        self._flush_notify()
 
     def _run(self, stop: threading.Event) -> None:
         """Step at the control rate against the wall clock. Late steps are caught up with at
@@ -212,7 +276,7 @@ class LiveRunner:
         real time, visible in ``realtime_factor``)."""
         next_t = time.perf_counter()
         while not stop.is_set():
-            if self.paused:
+            if self.paused or (self._replay is not None and self._replay.done):
                 self._rtf_marks.clear()
                 time.sleep(0.01)
                 next_t = time.perf_counter()
@@ -220,6 +284,7 @@ class LiveRunner:
             with self._lock:
                 self._step_locked()
                 self._update_rtf()
+            self._flush_notify()
             next_t += self.period_s / self.cfg.sim_speed  # slow motion stretches the schedule
             now = time.perf_counter()
             if next_t > now:
@@ -253,6 +318,12 @@ class LiveRunner:
         """``fn(cfg)`` after every accepted config change (the viewer syncs its GUI)."""
         self._listeners.append(fn)
 
+    def _flush_notify(self) -> None:
+        """Tell the listeners of a config a replay switched to (outside the step's lock)."""
+        if self._notify_pending:
+            self._notify_pending = False
+            self._notify(self.cfg)
+
     def _notify(self, cfg: LiveCfg) -> None:
         for fn in list(self._listeners):
             try:
@@ -266,6 +337,17 @@ class LiveRunner:
         with self._apply_lock:
             new = self.cfg.patched(patch)
             if new == self.cfg:
+                return new
+            if self._replay is not None:
+                if set(patch) - {"sim_speed"}:
+                    raise ValueError(
+                        "a replay is running: only sim_speed (slow motion) may change; stop "
+                        'it first (POST /api/replay {"id": null})'
+                    )
+                with self._lock:
+                    self.cfg = new
+                    self._live_cfg = replace(self._live_cfg, sim_speed=new.sim_speed)
+                self._notify(new)
                 return new
             rebuild = new.needs_new_loop(self.cfg)
             controller = self._make_controller(new) if rebuild else None
@@ -283,6 +365,9 @@ class LiveRunner:
                 self.target.mode = new.leader_mode
                 self.target.speed = new.speed
                 self.cfg = new
+                if self._recording is not None:
+                    self._recording.event("config", cfg=new, patch=dict(patch), rebuilt=rebuild,
+                                          compare_changed=compare_changed)  # fmt: skip
         self._notify(new)
         return new
 
@@ -290,16 +375,28 @@ class LiveRunner:
         """Drag the leader's target (switches the leader to ``drag``). Raises
         :class:`~drrl_core.operator.WorkspaceError` outside the workspace."""
         p = check_target(position_m)
+        self._refuse_in_replay("the target")
         if self.cfg.leader_mode != "drag":
             self.apply({"leader_mode": "drag"})  # holds the target where it is first
         with self._lock:
             self.target.goal_m = p
+            if self._recording is not None:
+                self._recording.event("target", position_m=p.tolist())
         return p
+
+    def _refuse_in_replay(self, what: str) -> None:
+        if self._replay is not None:
+            raise ValueError(f"a replay is running: {what} cannot change; stop it first "
+                             '(POST /api/replay {"id": null})')  # fmt: skip
 
     def inject_fault(self, spec: str) -> dict:
         """A network fault now: ``outage:T:D`` and ``burst:T:D:P`` start T s from now, a
         ``spike:P:MS`` holds until cleared (the specs of ``drrl eval --fault``). It lasts
         until the loop is rebuilt (a config change or a reset). Raises ``ValueError``."""
+        self._refuse_in_replay("faults")
+        return self._inject(spec)
+
+    def _inject(self, spec: str) -> dict:
         fault = parse_fault(spec)
         with self._lock:
             loop_now_s = self.loop.step_index * self.period_s
@@ -311,21 +408,162 @@ class LiveRunner:
             shown = None if window is None else [w + offset for w in window]
             event = {"spec": spec, "kind": fault.kind, "window_s": shown}
             self.injected_faults.append(event)
+            if self._recording is not None:
+                self._recording.event("fault", spec=spec)
         return event
 
     def clear_faults(self) -> None:
         """Drop every injected fault (a configured one stays)."""
+        self._refuse_in_replay("faults")
+        self._clear_faults()
+
+    def _clear_faults(self) -> None:
         with self._lock:
             self.loop.channel.faults.clear_added()
             self.injected_faults.clear()
+            if self._recording is not None:
+                self._recording.event("clear_faults")
 
     def reset(self) -> None:
-        """Restart the loop with the current config (the follower at rest on the leader)."""
+        """Restart the loop with the current config (the follower at rest on the leader); in a
+        replay, restart the replay."""
         with self._apply_lock:
+            if self._replay is not None:
+                with self._lock:
+                    self._replay_restart()
+                return
             controller = self._make_controller(self.cfg)
             compare = self._make_compare(self.cfg)
             with self._lock:
                 self._build(self.cfg, controller, compare)
+                if self._recording is not None:
+                    self._recording.event("reset")
+
+    # -- recording and replay -------------------------------------------------------------
+
+    def record(self, on: bool) -> dict:
+        """Start (the loop rebuilt from the current config: a known start) or stop a
+        recording; returns its summary. Starting while one runs returns that one."""
+        with self._apply_lock:
+            if not on:
+                with self._lock:
+                    if self._recording is None:
+                        return {"id": None, "recording": False}
+                    return self._stop_recording("stopped")
+            if self._recording is not None:
+                return self._recording.summary()
+            self._refuse_in_replay("recording")
+            controller, compare = self._make_controller(self.cfg), self._make_compare(self.cfg)
+            with self._lock:
+                rec = Recording(self.recordings.new_id(), self.cfg, self.seed, self.period_s,
+                                self.cfg.loop.action_delay_steps, self.t_s)  # fmt: skip
+                self._recording = rec  # before the build: its targets are the first recorded
+                self.recordings.add(rec)
+                self._build(self.cfg, controller, compare)
+                return rec.summary()
+
+    def _stop_recording(self, why: str) -> dict:
+        rec, self._recording = self._recording, None
+        rec.stopped = why
+        return rec.summary()
+
+    def list_recordings(self) -> list[dict]:
+        with self._lock:
+            return [r.summary() for r in reversed(self.recordings.list())]
+
+    def export_recording(self, rec_id: str, fmt: str = "json"):
+        """The recording as CSV text or a JSON-ready dict (``RecordingNotFound``)."""
+        from dataclasses import replace as copy_of
+
+        from app.recording import to_csv, to_json
+
+        if fmt not in ("csv", "json"):
+            raise ValueError(f"format must be csv or json, got {fmt!r}")
+        with self._lock:
+            rec = self.recordings.get(rec_id)
+            if rec is self._recording:  # still growing: export what it holds now
+                rec = copy_of(rec, _rows=rec.rows.copy(), events=list(rec.events),
+                              targets=list(rec.targets))  # fmt: skip
+        return to_csv(rec) if fmt == "csv" else to_json(rec)
+
+    def replay(self, rec_id: str | None) -> dict | None:
+        """Replay a recording from its start (its config, seed and targets), or with None
+        stop the replay and return to the live config. The pause and the slow motion apply
+        as in a live run; :meth:`seek` scrubs."""
+        with self._apply_lock:
+            if rec_id is None:
+                if self._replay is None:
+                    return None
+                cfg = self._live_cfg
+                controller, compare = self._make_controller(cfg), self._make_compare(cfg)
+                with self._lock:
+                    self._replay = None
+                    self.cfg = cfg
+                    self._build(cfg, controller, compare)
+                self._notify(cfg)
+                return None
+            rec = self.recordings.get(rec_id)
+            if self._recording is not None:
+                raise ValueError("a recording is running: stop it first (POST /api/record "
+                                 '{"on": false})')  # fmt: skip
+            if rec.n == 0:
+                raise ValueError(f"recording {rec_id!r} has no steps")
+            with self._lock:
+                if self._replay is None:
+                    self._live_cfg = self.cfg
+                self._replay = Replay(rec)
+                self._replay_restart()
+                status = self._replay.status(self.paused)
+        self._notify(self.cfg)
+        return status
+
+    def _replay_restart(self) -> None:
+        """The replay from its first step: the recording's config, rebuilt."""
+        rp = self._replay
+        rp.rewind()
+        cfg = replace(rp.rec.cfg, sim_speed=self.cfg.sim_speed)
+        self.cfg = cfg
+        self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
+
+    def _replay_event(self, e: dict) -> None:
+        """Apply a recorded event at its step (under the lock)."""
+        kind = e["kind"]
+        if kind == "config":
+            cfg = replace(e["cfg"], sim_speed=self.cfg.sim_speed)
+            if e["rebuilt"]:
+                self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
+            elif e["compare_changed"]:
+                self.loop.attach_compare(self._make_compare(cfg))
+                self.run_compare_divergences = 0
+            self.cfg = cfg
+            self._notify_pending = True
+        elif kind == "reset":
+            self._build(self.cfg, self._make_controller(self.cfg), self._make_compare(self.cfg))
+        elif kind == "fault":
+            self._inject(e["spec"])
+        elif kind == "clear_faults":
+            self._clear_faults()
+
+    def seek(self, t_s: float) -> dict:
+        """Scrub a replay to ``t_s`` (s from its start): forward by stepping at once, backward
+        by replaying from the start (deterministic, so the same states)."""
+        with self._apply_lock:
+            rp = self._replay
+            if rp is None:
+                raise ValueError('no replay is running: POST /api/replay {"id": ID} first')
+            if not (math.isfinite(t_s) and t_s >= 0):
+                raise ValueError(f"t_s must be a finite time >= 0 s, got {t_s}")
+            n = min(int(round(t_s / self.period_s)), rp.rec.n)
+            with self._lock:
+                if n < rp.i:
+                    self._replay_restart()
+                for _ in range(2 * rp.rec.n + 10):  # a step that raises does not advance
+                    if rp.i >= n or rp.done:
+                        break
+                    self._step_locked()
+                status = rp.status(self.paused)
+        self._flush_notify()
+        return status
 
     def set_paused(self, paused: bool) -> None:
         self.paused = bool(paused)
@@ -336,8 +574,17 @@ class LiveRunner:
     def snapshot(self) -> Snapshot:
         with self._lock:
             drag = self.cfg.leader_mode == "drag"
+            rp, rec = self._replay, self._recording
+            if rp is not None:  # the replayed leader's target, not the generator's
+                t0 = COL["target_x"]
+                target = rp.rec.rows[max(rp.i - 1, 0), t0 : t0 + 3].copy()
+            else:
+                target = self.target.goal_m.copy() if drag else self.target.position_m
             return self._latest.live(
-                target_m=self.target.goal_m.copy() if drag else self.target.position_m,
+                target_m=target,
+                recording=None if rec is None else {"id": rec.id, "t_s": rec.duration_s,
+                                                    "steps": rec.n},
+                replay=None if rp is None else rp.status(self.paused),
                 paused=self.paused,
                 realtime_factor=0.0 if self.paused else float(self.realtime_factor),
                 divergences=self.divergences,

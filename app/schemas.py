@@ -178,6 +178,26 @@ class CompareOut(BaseModel):
     )
 
 
+class RecordingNow(BaseModel):
+    id: str
+    t_s: float = Field(description="recorded so far, s")
+    steps: int
+
+
+class ReplayOut(BaseModel):
+    id: str
+    t_s: float = Field(description="replayed so far, s from the recording's start")
+    duration_s: float
+    step: int
+    steps: int
+    done: bool = Field(description="at its end (it holds there until stopped or scrubbed)")
+    paused: bool
+    max_deviation_rad: float = Field(
+        description="largest |replayed - recorded| follower joint angle so far (0: exact)"
+    )
+    desync: str = Field(description="why the replay left the recording, if it did")
+
+
 class StateOut(BaseModel):
     t: float = Field(description="simulation time since the server started, s")
     step: int
@@ -204,6 +224,8 @@ class StateOut(BaseModel):
     compare: CompareOut | None = Field(
         None, description="the compare follower on the same packet stream (A/B); null when off"
     )
+    recording: RecordingNow | None = Field(None, description="the recording running, if any")
+    replay: ReplayOut | None = Field(None, description="the replay running, if any")
 
     @classmethod
     def of(cls, s: Snapshot, cfg: LiveCfg) -> StateOut:
@@ -235,6 +257,8 @@ class StateOut(BaseModel):
                 kp=np.asarray(s.gains["kp"]).tolist(), kd=np.asarray(s.gains["kd"]).tolist()
             ),
             compare=_compare(s.compare),
+            recording=s.recording,
+            replay=s.replay,
         )  # fmt: skip
 
 
@@ -292,6 +316,37 @@ class MetricsOut(BaseModel):
     )
     run_compare_divergences: int = 0
     last_compare_divergence: Divergence | None = None
+
+
+class RecordIn(_Strict):
+    on: StrictBool = Field(description="true starts a recording (the loop restarts at rest: "
+                           "a known start), false stops it")  # fmt: skip
+
+
+class RecordingOut(BaseModel):
+    id: str | None = Field(description="server-made (rec-0001, ...); null: none was running")
+    created: float | None = None
+    controller: str | None = None
+    compare: str | None = None
+    delay: str | None = None
+    seed: int | None = None
+    steps: int = 0
+    duration_s: float = 0.0
+    mean_error_m: float | None = Field(None, description="over every recorded step")
+    events: int = 0
+    recording: bool = Field(description="still recording")
+    exact_for_eval: bool = Field(
+        False, description="drrl eval on its CSV reruns it: no change, reset, fault or "
+        "divergence after its start",
+    )  # fmt: skip
+
+
+class ReplayIn(_Strict):
+    id: StrictStr | None = Field(description="a recording's id; null stops the replay")
+
+
+class SeekIn(_Strict):
+    t_s: StrictFloat | StrictInt = Field(ge=0, description="s from the recording's start")
 
 
 class ControllerOut(BaseModel):

@@ -19,6 +19,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import uvicorn
 from fastapi import (
@@ -32,12 +33,13 @@ from fastapi import (
     WebSocketDisconnect,
 )
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from app.live import LiveRunner
 from app.live_cfg import LiveCfg
 from app.proxy import VISER_HOST, add_view_proxy
+from app.recording import RecordingNotFound
 from app.schemas import (
     ConfigOut,
     ConfigPatch,
@@ -47,7 +49,12 @@ from app.schemas import (
     HealthOut,
     MetricsOut,
     PauseIn,
+    RecordIn,
+    RecordingOut,
+    ReplayIn,
+    ReplayOut,
     ResultsDir,
+    SeekIn,
     StateOut,
     StepIn,
     TargetIn,
@@ -274,6 +281,55 @@ def create_app(
         """Advance ``n`` control steps at once (meant for a paused simulation)."""
         runner.step(body.n if body is not None else 1)
         return state()
+
+    @app.post("/api/record", response_model=RecordingOut, dependencies=guarded)
+    def post_record(body: RecordIn) -> RecordingOut:
+        """Start (``{"on": true}``: the loop restarts at rest, a known start) or stop a
+        recording. Recordings are kept in memory: the last 8, each at most 60 s."""
+        try:
+            return RecordingOut(**runner.record(body.on))
+        except ValueError as e:
+            raise _unprocessable(e) from None
+
+    @app.get("/api/recordings", response_model=list[RecordingOut])
+    def get_recordings() -> list[RecordingOut]:
+        """The recordings in memory, newest first."""
+        return [RecordingOut(**r) for r in runner.list_recordings()]
+
+    @app.get("/api/recordings/{rec_id}", responses={404: {"description": "no such recording"}})
+    def get_recording(rec_id: str, format: Literal["json", "csv"] = "json") -> Response:
+        """A recording: ``json`` (summary, config, events, the drrl eval command, every
+        step's columns) or ``csv`` (t,x,y,z first: a ``csv:`` reference of drrl eval)."""
+        try:
+            out = runner.export_recording(rec_id, format)
+        except RecordingNotFound as e:
+            raise HTTPException(status_code=404, detail=str(e)) from None
+        name = f"{rec_id}.{format}"
+        disposition = {"content-disposition": f'attachment; filename="{name}"'}
+        if format == "csv":
+            return PlainTextResponse(out, media_type="text/csv", headers=disposition)
+        return JSONResponse(out, headers=disposition)
+
+    @app.post("/api/replay", response_model=ReplayOut | None, dependencies=guarded)
+    def post_replay(body: ReplayIn) -> ReplayOut | None:
+        """Replay a recording from its start (``{"id": ID}``; its config, seed and the
+        leader's recorded targets), or stop the replay (``{"id": null}``). Pause with
+        ``/api/pause``, slow down with ``sim_speed``, scrub with ``/api/replay/seek``."""
+        try:
+            out = runner.replay(body.id)
+        except RecordingNotFound as e:
+            raise HTTPException(status_code=404, detail=str(e)) from None
+        except ValueError as e:
+            raise _unprocessable(e) from None
+        return None if out is None else ReplayOut(**out)
+
+    @app.post("/api/replay/seek", response_model=ReplayOut, dependencies=guarded)
+    def post_replay_seek(body: SeekIn) -> ReplayOut:
+        """Scrub the replay to ``t_s`` s from the recording's start."""
+        try:
+            return ReplayOut(**runner.seek(float(body.t_s)))
+        except ValueError as e:
+            raise _unprocessable(e) from None
 
     @app.get("/api/controllers", response_model=list[ControllerOut])
     def get_controllers() -> list[ControllerOut]:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from app.live_cfg import LiveCfg
+from app.recording import RecordingNotFound
 from drrl_core.operator import WorkspaceError
 
 PUBLISH_HZ = 100.0
@@ -37,7 +38,8 @@ STATS_EVERY = 10
 """Publishes between two copies of the statistics and the chart (10 Hz)."""
 COMMAND_TIMEOUT_S = 60.0
 """Longest wait for the child to answer a command (a config change rebuilds the loop)."""
-_ERRORS = {"ValueError": ValueError, "WorkspaceError": WorkspaceError}
+_ERRORS = {"ValueError": ValueError, "WorkspaceError": WorkspaceError,
+           "RecordingNotFound": RecordingNotFound}  # fmt: skip
 
 
 class SimProcessError(RuntimeError):
@@ -283,6 +285,21 @@ class SimClient:
 
     def refresh_controllers(self) -> list[str]:
         return self._call("refresh_controllers")
+
+    def record(self, on: bool) -> dict:
+        return self._call("record", bool(on))
+
+    def list_recordings(self) -> list[dict]:
+        return self._call("list_recordings")
+
+    def export_recording(self, rec_id: str, fmt: str = "json"):
+        return self._call("export_recording", str(rec_id), str(fmt))
+
+    def replay(self, rec_id: str | None) -> dict | None:
+        return self._call("replay", rec_id)
+
+    def seek(self, t_s: float) -> dict:
+        return self._call("seek", float(t_s))
 
     def start(self) -> None:
         """The child steps from its start; nothing to do (the runner's interface)."""

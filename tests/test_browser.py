@@ -221,3 +221,42 @@ def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playgro
     assert _api(playground, "GET", "/api/state")["divergences"] == 0
     _api(playground, "PUT", "/api/config", json={"compare": None})
     _wait_for(lambda: select.input_value() == "", timeout_s=20)
+
+
+def test_record_download_replay_pause_and_scrub_from_the_page(page, playground):
+    wait_for_robots(page)
+    record = page.locator("#record")
+    record.click()  # the header's button reaches the simulation
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["recording"] is not None)
+    _wait_for(lambda: "Stop recording" in record.inner_text())
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["recording"]["t_s"] > 1.5, 20)
+    record.click()
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["recording"] is None)
+    rid = _api(playground, "GET", "/api/recordings")[0]["id"]
+    entry = page.locator(f"#recordings .rec[data-id='{rid}']")
+    _wait_for(lambda: entry.count() == 1 and entry.locator("button.replay").count() == 1)
+    href = entry.locator("a", has_text="csv").get_attribute("href")
+    csv_text = httpx.get(f"http://127.0.0.1:{playground.cfg.port}{href}", timeout=10).text
+    assert csv_text.startswith("t,x,y,z,") and csv_text.count("\n") > 300
+    entry.locator("button.replay").click()  # replay it from the list
+    _wait_for(lambda: (_api(playground, "GET", "/api/state")["replay"] or {}).get("id") == rid)
+    _wait_for(lambda: page.locator("#replaybar").is_visible())  # the page polls 4 times a s
+    page.locator("#replaypause").click()
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["replay"]["paused"])
+    # Scrub: the range input, moved as a user would, seeks the replay.
+    page.locator("#scrub").evaluate(
+        "el => { el.value = '0.8'; el.dispatchEvent(new Event('input'));"
+        " el.dispatchEvent(new Event('change')); }"
+    )
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["replay"]["step"] == 200)
+    rp = _api(playground, "GET", "/api/state")["replay"]
+    assert rp["max_deviation_rad"] == 0.0 and rp["desync"] == ""
+    _wait_for(lambda: page.locator("#replaytime").inner_text().startswith("0.80"))
+    # An API change shows in the page: the replay stopped, a recording started.
+    _api(playground, "POST", "/api/pause", json={"paused": False})
+    _api(playground, "POST", "/api/replay", json={"id": None})
+    _wait_for(lambda: not page.locator("#replaybar").is_visible())
+    _api(playground, "POST", "/api/record", json={"on": True})
+    _wait_for(lambda: "Stop recording" in record.inner_text())
+    _api(playground, "POST", "/api/record", json={"on": False})
+    _wait_for(lambda: "Stop recording" not in record.inner_text())

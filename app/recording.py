@@ -1,0 +1,335 @@
+"""Recordings of the playground: every step's state, the events, and what a replay needs.
+
+A recording starts with a rebuild of the loop (both robots at rest where the leader is), so
+that it has a known start; from there on the run is deterministic given the config, the seed
+and the targets the leader's IK was given. A recording therefore keeps
+
+- the config at its start and every change after it (``events``, at the step before which
+  they happened: config changes, resets, faults, compare changes; drags, divergences as
+  information);
+- every target the leader's IK asked for, in order (``targets``): a replay feeds them back,
+  so the leader, and with it everything else, repeats to the last bit;
+- every step's state (:data:`COLUMNS`), for the export and to check a replay against.
+
+Recordings live in memory (no file is written): the last :data:`RECORDINGS_KEPT`, each at
+most :data:`MAX_RECORDING_S` long (a recording stops itself there). Ids are made here
+(``rec-0001``), never paths.
+
+The CSV export is also a ``csv:`` reference of ``drrl eval`` (its first four columns, t, x,
+y, z): x, y, z are the targets of the leader's IK at each step, and t is the ramped time
+s(t) of docs/benchmark.md ("References") at each step's time, because ``drrl eval``
+evaluates every reference at s(t): so eval's leader is given the very targets the live one
+was, and ``drrl eval --trajectory csv:FILE`` with the recording's config and seed
+(:func:`eval_command`) reproduces its mean error (tests/test_recording.py).
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.live_cfg import LiveCfg
+from drrl_core.panda import NUM_JOINTS
+from drrl_core.references import ramped_time
+
+RECORDINGS_KEPT = 8
+"""Recordings kept in memory; the oldest goes when a new one is stored."""
+MAX_RECORDING_S = 60.0
+"""A recording stops itself after this much simulated time (15,000 steps, about 8 MB)."""
+
+
+def _joints(name: str) -> tuple[str, ...]:
+    return tuple(f"{name}{j + 1}" for j in range(NUM_JOINTS))
+
+
+def _xyz(name: str) -> tuple[str, ...]:
+    return tuple(f"{name}_{a}" for a in "xyz")
+
+
+# fmt: off
+COLUMNS = (
+    "time_s", "step", "error_m", "sample_age_ms", "sample_sent_step",
+    *_xyz("target"), *_joints("leader_q"), *_joints("leader_qd"), *_xyz("leader_ee"),
+    *_joints("follower_q"), *_joints("follower_qd"), *_xyz("follower_ee"), *_joints("tau"),
+    *_joints("estimate_q"), "compare_error_m", *_joints("compare_q"), *_xyz("compare_ee"),
+)
+# fmt: on
+"""Per step: the playground's time, the loop's step, the tracking error, the agent's sample,
+the IK's target, both robots (rad, rad/s, m in each base frame), the torque sent, the
+estimate (NaN without one) and the compare follower (NaN when off)."""
+COL = {c: i for i, c in enumerate(COLUMNS)}
+REPLAYED = ("config", "reset", "fault", "clear_faults")
+"""Events a replay applies at their step; the others (target drags, divergences, the
+compare follower's resets) follow from the targets and the determinism of the loop."""
+EXACT_BREAKERS = ("config", "reset", "fault", "clear_faults", "divergence")
+"""Events after which ``drrl eval`` on the CSV no longer is the same run (it has no
+mid-run change, and stops at a divergence where the playground resets)."""
+
+
+class RecordingNotFound(LookupError):
+    """No recording with that id (the API answers 404)."""
+
+
+@dataclass
+class Recording:
+    """One recorded run (see the module's docstring)."""
+
+    id: str
+    cfg: LiveCfg
+    """The config at the start (the loop was rebuilt from it)."""
+    seed: int
+    period_s: float
+    lookahead_steps: int
+    start_t_s: float
+    """The playground's clock at the start."""
+    created: float = field(default_factory=time.time)
+    targets: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    """Every (loop time, target) the leader's IK was given, in order."""
+    events: list[dict] = field(default_factory=list)
+    stopped: str = ""
+    """Why it ended ("" while it runs): ``stopped``, ``full`` (MAX_RECORDING_S)."""
+    _rows: np.ndarray = field(default_factory=lambda: np.empty((1024, len(COLUMNS))))
+    n: int = 0
+
+    @property
+    def max_steps(self) -> int:
+        return int(round(MAX_RECORDING_S / self.period_s))
+
+    @property
+    def full(self) -> bool:
+        return self.n >= self.max_steps
+
+    @property
+    def rows(self) -> np.ndarray:
+        """(steps, COLUMNS) of the steps so far (a view)."""
+        return self._rows[: self.n]
+
+    def add_row(self, row: np.ndarray) -> None:
+        if self.n == len(self._rows):
+            grown = np.empty((min(2 * self.n, self.max_steps), len(COLUMNS)))
+            grown[: self.n] = self._rows
+            self._rows = grown
+        self._rows[self.n] = row
+        self.n += 1
+
+    def event(self, kind: str, **detail) -> None:
+        """An event before the next step (``step`` = steps recorded so far)."""
+        self.events.append({"step": self.n, "t_s": self.n * self.period_s, "kind": kind,
+                            **detail})  # fmt: skip
+
+    @property
+    def duration_s(self) -> float:
+        return self.n * self.period_s
+
+    @property
+    def exact_for_eval(self) -> bool:
+        return not any(e["kind"] in EXACT_BREAKERS for e in self.events)
+
+    def summary(self) -> dict:
+        e = self.rows[:, COL["error_m"]]
+        return {
+            "id": self.id,
+            "created": self.created,
+            "controller": self.cfg.controller,
+            "compare": self.cfg.compare,
+            "delay": self.cfg.loop.delay.text,
+            "seed": self.seed,
+            "steps": self.n,
+            "duration_s": self.duration_s,
+            "mean_error_m": float(e.mean()) if self.n else None,
+            "events": len(self.events),
+            "recording": not self.stopped,
+            "exact_for_eval": self.exact_for_eval,
+        }
+
+
+def row_of(rec, target_m, estimate_q, compare: dict | None, t_s: float, period_s: float):
+    """One :data:`COLUMNS` row from the loop's ``StepRecord`` and the runner's extras."""
+    nan7, nan3 = np.full(NUM_JOINTS, np.nan), np.full(3, np.nan)
+    c = compare or {}
+    return np.concatenate([
+        [t_s, rec.step, rec.error_m, rec.sample.age_steps * period_s * 1000.0,
+         rec.sample.sent_step],
+        target_m, rec.leader_q, rec.leader_qd, rec.leader_x_m,
+        rec.follower_q, rec.follower_qd, rec.follower_x_m, rec.tau_cmd_nm,
+        nan7 if estimate_q is None else estimate_q,
+        [c.get("error_m", np.nan)], c.get("q", nan7), c.get("x_m", nan3),
+    ])  # fmt: skip
+
+
+class RecordingStore:
+    """The recordings in memory: the last :data:`RECORDINGS_KEPT`, by id."""
+
+    def __init__(self, kept: int = RECORDINGS_KEPT):
+        self.kept = kept
+        self._ids = itertools.count(1)
+        self._items: dict[str, Recording] = {}
+
+    def new_id(self) -> str:
+        return f"rec-{next(self._ids):04d}"
+
+    def add(self, rec: Recording) -> None:
+        self._items[rec.id] = rec
+        while len(self._items) > self.kept:
+            self._items.pop(next(iter(self._items)))
+
+    def get(self, rec_id: str) -> Recording:
+        try:
+            return self._items[rec_id]
+        except (KeyError, TypeError):
+            raise RecordingNotFound(
+                f"no recording {rec_id!r} (kept: {', '.join(self._items) or 'none'})"
+            ) from None
+
+    def list(self) -> list[Recording]:
+        return list(self._items.values())
+
+
+# -- export ----------------------------------------------------------------------------------
+
+
+def eval_command(rec: Recording, csv_path: str | None = None) -> list[str]:
+    """The ``drrl eval`` arguments that rerun ``rec`` from its CSV (same config and seed)."""
+    loop = rec.cfg.loop
+    cmd = [
+        "drrl", "eval", "--controller", rec.cfg.controller, "--delay", loop.delay.text,
+        "--seeds", str(rec.seed), "--duration", f"{rec.duration_s:.3f}",
+        "--trajectory", f"csv:{csv_path or rec.id + '.csv'}", "--receiver", loop.receiver,
+        "--obs-delay", f"{loop.obs_delay_ms:g}", "--action-delay", f"{loop.action_delay_ms:g}",
+        "--loss", f"{loop.loss:g}", "--natural-freq", f"{loop.natural_freq_rad_s:g}",
+        "--follower-predictor", loop.follower_predictor, "--plant", loop.plant.text,
+    ]  # fmt: skip
+    for f in loop.faults:
+        cmd += ["--fault", f]
+    return cmd
+
+
+def path_parameter(n: int, period_s: float) -> np.ndarray:
+    """The CSV's ``t`` column: s(t) at each step's time, exactly as ``drrl eval`` computes it
+    (``ik.solve_path`` evaluates the reference at ramped_time(arange(n) * dt))."""
+    return ramped_time(np.arange(n) * period_s)
+
+
+def to_csv(rec: Recording) -> str:
+    """t, x, y, z (the ``csv:`` reference) then every column of :data:`COLUMNS`; numbers in
+    full precision (repr), so that the reference reads back to the bit."""
+    rows = rec.rows
+    s = path_parameter(rec.n, rec.period_s)
+    tx, ty, tz = (COL[f"target_{a}"] for a in "xyz")
+    out = io.StringIO()
+    out.write(",".join(("t", "x", "y", "z", *COLUMNS)) + "\n")
+    for i in range(rec.n):
+        r = rows[i]
+        vals = (s[i], r[tx], r[ty], r[tz], *r)
+        out.write(",".join("" if math.isnan(v) else repr(float(v)) for v in vals) + "\n")
+    return out.getvalue()
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, LiveCfg):
+        return v.to_dict()
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def to_json(rec: Recording) -> dict:
+    """The summary, the config, the events, how to rerun it in ``drrl eval`` and every
+    step's columns (NaN as null)."""
+    rows = rec.rows
+    data = {c: [None if math.isnan(v) else float(v) for v in rows[:, i]]
+            for i, c in enumerate(COLUMNS)}  # fmt: skip
+    return {
+        **rec.summary(),
+        "period_s": rec.period_s,
+        "start_t_s": rec.start_t_s,
+        "stopped": rec.stopped,
+        "config": rec.cfg.to_dict(),
+        "events": [_jsonable({k: v for k, v in e.items() if k != "cfg"}) for e in rec.events],
+        "targets": len(rec.targets),
+        "eval": {
+            "command": " ".join(eval_command(rec)),
+            "exact": rec.exact_for_eval,
+            "note": "drrl eval on the CSV export reruns this recording (same leader, config "
+            "and seed) when exact is true: no change, reset, fault or divergence after "
+            "its start",
+        },
+        "columns": list(COLUMNS),
+        "data": data,
+    }
+
+
+# -- replay ----------------------------------------------------------------------------------
+
+
+class Replay:
+    """A recording played back: the leader's targets from the recording, the events at
+    their steps, and each replayed step checked against the recorded one."""
+
+    def __init__(self, rec: Recording):
+        self.rec = rec
+        self.rewind()
+
+    def rewind(self) -> None:
+        self.i = 0  # steps replayed
+        self._target = 0  # targets consumed
+        self._event = 0
+        self.max_deviation_rad = 0.0
+        self.desync = ""
+
+    @property
+    def done(self) -> bool:
+        return self.i >= self.rec.n
+
+    def next_target(self, t_s: float) -> np.ndarray:
+        """The recorded target of this IK call (held past the end)."""
+        targets = self.rec.targets
+        if self._target >= len(targets):
+            self.desync = self.desync or "the leader asked for more targets than recorded"
+            return targets[-1][1].copy()
+        t, x = targets[self._target]
+        if abs(t - t_s) > 1e-9 and not self.desync:
+            self.desync = f"target {self._target}: asked at t={t_s:.3f} s, recorded {t:.3f} s"
+        self._target += 1
+        return x.copy()
+
+    def due_events(self) -> list[dict]:
+        """The events to apply before the next step."""
+        out = []
+        events = self.rec.events
+        while self._event < len(events) and events[self._event]["step"] <= self.i:
+            e = events[self._event]
+            self._event += 1
+            if e["kind"] in REPLAYED:
+                out.append(e)
+        return out
+
+    def check(self, follower_q: np.ndarray) -> None:
+        """Compare the step just replayed with the recording's."""
+        q0 = COL["follower_q1"]
+        recorded = self.rec.rows[self.i, q0 : q0 + NUM_JOINTS]
+        self.max_deviation_rad = max(self.max_deviation_rad,
+                                     float(np.max(np.abs(follower_q - recorded))))  # fmt: skip
+        self.i += 1
+
+    def status(self, paused: bool) -> dict:
+        return {
+            "id": self.rec.id,
+            "t_s": self.i * self.rec.period_s,
+            "duration_s": self.rec.duration_s,
+            "step": self.i,
+            "steps": self.rec.n,
+            "done": self.done,
+            "paused": paused,
+            "max_deviation_rad": self.max_deviation_rad,
+            "desync": self.desync,
+        }

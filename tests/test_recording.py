@@ -1,0 +1,216 @@
+"""Record, replay, export: the runner's recordings, their CSV as a drrl eval reference, and
+the API over them."""
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.live import LiveRunner
+from app.recording import COL, COLUMNS, MAX_RECORDING_S, RECORDINGS_KEPT, eval_command
+from app.server import create_app
+from drrl_core.panda import NUM_JOINTS
+
+
+@pytest.fixture
+def runner():
+    r = LiveRunner()
+    yield r
+    r.stop()
+
+
+def _follower_q(rows):
+    q0 = COL["follower_q1"]
+    return rows[:, q0 : q0 + NUM_JOINTS]
+
+
+def test_a_recording_starts_at_rest_and_keeps_every_step(runner):
+    runner.step(200)  # mid-path: the recording restarts the loop at rest where the leader is
+    s = runner.record(True)
+    assert s["id"] == "rec-0001" and s["recording"] and s["steps"] == 0
+    assert runner.loop.step_index == 0 and not runner.loop.data.qvel.any()
+    runner.step(300)
+    assert runner.snapshot().recording == {"id": "rec-0001", "t_s": pytest.approx(1.2),
+                                           "steps": 300}  # fmt: skip
+    out = runner.record(False)
+    assert not out["recording"] and out["steps"] == 300
+    rec = runner.recordings.get("rec-0001")
+    rows = rec.rows
+    assert rows.shape == (300, len(COLUMNS))
+    assert rows[:, COL["step"]].tolist() == list(range(300))
+    assert rows[:, COL["error_m"]].mean() == pytest.approx(out["mean_error_m"])
+    assert np.isnan(rows[:, COL["compare_error_m"]]).all()  # no compare follower
+    assert runner.record(False) == {"id": None, "recording": False}  # nothing running
+    runner.step(10)
+    assert runner.recordings.get("rec-0001").n == 300  # stopped means stopped
+
+
+def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, capsys):
+    """The CSV's leader path is a csv: reference: drrl eval with the recording's config and
+    seed reruns the same run (here to far below the 0.1 mm asked)."""
+    from app.cli import main
+
+    runner.apply({"delay": "paper-var", "controller": "extrapolate"})
+    runner.step(250)  # the autopilot is under way
+    rid = runner.record(True)["id"]
+    runner.step(1000)  # 4 s
+    live_mean = runner.metrics()["mean_error_m"]  # the live readout (the window holds all)
+    summary = runner.record(False)
+    assert summary["mean_error_m"] == pytest.approx(live_mean, abs=1e-12)
+    assert summary["exact_for_eval"]
+    text = runner.export_recording(rid, "csv")
+    path = tmp_path / f"{rid}.csv"
+    path.write_text(text)
+    header = next(csv.reader(io.StringIO(text)))
+    assert header[:4] == ["t", "x", "y", "z"] and header[4:] == list(COLUMNS)
+    args = eval_command(runner.recordings.get(rid), str(path))[1:]
+    assert args[:2] == ["eval", "--controller"]
+    out = tmp_path / "eval"
+    assert main([*args, "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    capsys.readouterr()
+    (run,) = json.loads((out / "results.json").read_text())["runs"]
+    assert run["metrics"]["steps"] == 1000
+    assert abs(run["metrics"]["mean_m"] - live_mean) < 1e-4  # 0.1 mm
+    assert abs(run["metrics"]["mean_m"] - live_mean) < 1e-9  # in fact the same run
+
+
+def _record_a_busy_run(runner) -> str:
+    """A recording with every kind of event: a compare follower, a rebuild, a drag, a fault."""
+    runner.step(100)
+    rid = runner.record(True)["id"]
+    runner.step(150)
+    runner.apply({"compare": "hold"})
+    runner.step(100)
+    runner.set_target([0.45, -0.15, 0.3])
+    runner.step(100)
+    runner.inject_fault("burst:0:0.2:0.5")
+    runner.step(100)
+    runner.apply({"delay": "paper-high", "speed": 1.5})  # a rebuild
+    runner.step(150)
+    runner.reset()
+    runner.step(100)
+    runner.record(False)
+    return rid
+
+
+def test_a_replay_repeats_the_recording_exactly_and_scrubs(runner):
+    rid = _record_a_busy_run(runner)
+    rec = runner.recordings.get(rid)
+    kinds = [e["kind"] for e in rec.events]
+    assert {"config", "target", "fault", "reset"} <= set(kinds) and not rec.exact_for_eval
+    live_cfg = runner.cfg
+    st = runner.replay(rid)
+    assert st["step"] == 0 and st["steps"] == rec.n == 700
+    assert runner.cfg.controller == rec.cfg.controller and runner.cfg.compare is None
+    replayed = []
+    for _ in range(rec.n + 20):  # past the end it holds
+        runner.step(1)
+        replayed.append(runner.snapshot().record.follower_q)
+    st = runner._replay.status(False)
+    assert st["done"] and st["step"] == rec.n and st["desync"] == ""
+    assert st["max_deviation_rad"] <= 1e-9  # bit for bit, in fact
+    np.testing.assert_allclose(replayed[: rec.n], _follower_q(rec.rows), atol=1e-9, rtol=0)
+    assert runner.cfg.loop.delay.text == "paper-high"  # the recorded change, replayed
+    # Scrub back and forward: the same states again.
+    st = runner.seek(1.0)
+    assert st["step"] == 250 and not st["done"]
+    np.testing.assert_array_equal(runner.snapshot().record.follower_q, _follower_q(rec.rows)[249])
+    st = runner.seek(2.4)
+    assert st["step"] == 600 and st["max_deviation_rad"] <= 1e-9
+    assert runner.snapshot().compare["controller"] == "hold"  # the compare change, replayed
+    # In a replay only the slow motion may change; the rest is refused and nothing moves.
+    for bad in ({"controller": "hold"}, {"compare": None}):
+        with pytest.raises(ValueError, match="replay is running"):
+            runner.apply(bad)
+    with pytest.raises(ValueError, match="replay is running"):
+        runner.set_target([0.4, 0.1, 0.4])
+    with pytest.raises(ValueError, match="stop it first"):
+        runner.inject_fault("outage:0:1")
+    runner.apply({"sim_speed": 0.5})
+    assert runner.cfg.sim_speed == 0.5
+    assert runner.replay(None) is None
+    assert runner.cfg == live_cfg.patched({"sim_speed": 0.5}) and runner.snapshot().replay is None
+
+
+def test_the_store_keeps_the_last_recordings_and_ids_are_never_reused():
+    from app.live_cfg import LiveCfg
+    from app.recording import Recording, RecordingNotFound, RecordingStore
+
+    store = RecordingStore()
+    for _ in range(RECORDINGS_KEPT + 2):
+        store.add(Recording(store.new_id(), LiveCfg(), 0, 0.004, 13, 0.0))
+    ids = [r.id for r in store.list()]
+    assert len(ids) == RECORDINGS_KEPT and ids[0] == "rec-0003" and ids[-1] == "rec-0010"
+    with pytest.raises(RecordingNotFound, match="rec-0001"):
+        store.get("rec-0001")
+    rec = store.get("rec-0010")
+    assert rec.max_steps == int(MAX_RECORDING_S / 0.004)
+
+
+# -- API --------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def client(runner, tmp_path):
+    with TestClient(create_app(runner, results_dir=tmp_path)) as c:
+        yield c
+
+
+def test_record_list_download_and_replay_over_the_api(client, runner):
+    r = client.post("/api/record", json={"on": True})
+    assert r.status_code == 200 and r.json()["id"] == "rec-0001" and r.json()["recording"]
+    client.post("/api/step", json={"n": 100})
+    assert client.get("/api/state").json()["recording"]["steps"] == 100
+    done = client.post("/api/record", json={"on": False}).json()
+    assert done["steps"] == 100 and not done["recording"] and done["exact_for_eval"]
+    listing = client.get("/api/recordings").json()
+    assert [x["id"] for x in listing] == ["rec-0001"] and listing[0]["mean_error_m"] > 0
+    j = client.get("/api/recordings/rec-0001")
+    assert j.status_code == 200 and "attachment" in j.headers["content-disposition"]
+    body = j.json()
+    assert body["columns"] == list(COLUMNS) and len(body["data"]["error_m"]) == 100
+    assert body["eval"]["exact"] and "--trajectory csv:rec-0001.csv" in body["eval"]["command"]
+    assert body["config"]["controller"] == "extrapolate" and body["seed"] == 0
+    c = client.get("/api/recordings/rec-0001", params={"format": "csv"})
+    assert c.status_code == 200 and c.headers["content-type"].startswith("text/csv")
+    assert c.text.startswith("t,x,y,z,time_s,") and len(c.text.strip().split("\n")) == 101
+    rp = client.post("/api/replay", json={"id": "rec-0001"})
+    assert rp.status_code == 200 and rp.json()["steps"] == 100
+    client.post("/api/step", json={"n": 40})
+    s = client.get("/api/state").json()["replay"]
+    assert s["step"] == 40 and s["max_deviation_rad"] == 0.0
+    sk = client.post("/api/replay/seek", json={"t_s": 0.3})
+    assert sk.status_code == 200 and sk.json()["step"] == 75
+    refused = client.put("/api/config", json={"controller": "hold"})
+    assert refused.status_code == 422 and "replay is running" in refused.json()["detail"]
+    assert client.post("/api/record", json={"on": True}).status_code == 422
+    assert client.post("/api/replay", json={"id": None}).json() is None
+    assert client.get("/api/state").json()["replay"] is None
+
+
+@pytest.mark.parametrize(
+    "method, path, body, status, message",
+    [
+        ("get", "/api/recordings/rec-0042", None, 404, "rec-0042"),
+        ("get", "/api/recordings/..%2F..%2Fetc%2Fpasswd", None, 404, "Not Found"),  # not a path
+        ("get", "/api/recordings/passwd", None, 404, "no recording 'passwd'"),
+        ("get", "/api/recordings/rec-0001?format=xml", None, 422, "format"),
+        ("post", "/api/replay", {"id": "rec-0042"}, 404, "rec-0042"),
+        ("post", "/api/replay", {"id": 7}, 422, "id"),
+        ("post", "/api/replay", {}, 422, "id"),
+        ("post", "/api/replay/seek", {"t_s": 1.0}, 422, "no replay is running"),
+        ("post", "/api/replay/seek", {"t_s": -1}, 422, "t_s"),
+        ("post", "/api/record", {"on": "yes"}, 422, "on"),
+        ("post", "/api/record", {}, 422, "on"),
+        ("post", "/api/record", {"on": True, "path": "/tmp/x"}, 422, "path"),
+    ],
+)
+def test_bad_recording_requests_name_the_problem(client, runner, method, path, body, status,
+                                                 message):  # fmt: skip
+    loop = runner.loop
+    r = client.request(method.upper(), path, json=body)
+    assert r.status_code == status and message in r.json()["detail"]
+    assert runner.loop is loop and runner._recording is None  # nothing started or rebuilt
