@@ -165,27 +165,30 @@ def test_training_smoke_run_resume_and_ship(tmp_path):
 
 
 def test_normalised_reward_counts_the_position_error():
+    from dataclasses import replace
+
     from drrl_core.training.residual import MISMATCH_REWARD
 
     q = panda.HOME_Q_RAD
-    e = np.zeros(N)
-    e[1] = 0.02  # rad: MISMATCH_REWARD.q_scale_rad
     ed = np.zeros(N)
-    ed[1] = 0.5  # rad/s: qd_scale_rad_s
+    ed[1] = 1.0  # rad/s: qd_scale_rad_s
+    # 20 mm at the tool (tcp_scale_m) and 0.3 rad on joint 7, which the TCP does not show.
+    e7 = np.zeros(N)
+    e7[6] = 0.3
+    rec = replace(record(q + e7, q, lqd=ed), leader_x_m=np.array([0.02, 0.0, 0.0]))
     res = np.array([12.0, 0, 0, 0, 0, 0, 0])  # joint 1 at its bound
-    _, terms = residual_reward(MISMATCH_REWARD, record(q + e, q, lqd=ed), res, info_with(q),
-                               Truth(q), 6, (12.0, 12.0, 8.0, 8.0, 2.0, 2.0))  # fmt: skip
-    assert terms["track"] == pytest.approx(-1.0 - 0.1)  # position counts ten times velocity
+    bound = (12.0, 12.0, 8.0, 8.0, 2.0, 2.0)
+    r, terms = residual_reward(MISMATCH_REWARD, rec, res, info_with(q), Truth(q), 6, bound)
+    assert terms["track"] == pytest.approx(-1.0 - 0.1)  # the TCP error, not joint 7's
     assert terms["reg"] == pytest.approx(-0.05 / 6)
     with pytest.raises(ValueError, match="q_scale_rad"):
         RewardCfg(q_scale_rad=0.0)
+    with pytest.raises(ValueError, match="tcp_scale_m"):
+        RewardCfg(tcp_scale_m=-1.0)
     # A divergence costs the floor over the horizon: ending early must not pay.
-    from dataclasses import replace
-
-    diverged = replace(record(q + e, q, lqd=ed), diverged=True)
-    r, _ = residual_reward(MISMATCH_REWARD, diverged, res, info_with(q), Truth(q), 6,
-                           (12.0, 12.0, 8.0, 8.0, 2.0, 2.0))  # fmt: skip
-    assert r == pytest.approx(-1.1 - 0.05 / 6 - 20.0 * 100)
+    r_div, _ = residual_reward(MISMATCH_REWARD, replace(rec, diverged=True), res, info_with(q),
+                               Truth(q), 6, bound)  # fmt: skip
+    assert r_div == pytest.approx(r - 20.0 * 100)
 
 
 def test_designs_of_the_training_command():

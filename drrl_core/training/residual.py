@@ -87,6 +87,11 @@ class RewardCfg:
     lambda_a: float = 0.01
     q_scale_rad: float = 1.0
     """Joint position error that costs lambda_p a step."""
+    tcp_scale_m: float | None = None
+    """Score the position by the tool centre point's error (the table's metric) instead:
+    this error costs lambda_p a step. The joint error also holds what the TCP does not show
+    (0.17 rad RMS under `drrl-nominal` for a 6 mm TCP error: the redundant arm's null space),
+    which no residual on joints 1-6 can remove."""
     qd_scale_rad_s: float = 1.0
     """Joint velocity error that costs lambda_v a step."""
     action_normalised: bool = False
@@ -106,24 +111,27 @@ class RewardCfg:
             raise ValueError(f"reward_clip must be (low, high), got {self.reward_clip}")
         if not (self.q_scale_rad > 0 and self.qd_scale_rad_s > 0):
             raise ValueError("q_scale_rad and qd_scale_rad_s must be > 0")
+        if self.tcp_scale_m is not None and not self.tcp_scale_m > 0:
+            raise ValueError(f"tcp_scale_m must be > 0, got {self.tcp_scale_m}")
         if self.divergence_steps < 0:
             raise ValueError(f"divergence_steps must be >= 0, got {self.divergence_steps}")
 
 
 # The mismatch design (the residual issue): at the paper's weights the velocity term (-3.4 a
 # step at a zero residual, mostly the estimator's noise) drowned the position term (-0.3).
-# Here a 0.02 rad joint error (about 15 mm at the tool) costs 1 a step, velocity errors a
-# tenth as much per 0.5 rad/s, and a residual at its bound 0.05. A divergence costs the
-# floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
-MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.05, q_scale_rad=0.02,
-                            qd_scale_rad_s=0.5, action_normalised=True,
+# Here the position term is the TCP error, 20 mm of which costs 1 a step (the randomised
+# plants leave 5-60 mm under the nominal law, under the clip's floor at 89 mm, where the
+# reward has no slope), a joint velocity error of norm 1 rad/s 0.1, and a residual at its
+# bound 0.05. A divergence costs the floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
+MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.05, tcp_scale_m=0.02,
+                            qd_scale_rad_s=1.0, action_normalised=True,
                             divergence_steps=100)  # fmt: skip
 # Domain randomisation of the follower (drawn per episode from its channel seed). Ranges,
-# not the evaluation's values: a payload up to 1.5 kg, link masses -20 % to +30 %, friction
-# half to 2.5x, an actuator lag up to 8 ms, encoder noise up to 2e-4 rad and actuator noise
+# not the evaluation's values: a payload up to 1.2 kg, link masses -10 % to +25 %, friction
+# half to 2.5x, an actuator lag up to 6 ms, encoder noise up to 2e-4 rad and actuator noise
 # up to 0.1 Nm; each range includes the nominal value, so near-nominal plants are drawn too.
 TRAINING_PLANTS = (
-    "random:payload:0:1.5+random:mass:0.8:1.3+random:friction:0.5:2.5+random:torque-lag:0:8"
+    "random:payload:0:1.2+random:mass:0.9:1.25+random:friction:0.5:2.5+random:torque-lag:0:6"
     "+random:sensor-noise:0:0.0002+random:torque-noise:0:0.1"
 )
 # Beside the paper's figure-8s and the Lissajous curves, the operator families the estimator
@@ -139,9 +147,12 @@ def residual_reward(
 ) -> tuple[float, dict]:  # fmt: skip
     """Sec. 3.2.3's reward for the step ``record`` describes (see the module docstring)."""
     e_q_rad = record.leader_q - record.follower_q
-    e_q = e_q_rad / rcfg.q_scale_rad
+    if rcfg.tcp_scale_m is None:
+        e_p = e_q_rad / rcfg.q_scale_rad
+    else:
+        e_p = (record.leader_x_m - record.follower_x_m) / rcfg.tcp_scale_m
     e_qd = (record.leader_qd - record.follower_qd) / rcfg.qd_scale_rad_s
-    r_track = -rcfg.lambda_p * float(e_q @ e_q) - rcfg.lambda_v * float(e_qd @ e_qd)
+    r_track = -rcfg.lambda_p * float(e_p @ e_p) - rcfg.lambda_v * float(e_qd @ e_qd)
     a = residual_nm[:act_dim]
     if rcfg.action_normalised:
         a = a / np.asarray(bound_nm)

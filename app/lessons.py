@@ -1,0 +1,147 @@
+"""One-click scenes for a class: each lesson is two settings, A and B, whose difference is the
+point, with a two-line caption. A setting is a config patch (the fields of ``PUT
+/api/config``) and, optionally, a fault injected right after it (``POST /api/fault``).
+
+Every patch names the whole scene (controller, comparison, delay, loss, plant, leader path),
+so a lesson looks the same whatever ran before it. The figures in the captions are this
+repository's benchmark tables (README), not the live run's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+VARIANTS = ("A", "B")
+
+_SCENE = {"leader_mode": "lissajous", "speed": 1.0, "sim_speed": 1.0, "loss": 0.0,
+          "plant": "nominal", "receiver": "resample", "compare": None}  # fmt: skip
+"""What a lesson resets that another may have changed."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One side of a lesson."""
+
+    label: str
+    patch: dict
+    fault: str | None = None
+    """A fault spec of ``drrl eval --fault``, injected after the patch (it starts T s from
+    then)."""
+
+
+@dataclass(frozen=True)
+class Lesson:
+    name: str
+    title: str
+    caption: tuple[str, str]
+    a: Setting
+    b: Setting
+    tags: tuple[str, ...] = field(default=())
+
+    def setting(self, variant: str) -> Setting:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        return self.a if variant == "A" else self.b
+
+    def patch(self, variant: str) -> dict:
+        """The full config patch of ``variant``: the scene's defaults, then the setting's."""
+        return {**_SCENE, **self.setting(variant).patch}
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "title": self.title,
+            "caption": list(self.caption),
+            "A": {"label": self.a.label, "patch": self.patch("A"), "fault": self.a.fault},
+            "B": {"label": self.b.label, "patch": self.patch("B"), "fault": self.b.fault},
+        }
+
+
+def _s(label: str, fault: str | None = None, **patch) -> Setting:
+    return Setting(label, patch, fault)
+
+
+LESSONS: tuple[Lesson, ...] = (
+    Lesson(
+        "no-prediction",
+        "No prediction: the delayed loop is unstable",
+        (
+            "pd sees the follower 52 ms late and acts 52 ms later: without predicting either,",
+            "it diverges within about a second (the readout counts the resets); hold only adds "
+            "the follower-side predictor.",
+        ),  # fmt: skip
+        _s("pd (no predictor)", controller="pd", delay="paper-high"),
+        _s("hold (follower-side predictor)", controller="hold", delay="paper-high"),
+    ),
+    Lesson(
+        "hold-vs-predict",
+        "Hold the last sample, or predict the leader",
+        (
+            "Under 200-240 ms, holding the newest sample lags by the whole delay;",
+            "the Kalman extrapolation rolls it forward to the time the torque acts (green arm).",
+        ),
+        _s("hold", controller="hold", delay="paper-high", compare="extrapolate"),
+        _s("extrapolate", controller="extrapolate", delay="paper-high", compare="hold"),
+    ),
+    Lesson(
+        "variance",
+        "Same mean delay, different variance",
+        (
+            "Both delays average 140 ms. With a spread of 130-150 ms every sample is about as old;",
+            "with 40-240 ms the receiver keeps switching between fresh and stale samples.",
+        ),
+        _s("U(130, 150) ms", controller="extrapolate", delay="uniform:130:150"),
+        _s("U(40, 240) ms", controller="extrapolate", delay="paper-var"),
+    ),
+    Lesson(
+        "loss",
+        "Packet loss",
+        (
+            "A lost packet is a sample that never comes: the held one ages until the next.",
+            "The learned estimator's rollout covers the gap; watch the sample-age chart.",
+        ),
+        _s("no loss", controller="drrl-nominal", delay="paper-low"),
+        _s("30 % loss", controller="drrl-nominal", delay="paper-low", loss=0.3),
+    ),
+    Lesson(
+        "outage",
+        "A 2 s outage",
+        (
+            "Nothing arrives for 2 s (starting 1 s after the click). hold freezes the follower;",
+            "a predictor rolls on, caps its horizon, then holds at rest until packets return.",
+        ),
+        _s("hold", fault="outage:1:2", controller="hold", delay="paper-low"),
+        _s("drrl-nominal", fault="outage:1:2", controller="drrl-nominal", delay="paper-low"),
+    ),
+    Lesson(
+        "payload",
+        "A payload the nominal law does not know",
+        (
+            "1 kg at the tool: the agent's model is the identified arm without it, so it sags.",
+            "drrl's residual observes what the follower-side predictor got wrong and pushes back.",
+        ),
+        _s(
+            "drrl-nominal-ff (no residual)",
+            controller="drrl-nominal-ff",
+            delay="paper-var",
+            plant="payload:1",
+            compare="drrl",
+        ),  # fmt: skip
+        _s(
+            "drrl (learned residual)",
+            controller="drrl",
+            delay="paper-var",
+            plant="payload:1",
+            compare="drrl-nominal-ff",
+        ),  # fmt: skip
+    ),
+)
+
+BY_NAME = {lesson.name: lesson for lesson in LESSONS}
+
+
+def lesson(name: str) -> Lesson:
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise ValueError(f"unknown lesson {name!r}; choose one of {', '.join(BY_NAME)}") from None

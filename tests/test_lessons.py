@@ -1,0 +1,45 @@
+"""The playground's lessons: every setting is a valid config, and the scenes show what their
+captions say."""
+
+import pytest
+
+from app.lessons import LESSONS, VARIANTS, lesson
+from app.live import LiveRunner
+from app.live_cfg import LiveCfg
+from drrl_core.faults import parse_fault
+
+
+@pytest.mark.parametrize("les", LESSONS, ids=lambda x: x.name)
+def test_every_setting_is_a_valid_config_and_fault(les):
+    assert len(les.caption) == 2 and all(les.caption)
+    for v in VARIANTS:
+        cfg = LiveCfg().patched(les.patch(v))
+        assert cfg.controller == les.setting(v).patch["controller"]
+        if les.setting(v).fault:
+            parse_fault(les.setting(v).fault)
+    d = les.to_dict()
+    assert d["A"]["label"] != d["B"]["label"]
+
+
+def test_a_lesson_names_its_whole_scene():
+    """Whatever ran before, a lesson's setting looks the same."""
+    busy = LiveCfg().patched({"loss": 0.5, "plant": "payload:1", "leader_mode": "figure8"})
+    les = lesson("variance")
+    assert busy.patched(les.patch("A")) == LiveCfg().patched(les.patch("A"))
+
+
+def test_unknown_lesson_or_variant_is_refused():
+    with pytest.raises(ValueError, match="unknown lesson 'nope'"):
+        lesson("nope")
+    with pytest.raises(ValueError, match="variant"):
+        lesson("loss").setting("C")
+
+
+def test_no_prediction_diverges_and_the_predictor_does_not():
+    les = lesson("no-prediction")
+    resets = {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(les.patch(v)))
+        runner.step(750)  # 3 s
+        resets[v] = runner.run_divergences
+    assert resets["A"] >= 1 and resets["B"] == 0
