@@ -95,6 +95,11 @@ def _bench_parser(sub) -> None:
     p.add_argument(
         "--duration", type=float, default=5.0, metavar="S", help="--serve: seconds per controller"
     )
+    p.add_argument("--compare", default=None, metavar="NAME",
+                   help="--serve: run an A/B compare follower with this controller beside "
+                   "each one")  # fmt: skip
+    p.add_argument("--belief", action="store_true",
+                   help="--serve: draw the belief arms and the estimator's rollout")  # fmt: skip
     p.set_defaults(func=_cmd_bench)
 
 
@@ -442,7 +447,10 @@ def _cmd_bench_serve(args, parser) -> int:
 
     if not (0 < args.duration <= 600):
         parser.error(f"--duration must be in (0, 600] s, got {args.duration}")
-    out = run_serve_bench(duration_s=args.duration)
+    try:
+        out = run_serve_bench(duration_s=args.duration, compare=args.compare, belief=args.belief)
+    except ValueError as e:
+        parser.error(str(e))
     return _emit_json(out, args.json)
 
 

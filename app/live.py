@@ -34,6 +34,10 @@ CATCH_UP_S = 0.5
 """Up to this far behind the wall clock, missed steps are made up at once (a busy machine
 deschedules the thread for a few ms now and then); further behind, the schedule restarts
 from now and the loss shows as a real-time factor below 1."""
+VIEW_DEFAULTS = {"sample_arm": False, "estimate_arm": False, "rollout": False,
+                 "compare_arm": True}  # fmt: skip
+"""What the 3D view draws beyond the robots (GUI and ``PUT /api/view``): the belief arms at
+the agent's sample and estimate, the estimator's rollout, the compare follower's arm."""
 TARGET_RING = 256
 """Steps of IK targets kept (for each step's row of a recording): more than the look-ahead."""
 RTF_MARK_S = 0.5
@@ -100,6 +104,7 @@ class LiveRunner:
         self._live_cfg = self.cfg  # the config to return to after a replay
         self._targets = np.zeros((TARGET_RING, 3))  # the IK's target of each recent step
         self._notify_pending = False
+        self.view = dict(VIEW_DEFAULTS)
         self._thread = DaemonLoop(self._run, "drrl-sim")
         self.refresh_controllers()
         if self.cfg.controller in self.unavailable:
@@ -564,6 +569,37 @@ class LiveRunner:
                 status = rp.status(self.paused)
         self._flush_notify()
         return status
+
+    def set_view(self, patch: dict) -> dict:
+        """Change what the view draws (:data:`VIEW_DEFAULTS`); ``ValueError`` names a bad
+        field. The listeners hear it, as a config change."""
+        unknown = sorted(set(patch) - set(VIEW_DEFAULTS))
+        if unknown:
+            raise ValueError(f"unknown view field(s): {', '.join(unknown)}")
+        for k, v in patch.items():
+            if not isinstance(v, bool):
+                raise ValueError(f"{k} must be true or false, got {v!r}")
+        self.view = {**self.view, **patch}
+        self._notify(self.cfg)
+        return dict(self.view)
+
+    def belief(self) -> dict:
+        """What the agent believes now: the joints of its sample and estimate and the
+        estimator's rollout (:mod:`app.belief`), computed here, on demand (the view's rate)."""
+        from app.belief import rollout_tcp
+
+        with self._lock:
+            snap = self._latest
+            sample = snap.record.sample
+            r = rollout_tcp(self.loop.controller, sample, self.period_s, self.fk)
+        return {
+            "sample_q": np.asarray(sample.q).tolist(),
+            "estimate_q": None if snap.estimate_q is None else snap.estimate_q.tolist(),
+            "rollout_ee_m": None if r is None else r["tcp_m"].tolist(),
+            "rollout_kind": None if r is None else r["kind"],
+            "anchor_step": None if r is None else r["anchor_step"],
+            "target_step": None if r is None else r["target_step"],
+        }
 
     def set_paused(self, paused: bool) -> None:
         self.paused = bool(paused)

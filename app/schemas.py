@@ -349,6 +349,46 @@ class SeekIn(_Strict):
     t_s: StrictFloat | StrictInt = Field(ge=0, description="s from the recording's start")
 
 
+class ViewPatch(_Strict):
+    """What the 3D view draws beyond the robots; any subset."""
+
+    sample_arm: StrictBool | None = Field(
+        None, description="a translucent orange Panda at the agent's delayed sample"
+    )
+    estimate_arm: StrictBool | None = Field(
+        None, description="a translucent green Panda at the estimator's prediction"
+    )
+    rollout: StrictBool | None = Field(
+        None, description="the estimator's rollout: predicted tool positions, anchor to target"
+    )
+    compare_arm: StrictBool | None = Field(None, description="the compare follower's arm")
+
+    def as_patch(self) -> dict:
+        return self.model_dump(exclude_none=True)
+
+
+class ViewOut(BaseModel):
+    sample_arm: bool
+    estimate_arm: bool
+    rollout: bool
+    compare_arm: bool
+
+
+class BeliefOut(BaseModel):
+    sample_q: list[float] = Field(description="the delayed sample the agent holds, rad")
+    estimate_q: list[float] | None = Field(description="its estimate for the time the torque acts")
+    rollout_ee_m: list[Vec3] | None = Field(
+        description="the estimator's rollout as TCP points (leader base frame, m), from its "
+        "anchor to the target step"
+    )
+    rollout_kind: Literal["kalman", "anchor", "sample"] | None = Field(
+        description="kalman: the filter's own rollout; anchor / sample: a Hermite curve from "
+        "the anchor (or the held sample) to the estimate"
+    )
+    anchor_step: int | None
+    target_step: int | None
+
+
 class ControllerOut(BaseModel):
     name: str
     description: str

@@ -41,6 +41,7 @@ from app.live_cfg import LiveCfg
 from app.proxy import VISER_HOST, add_view_proxy
 from app.recording import RecordingNotFound
 from app.schemas import (
+    BeliefOut,
     ConfigOut,
     ConfigPatch,
     ControllerOut,
@@ -58,6 +59,8 @@ from app.schemas import (
     StateOut,
     StepIn,
     TargetIn,
+    ViewOut,
+    ViewPatch,
 )
 from app.sim_process import SimClient
 
@@ -330,6 +333,24 @@ def create_app(
             return ReplayOut(**runner.seek(float(body.t_s)))
         except ValueError as e:
             raise _unprocessable(e) from None
+
+    @app.get("/api/view", response_model=ViewOut)
+    def get_view() -> ViewOut:
+        """What the 3D view draws beyond the robots (the GUI's "What the agent believes")."""
+        return ViewOut(**runner.view)
+
+    @app.put("/api/view", response_model=ViewOut, dependencies=guarded)
+    def put_view(patch: ViewPatch) -> ViewOut:
+        """Turn the belief arms, the rollout line and the compare arm on or off."""
+        try:
+            return ViewOut(**runner.set_view(patch.as_patch()))
+        except ValueError as e:
+            raise _unprocessable(e) from None
+
+    @app.get("/api/belief", response_model=BeliefOut)
+    def get_belief() -> BeliefOut:
+        """The agent's sample and estimate (joints) and the estimator's rollout (TCPs)."""
+        return BeliefOut(**runner.belief())
 
     @app.get("/api/controllers", response_model=list[ControllerOut])
     def get_controllers() -> list[ControllerOut]:

@@ -57,6 +57,7 @@ def _state(runner, viewer, with_stats: bool) -> dict:
         "running": runner.running,
         "view_clients": 0 if viewer is None else len(viewer.server.get_clients()),
         "view_frames": 0 if viewer is None else viewer.frames,
+        "view": dict(runner.view),
     }
     if with_stats:
         out["metrics"] = runner.metrics()
@@ -285,6 +286,16 @@ class SimClient:
 
     def refresh_controllers(self) -> list[str]:
         return self._call("refresh_controllers")
+
+    @property
+    def view(self) -> dict:
+        return self._state["view"]
+
+    def set_view(self, patch: dict) -> dict:
+        return self._call("set_view", dict(patch))
+
+    def belief(self) -> dict:
+        return self._call("belief")
 
     def record(self, on: bool) -> dict:
         return self._call("record", bool(on))

@@ -94,6 +94,7 @@ class Viewer:
         self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_c: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self.trail_c = None
+        self.rollout_line = None
         self._ghost_poser = GhostPoser()
         self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
         self._error_msg = ""
@@ -185,6 +186,8 @@ class Viewer:
             if self.trail_c is not None:
                 self.trail_c.remove()
                 self.trail_c = None
+        if self.frames % 3 == 0:
+            self._draw_rollout(lb)
         if self.frames % 3 == 0 and len(self._trail_l) > 2:
             self.trail_l = self._trail("/trails/leader", self._trail_l, LEADER_TRAIL_RGB)
             self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
@@ -215,11 +218,12 @@ class Viewer:
     def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
         """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
         rec = snap.record
+        view = self.runner.view
         shown = {
-            "compare": (None if snap.compare is None or not self.compare_arm_box.value
+            "compare": (None if snap.compare is None or not view["compare_arm"]
                         else (snap.compare["q"], fb)),
-            "sample": (rec.sample.q, lb) if self.sample_arm_box.value else None,
-            "estimate": (None if snap.estimate_q is None or not self.estimate_arm_box.value
+            "sample": (rec.sample.q, lb) if view["sample_arm"] else None,
+            "estimate": (None if snap.estimate_q is None or not view["estimate_arm"]
                          else (snap.estimate_q, lb)),
         }  # fmt: skip
         scales = np.array([0.0 if shown[g] is None else 1.0 for g in GHOSTS], np.float32)
@@ -309,9 +313,19 @@ class Viewer:
                 "Arm at its estimate", False, hint="a translucent green Panda at the "
                 "estimator's prediction for the time the torque acts",
             )  # fmt: skip
+            self.rollout_box = gui.add_checkbox(
+                "Estimator's rollout", False, hint="a green line of the tool positions the "
+                "estimator predicts, from its anchor sample to the time the torque acts",
+            )  # fmt: skip
             self.compare_arm_box = gui.add_checkbox(
                 "Compare arm", True, hint="the compare follower (purple) when one runs"
             )
+        self._view_boxes = {
+            "sample_arm": self.sample_arm_box,
+            "estimate_arm": self.estimate_arm_box,
+            "rollout": self.rollout_box,
+            "compare_arm": self.compare_arm_box,
+        }
         with gui.add_folder("Run"):
             self.sim_speed = gui.add_slider(
                 "Slow motion", SIM_SPEED_RANGE[0], SIM_SPEED_RANGE[1], 0.05, cfg.sim_speed,
@@ -370,6 +384,9 @@ class Viewer:
         on(self.speed, lambda v: {"speed": float(v)})
         on(self.sim_speed, lambda v: {"sim_speed": float(v)})
 
+        for key, box in self._view_boxes.items():
+            box.on_update(lambda _e, k=key, b=box: self._set_view(k, b))
+
         @self.overlay_box.on_update
         def _(_event) -> None:
             self.overlay = bool(self.overlay_box.value)
@@ -408,6 +425,24 @@ class Viewer:
             lo, hi = self.delay_range.value
             return {"state_delay_ms": [float(lo), float(hi)]}
         return {"delay": preset}
+
+    def _set_view(self, key: str, box) -> None:
+        if not self._syncing and bool(box.value) != self.runner.view[key]:
+            self.runner.set_view({key: bool(box.value)})
+
+    def _draw_rollout(self, lb: np.ndarray) -> None:
+        """The estimator's rollout as a polyline (redrawn every few frames: it re-anchors)."""
+        b = self.runner.belief() if self.runner.view["rollout"] else None
+        pts = None if b is None else b["rollout_ee_m"]
+        if pts is None or len(pts) < 2:
+            if self.rollout_line is not None:
+                self.rollout_line.remove()
+                self.rollout_line = None
+            return
+        segs = trail_segments(np.asarray(pts) + lb)
+        self.rollout_line = self.server.scene.add_line_segments(
+            "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
+        )
 
     def _fault(self, spec: str) -> None:
         try:
@@ -450,6 +485,8 @@ class Viewer:
             self.speed.value = cfg.speed
             self.sim_speed.value = cfg.sim_speed
             self.paused_box.value = self.runner.paused
+            for key, box in self._view_boxes.items():
+                box.value = self.runner.view[key]
         finally:
             self._syncing = False
 

@@ -34,3 +34,28 @@ def test_bench_serve_refuses_a_bad_duration(capsys):
     with pytest.raises(SystemExit) as e:
         main(["bench", "--serve", "--duration", "-1"])
     assert e.value.code == 2 and "--duration" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_serve_measures_with_a_compare_follower_and_the_belief(tmp_path, monkeypatch):
+    import app.devtools.bench_serve
+
+    monkeypatch.setattr(app.devtools.bench_serve, "chromium_path", lambda: None)
+    out = tmp_path / "serve.json"
+    argv = ["bench", "--serve", "--duration", "0.2", "--compare", "hold", "--belief",
+            "--json", str(out)]  # fmt: skip
+    import drrl_core.controllers as controllers
+
+    monkeypatch.setattr(app.devtools.bench_serve, "controller_names", lambda: ["extrapolate"])
+    assert main(argv) == 0
+    res = json.loads(out.read_text())
+    assert res["compare"] == "hold" and res["belief"] is True
+    row = res["controllers"]["extrapolate"]
+    assert row["steps"] > 0 and "compare_divergences" in row
+    assert controllers.controller_names()  # the registry itself untouched
+
+
+def test_bench_serve_refuses_an_unknown_compare(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--serve", "--compare", "nope"])
+    assert e.value.code == 2 and "nope" in capsys.readouterr().err

@@ -260,3 +260,37 @@ def test_record_download_replay_pause_and_scrub_from_the_page(page, playground):
     _wait_for(lambda: "Stop recording" in record.inner_text())
     _api(playground, "POST", "/api/record", json={"on": False})
     _wait_for(lambda: "Stop recording" not in record.inner_text())
+
+
+def _orange_pixels(page) -> int:
+    """Pixels of the translucent orange sample arm (orange over the floor or the leader)."""
+    from app.devtools.browser import view_pixels
+
+    x = scene_region(view_pixels(page)).astype(int)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    return int(np.sum((r > b + 50) & (g > b + 25)))
+
+
+def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, playground):
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/view", json={"sample_arm": False, "estimate_arm": False,
+                                               "rollout": False})  # fmt: skip
+    page.wait_for_timeout(1000)
+    before = _orange_pixels(page)
+    view = page.frame_locator("#view")
+    box = view.get_by_label("Arm at its sample", exact=True)
+    box.check(timeout=90_000)  # the GUI's checkbox reaches the simulation process
+    _wait_for(lambda: _api(playground, "GET", "/api/view")["sample_arm"])
+    _wait_for(lambda: _orange_pixels(page) > before + 300, timeout_s=30)  # the arm is drawn
+    # An API change shows in the GUI; the rollout comes with a polyline of the estimate.
+    _api(playground, "PUT", "/api/view", json={"estimate_arm": True, "rollout": True})
+    est = view.get_by_label("Arm at its estimate", exact=True)
+    _wait_for(lambda: est.is_checked(), timeout_s=20)
+    _wait_for(lambda: view.get_by_label("Estimator's rollout", exact=True).is_checked())
+    b = _api(playground, "GET", "/api/belief")
+    assert b["rollout_ee_m"] and len(b["rollout_ee_m"]) >= 2 and b["estimate_q"]
+    rtf = _api(playground, "GET", "/api/metrics")["realtime_factor"]
+    assert rtf > 0.5, rtf  # a sanity floor under test load; drrl bench --serve measures it
+    _api(playground, "PUT", "/api/view", json={"sample_arm": False, "estimate_arm": False,
+                                               "rollout": False})  # fmt: skip
+    _wait_for(lambda: not box.is_checked(), timeout_s=20)

@@ -2,7 +2,9 @@
 
 The whole server runs (simulation thread, viser, FastAPI) with one headless Chromium showing
 the page, as a user would see it; each registered controller then runs for ``duration_s`` and
-the simulated time it covered is divided by the wall time.
+the simulated time it covered is divided by the wall time. ``compare`` runs an A/B compare
+follower beside every controller and ``belief`` turns the belief arms and the estimator's
+rollout on, so that the table can be measured with them drawn.
 """
 
 from __future__ import annotations
@@ -22,11 +24,19 @@ def run_serve_bench(
     controllers: tuple[str, ...] | None = None,
     browser: bool = True,
     settle_s: float = 0.5,
+    compare: str | None = None,
+    belief: bool = False,
 ) -> dict:
     """Real-time factor of the live loop per controller (1.0 = real time; the loop never runs
-    faster). Without Chromium installed, it runs with no client and says so."""
+    faster). Without Chromium installed, it runs with no client and says so. ``compare``: a
+    compare follower's controller (A/B) beside each; ``belief``: draw the belief arms (sample
+    and estimate) and the estimator's rollout."""
     if not (duration_s > 0):
         raise ValueError(f"duration_s must be positive, got {duration_s}")
+    if compare is not None:
+        from drrl_core.controllers import get_spec
+
+        get_spec(compare)  # names an unknown one before anything starts
     names = tuple(controllers or controller_names())
     use_browser = browser and chromium_path() is not None
     with redirect_stdout(sys.stderr):
@@ -35,6 +45,10 @@ def run_serve_bench(
     t_start = time.perf_counter()
     try:
         pg.start_in_thread()
+        if compare is not None:
+            pg.runner.apply({"compare": compare})
+        if belief:
+            pg.runner.set_view({"sample_arm": True, "estimate_arm": True, "rollout": True})
         with ExitStack() as stack:
             # viser prints to stdout; the benchmark's stdout is its JSON alone.
             stack.enter_context(redirect_stdout(sys.stderr))
@@ -60,6 +74,8 @@ def run_serve_bench(
                     "step_cost_median_ms": m["step_cost_median_ms"],
                     "step_cost_p99_ms": m["step_cost_p99_ms"],
                 }
+                if compare is not None:
+                    results[name]["compare_divergences"] = m["run_compare_divergences"]
     finally:
         with redirect_stdout(sys.stderr):
             pg.stop()
@@ -67,6 +83,8 @@ def run_serve_bench(
         "duration_s": duration_s,
         "browser": "chromium (headless, swiftshader)" if use_browser else None,
         "view_frames": pg.runner.view_frames,
+        "compare": compare,
+        "belief": belief,
         "wall_s": time.perf_counter() - t_start,
         "controllers": results,
     }
