@@ -9,7 +9,6 @@ from drrl_core.controllers import AgentContext
 from drrl_core.controllers.innovation import InnovationTracker
 from drrl_core.controllers.residual import (
     MISMATCH_RESIDUAL,
-    DisturbanceCancel,
     ResidualAgent,
     agent_dynamics,
     make_estimator,
@@ -20,14 +19,17 @@ from drrl_core.plants import parse_plant
 
 
 def _run(plant: str, steps: int = 400, cancel: bool = False, rcfg=MISMATCH_RESIDUAL):
-    """An extrapolate-based residual agent at rest on ``plant`` (with ``cancel``, its residual
-    is minus the disturbance estimate); returns it and the loop after ``steps``."""
+    """An extrapolate-based residual agent at rest on ``plant`` with a zero policy (with
+    ``cancel``, its residual is minus the disturbance estimate); returns it and the loop
+    after ``steps``."""
+    from dataclasses import replace
+
+    if not cancel:
+        rcfg = replace(rcfg, cancel_bound_nm=None)
     cfg = LoopCfg(delay=parse_delay("constant:40"), plant=parse_plant(plant))
     ctx = AgentContext.for_loop(cfg)
     agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
                           agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
-    if cancel:
-        agent.policy = DisturbanceCancel(agent)
     path = ev.PathCache().get("circle:0.001:0.02", 0, steps + 50, cfg.period_s)[0]
     loop = TeleopLoop(cfg, agent, PathLeader(path))
     loop.reset(0)

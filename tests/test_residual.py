@@ -246,3 +246,24 @@ def test_the_mismatch_observation_carries_the_innovation_block():
     np.testing.assert_allclose(o[-6:], 0.5)  # the previous action
     # Not replayed: the predictor's window holds the nominal part of the sent torque only.
     np.testing.assert_allclose(agent._sent[-1], nominal, atol=1e-9)
+
+
+def test_the_cancel_is_bounded_and_needs_the_mismatch_observation():
+    from drrl_core.controllers import AgentContext, AgentObservation, make_controller
+    from drrl_core.controllers.residual import MISMATCH_RESIDUAL
+    from drrl_core.loop import LoopCfg
+
+    with pytest.raises(ValueError, match="needs observe_mismatch"):
+        ResidualCfg(cancel_bound_nm=(1.0,) * 6)
+    with pytest.raises(ValueError, match="exceed the limits"):
+        ResidualCfg(observe_mismatch=True, bound_nm=(1.0,) * 6, cancel_bound_nm=(86.5,) * 6)
+    # drrl-nominal-dob is the mismatch residual with a zero policy: minus d_hat, clipped.
+    agent = make_controller("drrl-nominal-dob", AgentContext.for_loop(LoopCfg()))
+    q0 = panda.HOME_Q_RAD
+    agent.reset(q0)
+    agent.innovation.d_hat_nm = np.array([-20.0, 3.0, 0.0, -1.0, 0.5, -5.0, 9.0])
+    agent.prepare(AgentObservation(0, Received(q0, np.zeros(N), 0, 0, True), q0, np.zeros(N)))
+    agent.command_from_action(np.zeros(6))
+    cb = MISMATCH_RESIDUAL.cancel_bound_nm
+    np.testing.assert_allclose(agent.last_residual_nm, [cb[0], -3.0, 0.0, 1.0, -0.5, cb[5], 0.0])
+    np.testing.assert_allclose(agent.last_learned_nm, 0.0)

@@ -74,6 +74,10 @@ class ResidualCfg:
     the strongest hand-written law) instead of Eq. (3)'s."""
     d_hat_filter_steps: float = 10.0
     """Time constant (control periods) of the disturbance estimate's low-pass filter."""
+    cancel_bound_nm: tuple[float, ...] | None = None
+    """Add minus the disturbance estimate, within this bound on joints 1-6 (Nm), before the
+    policy's correction: the policy then learns what that hand-written cancel misses, and a
+    zero action is ``drrl-nominal-dob``. None: the policy's output alone."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -83,6 +87,16 @@ class ResidualCfg:
             raise ValueError(f"bound_nm {self.bound_nm} exceeds the torque limits {lim}")
         if self.history_steps < 0:
             raise ValueError("history_steps must be >= 0")
+        if self.cancel_bound_nm is not None:
+            if not self.observe_mismatch:
+                raise ValueError("cancel_bound_nm needs observe_mismatch (the estimate it cancels)")
+            if len(self.cancel_bound_nm) != 6 or min(self.cancel_bound_nm) <= 0:
+                raise ValueError(f"cancel_bound_nm needs 6 positive values: {self.cancel_bound_nm}")
+            total = np.asarray(self.cancel_bound_nm) + np.asarray(self.bound_nm)
+            if np.any(total > lim):
+                raise ValueError(
+                    f"cancel_bound_nm + bound_nm {tuple(total)} exceed the limits {lim}"
+                )
 
     @property
     def obs_dim(self) -> int:
@@ -105,16 +119,20 @@ class ResidualCfg:
         also hold the reward's weights it was trained with)."""
         names = {f.name for f in fields(cls)}
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+        # (tuples, not lists: a frozen config compares and hashes by value)
         return cls(**kw)
 
 
 MISMATCH_RESIDUAL = ResidualCfg(
-    # A 1 kg payload needs about 5 Nm on joint 2 against gravity, 20 % more link mass about
-    # 8 Nm; joints 5-6 carry the wrist (limit 12 Nm).
-    bound_nm=(12.0, 12.0, 8.0, 8.0, 2.0, 2.0),
+    # The learned correction: friction (0.15-0.36 Nm identified on joints 1-6, x2.5 at most
+    # in training) and the inertia the cancel's 100 ms old estimate misses.
+    bound_nm=(4.0, 4.0, 3.0, 3.0, 1.0, 1.0),
     observe_mismatch=True,
     replay_residual=False,
     law_friction=True,
+    # A 1 kg payload needs about 5 Nm on joint 2 against gravity, 20 % more link mass about
+    # 8 Nm; joints 5-6 carry the wrist (limit 12 Nm).
+    cancel_bound_nm=(12.0, 12.0, 8.0, 8.0, 2.0, 2.0),
 )
 """The residual of the mismatch design (``drrl train-residual --design mismatch``)."""
 
@@ -136,7 +154,8 @@ class ResidualAgent(NominalAgent):
         self.rcfg = rcfg
         self.policy = policy
         self.replay_residual = rcfg.replay_residual
-        self._bound_nm = np.append(rcfg.bound_nm, 0.0)  # per joint; joint 7 gets none
+        bound = np.asarray(rcfg.bound_nm) + np.asarray(rcfg.cancel_bound_nm or 0.0)
+        self._bound_nm = np.append(bound, 0.0)  # per joint; joint 7 gets none
         self.innovation = (
             InnovationTracker(dyn, self.horizon_steps, dyn.cfg.timestep_s, rcfg.d_hat_filter_steps)
             if rcfg.observe_mismatch
@@ -149,6 +168,7 @@ class ResidualAgent(NominalAgent):
         self._hist_q = np.tile(np.asarray(q0, float), (h, 1))
         self._hist_qd = np.zeros((h, N))
         self.last_residual_nm = np.zeros(N)
+        self.last_learned_nm = np.zeros(N)  # the policy's part (what the reward regularises)
         self._last_action = np.zeros(self.rcfg.act_dim)
         # The residuals in flight, as the predictor's window holds the torques.
         self._sent_residual = deque([np.zeros(N)] * self.horizon_steps,
@@ -186,10 +206,16 @@ class ResidualAgent(NominalAgent):
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         info = self.info
-        res = self.rcfg.residual_nm(action)
+        learned = self.rcfg.residual_nm(action)
+        res = learned
+        if self.rcfg.cancel_bound_nm is not None:
+            cb = np.asarray(self.rcfg.cancel_bound_nm)
+            res = learned.copy()
+            res[:6] += np.clip(-self.innovation.d_hat_nm[:6], -cb, cb)
         tau = self.command(residual=res)
         info.torque_nm["bound"] = self._bound_nm
         self.last_residual_nm = res
+        self.last_learned_nm = learned
         self._sent_residual.append(res)
         self._last_action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         if self.rcfg.history_steps:
@@ -247,25 +273,10 @@ def _drrl(ctx: AgentContext) -> ResidualAgent:
     return ResidualAgent("drrl", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
 
 
-class DisturbanceCancel:
-    """A hand-written residual: minus the disturbance estimate, within the bound (the
-    rival a learned residual that observes it has to beat)."""
-
-    def __init__(self, agent: ResidualAgent):
-        self.agent = agent
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        rcfg = self.agent.rcfg
-        d_hat = self.agent.innovation.d_hat_nm[: rcfg.act_dim]
-        return np.clip(-d_hat / np.asarray(rcfg.bound_nm), -1.0, 1.0)
-
-
 @register("drrl-nominal-dob", "drrl-nominal-ff plus minus the follower-side predictor's "
-          "disturbance estimate as the residual (hand-written; no learning)",
-          weights=("estimator.pt",))  # fmt: skip
+          "disturbance estimate as the residual (hand-written: drrl's cancel with a zero "
+          "policy)", weights=("estimator.pt",))  # fmt: skip
 def _drrl_nominal_dob(ctx: AgentContext) -> ResidualAgent:
     rcfg = MISMATCH_RESIDUAL
     est = make_estimator("lstm", ctx)
-    agent = ResidualAgent("drrl-nominal-dob", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
-    agent.policy = DisturbanceCancel(agent)
-    return agent
+    return ResidualAgent("drrl-nominal-dob", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)

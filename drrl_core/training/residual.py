@@ -196,7 +196,7 @@ class ResidualTask:
         return ResidualAgent("drrl", est, ctx.nominal, dyn, self.residual, self.policy)
 
     def reward(self, agent: ResidualAgent, record: StepRecord, action, leader) -> float:
-        return residual_reward(self.reward_cfg, record, agent.last_residual_nm, agent.info,
+        return residual_reward(self.reward_cfg, record, agent.last_learned_nm, agent.info,
                                leader, self.act_dim, self.residual.bound_nm)[0]  # fmt: skip
 
 
