@@ -267,3 +267,18 @@ def test_the_cancel_is_bounded_and_needs_the_mismatch_observation():
     cb = MISMATCH_RESIDUAL.cancel_bound_nm
     np.testing.assert_allclose(agent.last_residual_nm, [cb[0], -3.0, 0.0, 1.0, -0.5, cb[5], 0.0])
     np.testing.assert_allclose(agent.last_learned_nm, 0.0)
+
+
+def test_a_zero_policy_is_a_candidate_of_the_validation(tmp_path):
+    """With ``zero_is_candidate`` a checkpoint ships only if it beats a zero correction."""
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(tmp_path / "cache"))
+    episode = EpisodeCfg(episode_steps=60, warmup_steps=20, bank=bank)
+    sac = SACCfg(total_steps=200, net_arch=(8, 8), learning_starts=100, batch_size=16,
+                 validate_every=100, checkpoint_every=100, buffer_size=500)  # fmt: skip
+    cfg = ResidualTrainCfg(sac=sac, episode=episode, estimator="extrapolate",
+                           validation_episodes=1, zero_is_candidate=True)  # fmt: skip
+    s = train(cfg, tmp_path / "run", progress=False)
+    assert s["best_return"] >= s["zero_residual_validation_return"]
+    pol, meta = load_policy(tmp_path / "run" / "best_policy.pt", cfg.residual.obs_dim, 6)
+    if meta["step"] == 0:
+        assert meta["baseline"] and np.all(pol(np.ones(cfg.residual.obs_dim)) == 0)

@@ -222,6 +222,10 @@ class ResidualTrainCfg:
     """References of the validation rollouts (the training bank uses ``episode.bank.seed``)."""
     validation_seed: int = 500
     """Channel and draw seeds of the validation rollouts (never 0, 1, 2)."""
+    zero_is_candidate: bool = False
+    """Validation selects among the checkpoints *and* a zero policy: if no checkpoint beats
+    a zero correction, the zero policy ships (the residual then never adds error to what
+    the rest of the agent does; the mismatch design's rule)."""
 
     def __post_init__(self) -> None:
         if self.validation_episodes < 1:
@@ -247,6 +251,7 @@ class ResidualTrainCfg:
         if design == "mismatch":
             sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS)
             kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
+                  "zero_is_candidate": True,
                   "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip
             overrides = {**kw, **overrides}
         return cls(preset=name, sac=sac, design=design, **overrides)
@@ -298,6 +303,7 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
         on_best,
         resume=resume,
         progress=progress,
+        baseline=(zero, zero_return) if cfg.zero_is_candidate else None,
     )
     summary["total_wall_s"] = time.perf_counter() - t0
     summary["zero_residual_validation_return"] = zero_return

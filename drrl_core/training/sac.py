@@ -98,9 +98,12 @@ def train_sac(
     on_best: Callable[[NumpyPolicy, dict], None],
     resume: bool = False,
     progress: bool = True,
+    baseline: tuple[NumpyPolicy, float] | None = None,
 ) -> dict:
     """Train; ``validate(policy)`` returns the mean deterministic validation return and
-    ``on_best(policy, info)`` ships a new best. Returns the run's summary."""
+    ``on_best(policy, info)`` ships a new best. ``baseline`` (a policy and its validation
+    return) is the first candidate: a checkpoint ships only if it beats it. Returns the
+    run's summary."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
@@ -143,6 +146,10 @@ def train_sac(
             verbose=0,
         )
     model.alpha_lr = cfg.alpha_lr
+    if baseline is not None and not resume:
+        policy, ret = baseline
+        best.offer(ret, step=0)
+        on_best(policy, {"step": 0, "validation_return": ret, "wall_s": 0.0, "baseline": True})
     log = run.log("log.csv", ["step", "wall_s", "episodes", "mean_episode_return",
                               "validation_return", "best_return"])  # fmt: skip
     clock = WallClock(prior_s, cfg.max_wall_s)
