@@ -135,8 +135,14 @@ def test_numpy_export_matches_the_sb3_actor():
     np.testing.assert_allclose(pol(obs), ref, atol=1e-5)
 
 
-def test_training_smoke_run_resume_and_ship(tmp_path):
-    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(tmp_path / "cache"))
+@pytest.fixture(scope="module")
+def bank_cache(tmp_path_factory):
+    """One solved training bank for this module's training runs (IK is their slow part)."""
+    return str(tmp_path_factory.mktemp("bank-cache"))
+
+
+def test_training_smoke_run_resume_and_ship(tmp_path, bank_cache):
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=bank_cache)
     episode = EpisodeCfg(episode_steps=100, warmup_steps=20, bank=bank)
     sac = SACCfg(total_steps=300, net_arch=(16, 16), learning_starts=100, batch_size=32,
                  validate_every=150, checkpoint_every=150, buffer_size=1000)  # fmt: skip
@@ -269,9 +275,9 @@ def test_the_cancel_is_bounded_and_needs_the_mismatch_observation():
     np.testing.assert_allclose(agent.last_learned_nm, 0.0)
 
 
-def test_a_zero_policy_is_a_candidate_of_the_validation(tmp_path):
+def test_a_zero_policy_is_a_candidate_of_the_validation(tmp_path, bank_cache):
     """With ``zero_is_candidate`` a checkpoint ships only if it beats a zero correction."""
-    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=str(tmp_path / "cache"))
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=bank_cache)
     episode = EpisodeCfg(episode_steps=60, warmup_steps=20, bank=bank)
     sac = SACCfg(total_steps=200, net_arch=(8, 8), learning_starts=100, batch_size=16,
                  validate_every=100, checkpoint_every=100, buffer_size=500)  # fmt: skip
@@ -282,3 +288,21 @@ def test_a_zero_policy_is_a_candidate_of_the_validation(tmp_path):
     pol, meta = load_policy(tmp_path / "run" / "best_policy.pt", cfg.residual.obs_dim, 6)
     if meta["step"] == 0:
         assert meta["baseline"] and np.all(pol(np.ones(cfg.residual.obs_dim)) == 0)
+
+
+def test_the_residual_start_is_the_zero_correction(tmp_path, bank_cache):
+    """Before its first update the actor of ``residual_start_log_std`` acts as a zero policy:
+    its first validation scores what the zero residual scores."""
+    import csv
+
+    bank = BankCfg(seed=1000, figure8=1, lissajous=1, cache_dir=bank_cache)
+    episode = EpisodeCfg(episode_steps=60, warmup_steps=20, bank=bank)
+    sac = SACCfg(total_steps=100, net_arch=(8, 8), learning_starts=100, batch_size=16,
+                 validate_every=100, checkpoint_every=100, buffer_size=500,
+                 residual_start_log_std=-2.0)  # fmt: skip
+    cfg = ResidualTrainCfg(sac=sac, episode=episode, estimator="extrapolate",
+                           validation_episodes=1)  # fmt: skip
+    s = train(cfg, tmp_path / "run", progress=False)
+    rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
+    assert float(rows[0]["validation_return"]) == pytest.approx(
+        s["zero_residual_validation_return"], abs=1e-3)  # fmt: skip

@@ -249,7 +249,11 @@ class ResidualTrainCfg:
             raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
         sac = run.pick_preset(PRESETS, name, seed=seed)
         if design == "mismatch":
-            sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS)
+            # Exploration of std e^-2 = 0.14 of the bound around a zero correction; 1,000
+            # uniform random steps first instead of 5,000 (a random correction every step
+            # of an episode is what a policy of the cancel alone never does).
+            sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS, residual_start_log_std=-2.0,
+                          learning_starts=1_000)  # fmt: skip
             kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
                   "zero_is_candidate": True,
                   "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip

@@ -51,6 +51,11 @@ class SACCfg:
     """A safety stop: training ends (keeping the best policy) once this much time passed."""
     threads: int = 1
     """Torch threads."""
+    residual_start_log_std: float | None = None
+    """Start the actor at a zero action with this log standard deviation of its exploration
+    (residual RL: the first policy is the agent without its learned part, explored gently;
+    SB3's random initial actor applies a random correction from the start). None: SB3's
+    initialisation."""
     reward_shift_steps: int = 0
     """Store each transition with the reward this many steps later
     (:mod:`drrl_core.training.shifted_buffer`): a torque that acts only after the action
@@ -146,6 +151,12 @@ def train_sac(
             verbose=0,
         )
     model.alpha_lr = cfg.alpha_lr
+    if cfg.residual_start_log_std is not None and not resume:
+        with torch.no_grad():
+            for layer in (model.actor.mu, model.actor.log_std):
+                layer.weight.zero_()
+                layer.bias.zero_()
+            model.actor.log_std.bias.fill_(cfg.residual_start_log_std)
     if baseline is not None and not resume:
         policy, ret = baseline
         best.offer(ret, step=0)
