@@ -145,3 +145,15 @@ def lesson(name: str) -> Lesson:
         return BY_NAME[name]
     except KeyError:
         raise ValueError(f"unknown lesson {name!r}; choose one of {', '.join(BY_NAME)}") from None
+
+
+def start(runner, name: str, variant: str = "A") -> dict:
+    """Show ``variant`` of lesson ``name`` on ``runner`` (a ``LiveRunner`` or its
+    ``SimClient``): its config, then its fault. Raises ``ValueError`` before anything changes
+    for an unknown lesson or variant."""
+    les = lesson(name)
+    setting = les.setting(variant)
+    runner.apply(les.patch(variant))
+    fault = runner.inject_fault(setting.fault) if setting.fault else None
+    return {"name": name, "variant": variant, "label": setting.label,
+            "caption": list(les.caption), "fault": fault}  # fmt: skip

@@ -407,3 +407,16 @@ class ResultsDir(BaseModel):
     name: str
     modified: float
     files: list[str] = Field(description="paths under /results/")
+
+
+class LessonIn(_Strict):
+    name: StrictStr = Field(description="a lesson of GET /api/lessons")
+    variant: Literal["A", "B"] = Field("A", description="which of its two settings to show")
+
+
+class LessonOut(BaseModel):
+    name: str
+    variant: str
+    label: str
+    caption: list[str]
+    fault: FaultOut | None

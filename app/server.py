@@ -36,6 +36,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from app import lessons
 from app.live import LiveRunner
 from app.live_cfg import LiveCfg
 from app.proxy import VISER_HOST, add_view_proxy
@@ -48,6 +49,8 @@ from app.schemas import (
     FaultIn,
     FaultOut,
     HealthOut,
+    LessonIn,
+    LessonOut,
     MetricsOut,
     PauseIn,
     RecordIn,
@@ -257,6 +260,21 @@ def create_app(
         now): ``outage:0:2``, ``burst:0:2:0.5``, ``spike:0.05:300`` (until cleared)."""
         try:
             return FaultOut(**runner.inject_fault(body.spec))
+        except ValueError as e:
+            raise _unprocessable(e) from None
+
+    @app.get("/api/lessons")
+    def get_lessons() -> list[dict]:
+        """The one-click scenes: each a caption and two settings, A and B (config patches,
+        and a fault where the lesson has one)."""
+        return [les.to_dict() for les in lessons.LESSONS]
+
+    @app.post("/api/lesson", response_model=LessonOut, dependencies=guarded)
+    def post_lesson(body: LessonIn) -> LessonOut:
+        """Show setting A or B of a lesson: its config (every field it names), then its
+        fault. An unknown lesson is a 422 and changes nothing."""
+        try:
+            return LessonOut(**lessons.start(runner, body.name, body.variant))
         except ValueError as e:
             raise _unprocessable(e) from None
 

@@ -43,3 +43,29 @@ def test_no_prediction_diverges_and_the_predictor_does_not():
         runner.step(750)  # 3 s
         resets[v] = runner.run_divergences
     assert resets["A"] >= 1 and resets["B"] == 0
+
+
+def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from app.server import create_app
+
+    runner = LiveRunner()
+    try:
+        with TestClient(create_app(runner, viser_port=18081, results_dir=tmp_path)) as c:
+            listed = c.get("/api/lessons").json()
+            assert [x["name"] for x in listed] == [les.name for les in LESSONS]
+            r = c.post("/api/lesson", json={"name": "outage", "variant": "B"})
+            assert r.status_code == 200, r.text
+            body = r.json()
+            assert body["label"] == "drrl-nominal" and body["fault"]["kind"] == "outage"
+            cfg = c.get("/api/config").json()
+            assert cfg["controller"] == "drrl-nominal" and cfg["delay"] == "paper-low"
+            assert len(runner.injected_faults) == 1
+            before = c.get("/api/config").json()
+            bad = c.post("/api/lesson", json={"name": "nope"})
+            assert bad.status_code == 422 and "unknown lesson 'nope'" in bad.text
+            assert c.post("/api/lesson", json={"name": "loss", "variant": "C"}).status_code == 422
+            assert c.get("/api/config").json() == before  # untouched
+    finally:
+        runner.stop()
