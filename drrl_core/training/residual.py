@@ -251,9 +251,11 @@ class ResidualTrainCfg:
         if design == "mismatch":
             # Exploration of std e^-2 = 0.14 of the bound around a zero correction; 1,000
             # uniform random steps first instead of 5,000 (a random correction every step
-            # of an episode is what a policy of the cancel alone never does).
+            # of an episode is what a policy of the cancel alone never does); the paper's
+            # learning rate, 3e-5: at 3e-4 the actor left the zero correction for one at
+            # its bound within 10,000 steps (validation -16,500 against the cancel's -110).
             sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS, residual_start_log_std=-2.0,
-                          learning_starts=1_000)  # fmt: skip
+                          learning_starts=1_000, lr=3e-5)  # fmt: skip
             kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
                   "zero_is_candidate": True,
                   "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip
