@@ -186,7 +186,7 @@ def test_normalised_reward_counts_the_position_error():
     bound = (12.0, 12.0, 8.0, 8.0, 2.0, 2.0)
     r, terms = residual_reward(MISMATCH_REWARD, rec, res, info_with(q), Truth(q), 6, bound)
     assert terms["track"] == pytest.approx(-1.0 - 0.1)  # the TCP error, not joint 7's
-    assert terms["reg"] == pytest.approx(-0.05 / 6)
+    assert terms["reg"] == pytest.approx(-0.5 / 6)
     with pytest.raises(ValueError, match="q_scale_rad"):
         RewardCfg(q_scale_rad=0.0)
     with pytest.raises(ValueError, match="tcp_scale_m"):

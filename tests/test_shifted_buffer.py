@@ -49,3 +49,14 @@ def test_no_shift_is_the_plain_buffer():
     for k in range(3):
         _add(buf, k)
     assert _stored(buf) == [(0, 0), (1, 10), (2, 20)]
+
+
+def test_the_actions_own_reward_stays_with_it():
+    buf = _buffer(2)
+    for k in range(4):
+        o = np.array([[k]], np.float32)
+        own = -0.5 * k  # the regulariser of action k, part of reward k
+        infos = [{"TimeLimit.truncated": False, "own_reward": own}]
+        buf.add(o, o + 1, o, np.array([10.0 * k + own]), np.array([False]), infos)
+    # transition k: the state's reward of k + 2 and its own action's term
+    assert _stored(buf) == [(0, 20.0 + 0.0), (1, 30.0 - 0.5)]

@@ -103,6 +103,12 @@ class PolicyTask(Protocol):
         """The reward of the step ``record`` describes, ``action`` the policy's."""
         ...
 
+    def own_reward(self, agent: PolicyAgent) -> float:
+        """The part of the last reward that scores the action itself (its regulariser), not
+        the state: a shifted buffer keeps it with its own action
+        (:mod:`drrl_core.training.shifted_buffer`)."""
+        ...
+
 
 class TeleopEnv(gym.Env):
     """One episode = one reference, one delay setting, one receiver, one channel seed."""
@@ -152,7 +158,8 @@ class TeleopEnv(gym.Env):
         truncated = self.episode["steps"] >= self.cfg.episode_steps and not terminated
         self.agent.prepare(self.loop.observe())
         obs = self.agent.policy_observation()
-        info = {"error_m": rec.error_m, "follower_x_m": rec.follower_x_m}
+        info = {"error_m": rec.error_m, "follower_x_m": rec.follower_x_m,
+                "own_reward": float(self.task.own_reward(self.agent))}  # fmt: skip
         if not math.isfinite(reward):
             reward, terminated = 0.0, True
         return obs, reward, terminated, truncated, info

@@ -121,9 +121,10 @@ class RewardCfg:
 # step at a zero residual, mostly the estimator's noise) drowned the position term (-0.3).
 # Here the position term is the TCP error, 20 mm of which costs 1 a step (the randomised
 # plants leave 5-60 mm under the nominal law, under the clip's floor at 89 mm, where the
-# reward has no slope), a joint velocity error of norm 1 rad/s 0.1, and a residual at its
-# bound 0.05. A divergence costs the floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
-MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.05, tcp_scale_m=0.02,
+# reward has no slope), a joint velocity error of norm 1 rad/s 0.1, and a correction at its
+# bound on every joint 0.5 (as much as 14 mm of error: a correction must pay for itself). A
+# divergence costs the floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
+MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.5, tcp_scale_m=0.02,
                             qd_scale_rad_s=1.0, action_normalised=True,
                             divergence_steps=100)  # fmt: skip
 # Domain randomisation of the follower (drawn per episode from its channel seed). Ranges,
@@ -141,6 +142,14 @@ MISMATCH_BANK = BankCfg(circle=4, reaches=8, spline=4)
 REWARD_SHIFT_STEPS = NominalCfg().action_delay_steps + 1
 
 
+def regulariser(rcfg: RewardCfg, residual_nm: np.ndarray, act_dim: int, bound_nm) -> float:
+    """The reward's term for the residual itself, -lambda_a mean(a^2)."""
+    a = residual_nm[:act_dim]
+    if rcfg.action_normalised:
+        a = a / np.asarray(bound_nm)
+    return -rcfg.lambda_a * float(np.mean(a * a))
+
+
 def residual_reward(
     rcfg: RewardCfg, record: StepRecord, residual_nm: np.ndarray, info: AgentInfo,
     leader: LeaderSource, act_dim: int = 6, bound_nm=(1.0,) * 6,
@@ -153,10 +162,7 @@ def residual_reward(
         e_p = (record.leader_x_m - record.follower_x_m) / rcfg.tcp_scale_m
     e_qd = (record.leader_qd - record.follower_qd) / rcfg.qd_scale_rad_s
     r_track = -rcfg.lambda_p * float(e_p @ e_p) - rcfg.lambda_v * float(e_qd @ e_qd)
-    a = residual_nm[:act_dim]
-    if rcfg.action_normalised:
-        a = a / np.asarray(bound_nm)
-    r_reg = -rcfg.lambda_a * float(np.mean(a * a))
+    r_reg = regulariser(rcfg, residual_nm, act_dim, bound_nm)
     lo, hi = panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1]
     q_f = record.follower_q
     p_joint = rcfg.rho if np.any((q_f < lo) | (q_f > hi)) else 0.0
@@ -198,6 +204,10 @@ class ResidualTask:
     def reward(self, agent: ResidualAgent, record: StepRecord, action, leader) -> float:
         return residual_reward(self.reward_cfg, record, agent.last_learned_nm, agent.info,
                                leader, self.act_dim, self.residual.bound_nm)[0]  # fmt: skip
+
+    def own_reward(self, agent: ResidualAgent) -> float:
+        return regulariser(self.reward_cfg, agent.last_learned_nm, self.act_dim,
+                           self.residual.bound_nm)  # fmt: skip
 
 
 DESIGNS = ("mismatch", "paper")
@@ -251,11 +261,12 @@ class ResidualTrainCfg:
         if design == "mismatch":
             # Exploration of std e^-2 = 0.14 of the bound around a zero correction; 1,000
             # uniform random steps first instead of 5,000 (a random correction every step
-            # of an episode is what a policy of the cancel alone never does); the paper's
-            # learning rate, 3e-5: at 3e-4 the actor left the zero correction for one at
-            # its bound within 10,000 steps (validation -16,500 against the cancel's -110).
+            # of an episode is what a policy of the cancel alone never does); lr 1e-4: at
+            # 3e-4, with the regulariser still shifted to a later action, the actor left
+            # the zero correction for one at its bound within 10,000 steps (validation
+            # -16,500 against the cancel's -110).
             sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS, residual_start_log_std=-2.0,
-                          learning_starts=1_000, lr=3e-5)  # fmt: skip
+                          learning_starts=1_000, lr=1e-4)  # fmt: skip
             kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
                   "zero_is_candidate": True,
                   "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip
