@@ -198,12 +198,14 @@ def _purple_pixels(page) -> int:
 
     x = scene_region(view_pixels(page)).astype(int)
     r, g, b = x[..., 0], x[..., 1], x[..., 2]
-    return int(np.sum((r > g + 40) & (b > g + 60) & (r > 90)))
+    # Purple itself, and purple laid over the blue follower (r above g there, unlike blue).
+    return int(np.sum((r > g + 10) & (b > g + 60) & (r > 90)))
 
 
 def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playground):
     wait_for_robots(page)
-    _api(playground, "PUT", "/api/config", json={"compare": None})
+    # A moving leader (an earlier test may have parked it): the two followers then differ.
+    _api(playground, "PUT", "/api/config", json={"compare": None, "leader_mode": "lissajous"})
     before = _purple_pixels(page)
     select = page.locator("#compare")
     _wait_for(lambda: select.locator("option[value=hold]").count() == 1)
