@@ -18,6 +18,7 @@ import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 
+from app import lessons
 from app.daemon import DaemonLoop
 from app.live import LiveRunner
 from app.live_cfg import (
@@ -340,6 +341,13 @@ class Viewer:
                 for label, spec in FAULT_BUTTONS.items()
             }
             self.clear_faults_button = gui.add_button("Clear faults")
+        with gui.add_folder("Lessons", expand_by_default=False):
+            self.lesson = gui.add_dropdown(
+                "Lesson", tuple(les.title for les in lessons.LESSONS),
+                hint="a one-click scene: show A, then B, and watch the difference",
+            )  # fmt: skip
+            self.lesson_caption = gui.add_markdown(self._caption(lessons.LESSONS[0]))
+            self.lesson_buttons = {v: gui.add_button(f"Show {v}") for v in lessons.VARIANTS}
         # The readout and charts change size as they update: below the controls, so that
         # nothing moves under the user's pointer.
         self.stats = gui.add_markdown("starting...")
@@ -410,6 +418,13 @@ class Viewer:
         def _(_event) -> None:
             self.runner.clear_faults()
 
+        @self.lesson.on_update
+        def _(_event) -> None:
+            self.lesson_caption.content = self._caption(self._chosen_lesson())
+
+        for variant, button in self.lesson_buttons.items():
+            button.on_click(lambda _e, v=variant: self._show_lesson(v))
+
         @self.reset_button.on_click
         def _(_event) -> None:
             self.runner.reset()
@@ -443,6 +458,20 @@ class Viewer:
         self.rollout_line = self.server.scene.add_line_segments(
             "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
         )
+
+    @staticmethod
+    def _caption(les: lessons.Lesson) -> str:
+        return f"{les.caption[0]}  \n{les.caption[1]}  \nA: {les.a.label}; B: {les.b.label}"
+
+    def _chosen_lesson(self) -> lessons.Lesson:
+        return next(les for les in lessons.LESSONS if les.title == self.lesson.value)
+
+    def _show_lesson(self, variant: str) -> None:
+        try:
+            lessons.start(self.runner, self._chosen_lesson().name, variant)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
 
     def _fault(self, spec: str) -> None:
         try:

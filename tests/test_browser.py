@@ -296,3 +296,22 @@ def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, play
     _api(playground, "PUT", "/api/view", json={"sample_arm": False, "estimate_arm": False,
                                                "rollout": False})  # fmt: skip
     _wait_for(lambda: not box.is_checked(), timeout_s=20)
+
+
+def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
+    from app.lessons import lesson
+
+    wait_for_robots(page)
+    frame = page.frame_locator("#view")
+    frame.get_by_text("Lessons", exact=True).click(timeout=60_000)
+    les = lesson("variance")
+    frame.get_by_label("Lesson", exact=True).select_option(label=les.title, timeout=30_000)
+    _wait_for(lambda: frame.get_by_text(les.caption[0][:40]).count() > 0, timeout_s=20)
+    frame.get_by_role("button", name="Show B").click(timeout=30_000)
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-var",
+              timeout_s=20)  # fmt: skip
+    frame.get_by_role("button", name="Show A").click(timeout=30_000)
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "uniform:130:150",
+              timeout_s=20)  # fmt: skip
+    assert _api(playground, "GET", "/api/config")["controller"] == "extrapolate"
+    _api(playground, "PUT", "/api/config", json={"delay": "paper-var"})
