@@ -306,3 +306,17 @@ def test_the_residual_start_is_the_zero_correction(tmp_path, bank_cache):
     rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
     assert float(rows[0]["validation_return"]) == pytest.approx(
         s["zero_residual_validation_return"], abs=1e-3)  # fmt: skip
+
+
+def test_a_non_finite_residual_falls_back_to_the_nominal_torque():
+    from drrl_core.controllers import AgentContext, AgentObservation
+    from drrl_core.loop import LoopCfg
+
+    ctx = AgentContext.for_loop(LoopCfg())
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal, ctx.dyn())
+    q0 = panda.HOME_Q_RAD
+    agent.reset(q0)
+    agent.prepare(AgentObservation(0, Received(q0, np.zeros(N), 0, 0, True), q0, np.zeros(N)))
+    tau = agent.command_from_action(np.array([np.nan, 0, 0, 0, 0, 0]))
+    np.testing.assert_allclose(tau, agent.info.torque_nm["nominal"])
+    assert np.all(agent.last_residual_nm == 0)

@@ -212,6 +212,9 @@ class ResidualAgent(NominalAgent):
             cb = np.asarray(self.rcfg.cancel_bound_nm)
             res = learned.copy()
             res[:6] += np.clip(-self.innovation.d_hat_nm[:6], -cb, cb)
+        if not np.all(np.isfinite(res)):
+            # A non-finite policy output or estimate: the nominal torque alone.
+            learned = res = np.zeros(N)
         tau = self.command(residual=res)
         info.torque_nm["bound"] = self._bound_nm
         self.last_residual_nm = res
