@@ -100,6 +100,8 @@ def _bench_parser(sub) -> None:
                    "each one")  # fmt: skip
     p.add_argument("--belief", action="store_true",
                    help="--serve: draw the belief arms and the estimator's rollout")  # fmt: skip
+    p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                   help="--serve: only these controllers (default: every registered)")  # fmt: skip
     p.set_defaults(func=_cmd_bench)
 
 
@@ -448,7 +450,14 @@ def _cmd_bench_serve(args, parser) -> int:
     if not (0 < args.duration <= 600):
         parser.error(f"--duration must be in (0, 600] s, got {args.duration}")
     try:
-        out = run_serve_bench(duration_s=args.duration, compare=args.compare, belief=args.belief)
+        if args.controllers:
+            from drrl_core.controllers import get_spec
+
+            for name in args.controllers:
+                get_spec(name)  # an unknown name exits 2 before the server starts
+        out = run_serve_bench(duration_s=args.duration, compare=args.compare,
+                              belief=args.belief,
+                              controllers=tuple(args.controllers or ()) or None)  # fmt: skip
     except ValueError as e:
         parser.error(str(e))
     return _emit_json(out, args.json)
