@@ -17,45 +17,57 @@ from app.devtools import free_port
 from app.devtools.browser import dismiss_notifications, open_page, save_screenshot, wait_for_robots
 from app.server import Playground, ServeCfg
 
-out = Path(sys.argv[1] if len(sys.argv) > 1 else "docs")
-with redirect_stdout(sys.stderr):
-    pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
-pg.start_in_thread()
-try:
-    with open_page(pg.url) as page:
-        wait_for_robots(page)
-        frame = page.frame_locator("#view")
-        frame.get_by_label("Overlay the robots", exact=True).check()
-        shots = [
-            (
-                "playground-ab.png",
-                {"controller": "drrl-nominal", "compare": "hold", "delay": "paper-high"},
-                {},
-            ),  # fmt: skip
-            (
-                "playground-belief.png",
-                {"controller": "drrl", "compare": None, "delay": "paper-high", "sim_speed": 0.2},
-                {"sample_arm": True, "estimate_arm": True, "rollout": True},
-            ),  # fmt: skip
-            (
-                "playground-torques.png",
-                {
-                    "controller": "drrl",
-                    "delay": "paper-var",
-                    "plant": "payload:1",
-                    "sim_speed": 1.0,
-                },
-                {"sample_arm": False, "estimate_arm": False, "rollout": False},
-            ),  # fmt: skip
-        ]
-        for name, patch, view in shots:
-            pg.runner.apply(patch)
-            if view:
-                pg.runner.set_view(view)
-            if name == "playground-torques.png":
-                frame.get_by_label("Show torques", exact=True).check()
-            time.sleep(6.0)
-            dismiss_notifications(page)
-            print(save_screenshot(page, out / name))
-finally:
-    pg.stop()
+
+def main() -> None:
+    # (a function: the simulation process is spawned, and re-imports this file)
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else "docs")
+    with redirect_stdout(sys.stderr):
+        pg = Playground(ServeCfg(port=free_port(), viser_port=free_port()))
+    pg.start_in_thread()
+    try:
+        with open_page(pg.url) as page:
+            wait_for_robots(page)
+            frame = page.frame_locator("#view")
+            frame.get_by_label("Overlay the robots", exact=True).check()
+            shots = [
+                (
+                    "playground-ab.png",
+                    {"controller": "drrl-nominal", "compare": "hold", "delay": "paper-high"},
+                    {},
+                ),  # fmt: skip
+                (
+                    "playground-belief.png",
+                    {
+                        "controller": "drrl",
+                        "compare": None,
+                        "delay": "paper-high",
+                        "sim_speed": 0.2,
+                    },
+                    {"sample_arm": True, "estimate_arm": True, "rollout": True},
+                ),  # fmt: skip
+                (
+                    "playground-torques.png",
+                    {
+                        "controller": "drrl",
+                        "delay": "paper-var",
+                        "plant": "payload:1",
+                        "sim_speed": 1.0,
+                    },
+                    {"sample_arm": False, "estimate_arm": False, "rollout": False},
+                ),  # fmt: skip
+            ]
+            for name, patch, view in shots:
+                pg.runner.apply(patch)
+                if view:
+                    pg.runner.set_view(view)
+                if name == "playground-torques.png":
+                    frame.get_by_label("Show torques", exact=True).check()
+                time.sleep(6.0)
+                dismiss_notifications(page)
+                print(save_screenshot(page, out / name))
+    finally:
+        pg.stop()
+
+
+if __name__ == "__main__":
+    main()
