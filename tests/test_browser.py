@@ -304,8 +304,13 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     wait_for_robots(page)
     frame = page.frame_locator("#view")
     frame.get_by_text("Lessons", exact=True).click(timeout=60_000)
-    les = lesson("variance")
-    frame.get_by_label("Lesson", exact=True).select_option(label=les.title, timeout=30_000)
+    les = lesson("variance")  # the third of the list
+    box = frame.get_by_label("Lesson", exact=True)
+    box.click(timeout=60_000)  # the keyboard, as in the delay test: clicks on items are flaky
+    box.press("ArrowDown")
+    box.press("ArrowDown")
+    box.press("Enter")
+    _wait_for(lambda: box.input_value() == les.title, timeout_s=20)
     _wait_for(lambda: frame.get_by_text(les.caption[0][:40]).count() > 0, timeout_s=20)
     frame.get_by_role("button", name="Show B").click(timeout=30_000)
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-var",
