@@ -9,9 +9,10 @@ earlier predictions). Scaled so every block is of order one
 
 Action: a residual in [-1, 1]^6 scaled by ``bound_nm`` on joints 1-6 (the authors' code
 bounded it to about +-1 Nm; joint 7 turns the tool about its own axis and does not move the
-TCP, so it gets none). 1 Nm covers every joint's identified Coulomb friction (0.15 to 0.36 Nm
-on joints 1-6), the largest unmodelled term of the nominal law. The shipped policy's bound is
-read from its ``.json`` (0.5 Nm).
+TCP, so it gets none). The mismatch design (:data:`MISMATCH_RESIDUAL`) also observes what
+the nominal model gets wrong (:mod:`drrl_core.controllers.innovation`) and adds a
+hand-written cancel of it under the policy's correction. The shipped policy's design and
+bounds are read from its ``.json``.
 
 This module is what runs beside the follower; the reward and the gym spaces are training's
 (:mod:`drrl_core.training.residual`).
@@ -215,6 +216,7 @@ class ResidualAgent(NominalAgent):
         if not np.all(np.isfinite(res)):
             # A non-finite policy output or estimate: the nominal torque alone.
             learned = res = np.zeros(N)
+            action = np.zeros(self.rcfg.act_dim)
         tau = self.command(residual=res)
         info.torque_nm["bound"] = self._bound_nm
         self.last_residual_nm = res
