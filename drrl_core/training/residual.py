@@ -12,6 +12,11 @@ lambda_p, lambda_v, lambda_a = 10, 5, 0.01 and rho = -5 per violated condition (
 r_track compares the follower with the *estimated* leader; in simulation the true leader is
 known (the paper uses it for its safety terms), and rewarding true tracking lets the residual
 correct the estimator's bias instead of learning to follow it.
+
+That is the ``paper`` design. The default, ``mismatch`` (:meth:`ResidualTrainCfg.from_preset`),
+scores the TCP error with normalised terms, shifts each reward to the action whose torque
+reached that state (:mod:`drrl_core.training.shifted_buffer`), penalises a divergence over
+SAC's horizon, trains on randomised plants and lets a zero correction compete in validation.
 """
 
 from __future__ import annotations
