@@ -135,26 +135,20 @@ class LiveRunner:
 
     # -- building -------------------------------------------------------------------------
 
-    def _make_controller(self, cfg: LiveCfg) -> Controller:
+    def _make(self, name: str, cfg: LiveCfg, what: str = "controller") -> Controller:
         """Raises ``ValueError`` when the factory fails (e.g. a learned controller whose
         weights are missing), so the caller refuses the change like any bad input."""
         try:
-            return make_controller(cfg.controller, AgentContext.for_loop(cfg.loop, self._dyn))
+            return make_controller(name, AgentContext.for_loop(cfg.loop, self._dyn))
         except Exception as e:
-            raise ValueError(
-                f"controller {cfg.controller!r} could not be built: {type(e).__name__}: {e}"
-            ) from e
+            raise ValueError(f"{what} {name!r} could not be built: {type(e).__name__}: {e}") from e
+
+    def _make_controller(self, cfg: LiveCfg) -> Controller:
+        return self._make(cfg.controller, cfg)
 
     def _make_compare(self, cfg: LiveCfg) -> Controller | None:
         """The compare follower's controller (None when off); ``ValueError`` as above."""
-        if cfg.compare is None:
-            return None
-        try:
-            return make_controller(cfg.compare, AgentContext.for_loop(cfg.loop, self._dyn))
-        except Exception as e:
-            raise ValueError(
-                f"compare controller {cfg.compare!r} could not be built: {type(e).__name__}: {e}"
-            ) from e
+        return None if cfg.compare is None else self._make(cfg.compare, cfg, "compare controller")
 
     def _build(self, cfg: LiveCfg, controller: Controller, compare: Controller | None) -> None:
         """A new loop, the follower (and the compare follower) at rest in the leader's
