@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from drrl_core.channel import Received
+from drrl_core.channel import Packet, Received
 from drrl_core.kinematics import TcpKinematics
 from drrl_core.loop import StepRecord, TeleopLoop
 
@@ -129,8 +129,10 @@ def compare_view(loop: TeleopLoop) -> dict | None:
 
 
 class History:
-    """A ring of per-step (t, error, sample age, step cost, compare error) over the stats
-    window (the compare error is NaN while no compare follower runs)."""
+    """A ring of per-step (t, error, sample age, step cost, compare error, fault) over the
+    stats window (the compare error is NaN while no compare follower runs), and each step's
+    packet (:class:`~drrl_core.channel.Packet`: its send and arrival as step offsets from the
+    step, and whether it was lost) for the delay charts (:mod:`app.network`)."""
 
     def __init__(self, period_s: float, window_s: float = STATS_WINDOW_S):
         self.period_s = period_s
@@ -140,32 +142,66 @@ class History:
         self.age_ms = np.zeros(self.n)
         self.cost_ms = np.zeros(self.n)
         self.compare_m = np.full(self.n, np.nan)
+        self.fault = np.zeros(self.n, bool)
+        self.sent_off = np.zeros(self.n, np.int64)
+        self.arrival_off = np.zeros(self.n, np.int64)
+        self.lost = np.zeros(self.n, bool)
         self.count = 0
 
     def clear(self) -> None:
         self.count = 0
 
-    def push(self, snap: Snapshot, cost_ms: float) -> None:
+    def push(self, snap: Snapshot, cost_ms: float, packet: Packet | None = None,
+             fault: bool = False) -> None:  # fmt: skip
         i = self.count % self.n
         self.t_s[i] = snap.t_s
         self.error_m[i] = snap.record.error_m
         self.age_ms[i] = snap.sample_age_ms
         self.cost_ms[i] = cost_ms
         self.compare_m[i] = np.nan if snap.compare is None else snap.compare["error_m"]
+        self.fault[i] = fault
+        k = snap.record.step
+        if packet is None:  # no packet logged: one sent and delivered at once
+            packet = Packet(k, k, False)
+        self.sent_off[i] = packet.sent_step - k
+        self.arrival_off[i] = packet.arrival_step - k
+        self.lost[i] = packet.lost
         self.count += 1
+
+    def _index(self, window_steps: int | None = None) -> np.ndarray:
+        m = min(self.count, self.n, self.n if window_steps is None else window_steps)
+        return np.arange(self.count - m, self.count) % self.n
 
     def ordered(self) -> tuple[np.ndarray, ...]:
         """(t s, error m, sample age ms, step cost ms, compare error m), oldest first."""
-        m = min(self.count, self.n)
-        idx = np.arange(self.count - m, self.count) % self.n
+        idx = self._index()
         return (self.t_s[idx], self.error_m[idx], self.age_ms[idx], self.cost_ms[idx],
                 self.compare_m[idx])  # fmt: skip
 
     def chart(self, max_points: int = 500) -> tuple[np.ndarray, ...]:
-        """(t s, error m, sample age ms, compare error m), thinned to about ``max_points``."""
-        t, e, a, _, ce = self.ordered()
-        stride = max(1, len(t) // max_points)
-        return t[::stride], e[::stride], a[::stride], ce[::stride]
+        """(t s, error m, sample age ms, compare error m, fault), thinned to about
+        ``max_points``; ``fault`` marks the points where a fault acted in the stride they
+        stand for (a short burst is not thinned away)."""
+        idx = self._index()
+        stride = max(1, len(idx) // max_points)
+        fault = self.fault[idx]
+        if stride > 1 and len(idx):
+            pad = (-len(fault)) % stride
+            fault = np.concatenate([fault, np.zeros(pad, bool)]).reshape(-1, stride).any(1)
+        else:
+            fault = fault[::stride]
+        take = idx[::stride]
+        return (self.t_s[take], self.error_m[take], self.age_ms[take], self.compare_m[take],
+                fault[: len(take)])  # fmt: skip
+
+    def packets(self, window_s: float) -> tuple[np.ndarray, ...]:
+        """(t s, send offset, arrival offset, lost) of the steps of the last ``window_s``."""
+        idx = self._index(int(round(window_s / self.period_s)))
+        return self.t_s[idx], self.sent_off[idx], self.arrival_off[idx], self.lost[idx]
+
+    def ages_steps(self) -> np.ndarray:
+        """The held samples' ages over the window, in whole control periods."""
+        return np.rint(self.age_ms[self._index()] / (self.period_s * 1000.0)).astype(np.int64)
 
     def stats(self) -> dict:
         """Mean / P95 / max error, mean sample age and step cost over the window, and the

@@ -222,7 +222,8 @@ class LiveRunner:
         timing = self.loop.timing_s
         cost_ms = (timing.get("total", 0.0) + timing.get("leader", 0.0)) * 1000.0
         self._latest = snap
-        self.history.push(snap, cost_ms)
+        channel = self.loop.channel
+        self.history.push(snap, cost_ms, channel.last_packet, channel.faults.active(rec.step))
 
     def _diverged(self, reason: str) -> None:
         """Reset the loop (not the config) and report the event."""
@@ -485,6 +486,23 @@ class LiveRunner:
                               targets=list(rec.targets))  # fmt: skip
         return to_csv(rec) if fmt == "csv" else to_json(rec)
 
+    def upload_recording(self, data: dict) -> dict:
+        """Store a recording's JSON export (a download, loaded again) under a new id, to
+        replay it; returns its summary. Validated completely first (``ValueError`` names the
+        field) and outside the step's lock: the running loop is never touched."""
+        rec = Recording.from_json(data, "", self.period_s, self.seed)
+        cfgs = [("config", rec.cfg)]
+        cfgs += [(f"events[{i}].cfg", e["cfg"]) for i, e in enumerate(rec.events) if "cfg" in e]
+        for where, cfg in cfgs:
+            for what, name in (("controller", cfg.controller), ("compare", cfg.compare)):
+                if name in self.unavailable:
+                    raise ValueError(f"recording upload: {where}.{what} {name!r} is unavailable "
+                                     f"here ({self.unavailable[name]})")  # fmt: skip
+        with self._lock:
+            rec.id = self.recordings.new_id()
+            self.recordings.add(rec, keep=self._recording)  # a running recording stays
+            return rec.summary()
+
     def replay(self, rec_id: str | None) -> dict | None:
         """Replay a recording from its start (its config, seed and targets), or with None
         stop the replay and return to the live config. The pause and the slow motion apply
@@ -625,10 +643,25 @@ class LiveRunner:
             )  # fmt: skip
 
     def chart_data(self, max_points: int = 500):
-        """(t s, error m, sample age ms, compare error m) over the stats window, thinned to
-        ``max_points``."""
+        """(t s, error m, sample age ms, compare error m, fault) over the stats window,
+        thinned to ``max_points`` (:meth:`History.chart`)."""
         with self._lock:
             return self.history.chart(max_points)
+
+    def network(self) -> dict:
+        """The delay itself (:mod:`app.network`): the held samples' ages over the stats
+        window beside the configured delay, and the last 2 s of packets."""
+        from app import network
+
+        with self._lock:
+            spec, period = self.cfg.loop.delay, self.period_s
+            hist = network.age_histogram(self.history.ages_steps(), spec, period)
+            packets = network.timeline(*self.history.packets(network.TIMELINE_S),
+                                       now_s=self._latest.t_s, period_s=period)  # fmt: skip
+            receiver, loss = self.cfg.loop.receiver, self.cfg.loop.loss
+        return {"delay": spec.text, "configured": network.spec_text(spec), "receiver": receiver,
+                "loss": loss, "window_s": network.TIMELINE_S, "histogram": hist,
+                "packets": packets}  # fmt: skip
 
     def metrics(self) -> dict:
         """Mean / P95 / max error and sample age over the last 10 s, step cost, resets."""

@@ -389,6 +389,42 @@ class BeliefOut(BaseModel):
     target_step: int | None
 
 
+class AgeHistogramOut(BaseModel):
+    edges_ms: list[float] = Field(description="bin edges (ms), each bin whole control periods")
+    held: list[float] = Field(description="fraction of the steps of the last 10 s whose held "
+                              "sample's age fell in each bin")  # fmt: skip
+    configured: list[float] = Field(description="probability of each bin under the configured "
+                                    "per-packet delay, rounded up to whole periods")  # fmt: skip
+    held_mean_ms: float | None
+    configured_mean_ms: float
+
+
+class PacketsOut(BaseModel):
+    sent_s: list[float] = Field(description="send times relative to now (s), sorted")
+    arrival_s: list[float] = Field(description="arrival times relative to now (s); > 0: still "
+                                   "in flight")  # fmt: skip
+    lost: list[bool] = Field(description="lost, or blocked by an outage: it never arrives")
+    in_flight: int
+    lost_fraction: float
+
+
+class NetworkOut(BaseModel):
+    delay: str = Field(description="the configured delay spec")
+    configured: str = Field(description="the configured distribution in words")
+    receiver: Literal[RECEIVERS]  # type: ignore[valid-type]
+    loss: float
+    window_s: float = Field(description="the packet timeline's span (s)")
+    histogram: AgeHistogramOut
+    packets: PacketsOut
+
+    @classmethod
+    def of(cls, d: dict) -> NetworkOut:
+        def lists(x: dict) -> dict:
+            return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in x.items()}
+
+        return cls(**{**d, "histogram": lists(d["histogram"]), "packets": lists(d["packets"])})
+
+
 class ControllerOut(BaseModel):
     name: str
     description: str

@@ -19,7 +19,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import uvicorn
 from fastapi import (
@@ -52,6 +52,7 @@ from app.schemas import (
     LessonIn,
     LessonOut,
     MetricsOut,
+    NetworkOut,
     PauseIn,
     RecordIn,
     RecordingOut,
@@ -130,6 +131,24 @@ def _check_trace_path(delay: str | None, trace_root: Path) -> None:
     full = (trace_root / path).resolve()
     if not full.is_relative_to(trace_root.resolve()):
         raise ValueError(f"trace files must lie inside {trace_root} (the server's folder)")
+
+
+def _check_upload_traces(body, trace_root: Path) -> None:
+    """The delay specs an uploaded recording names (its config's and its changes') pass
+    :func:`_check_trace_path`, as in ``PUT /api/config``."""
+    if not isinstance(body, dict):
+        return  # refused by the runner, naming what it is
+    events = body.get("events")
+    cfgs = [("config", body.get("config"))]
+    if isinstance(events, list):
+        cfgs += [(f"events[{i}].cfg", e.get("cfg")) for i, e in enumerate(events)
+                 if isinstance(e, dict)]  # fmt: skip
+    for where, c in cfgs:
+        if isinstance(c, dict) and isinstance(c.get("delay"), str):
+            try:
+                _check_trace_path(c["delay"], trace_root)
+            except ValueError as e:
+                raise ValueError(f"recording upload: {where}.delay: {e}") from None
 
 
 def _list_results(results_dir: Path) -> list[ResultsDir]:
@@ -317,6 +336,17 @@ def create_app(
         """The recordings in memory, newest first."""
         return [RecordingOut(**r) for r in runner.list_recordings()]
 
+    @app.post("/api/recordings", response_model=RecordingOut, dependencies=guarded)
+    def post_recording(body: Any = Body(..., description="a JSON download")) -> RecordingOut:
+        """Load a recording's JSON download again, under a new id, to replay it (``POST
+        /api/replay``). Validated completely (at most 60 s of steps); a 422 names the bad
+        field, and the running simulation is not touched."""
+        try:
+            _check_upload_traces(body, trace_root)
+            return RecordingOut(**runner.upload_recording(body))
+        except ValueError as e:
+            raise _unprocessable(e) from None
+
     @app.get("/api/recordings/{rec_id}", responses={404: {"description": "no such recording"}})
     def get_recording(rec_id: str, format: Literal["json", "csv"] = "json") -> Response:
         """A recording: ``json`` (summary, config, events, the drrl eval command, every
@@ -369,6 +399,12 @@ def create_app(
     def get_belief() -> BeliefOut:
         """The agent's sample and estimate (joints) and the estimator's rollout (TCPs)."""
         return BeliefOut(**runner.belief())
+
+    @app.get("/api/network", response_model=NetworkOut)
+    def get_network() -> NetworkOut:
+        """The delay itself: the ages of the samples held over the last 10 s beside the
+        configured delay (a histogram), and the last 2 s of packets (send, arrival, lost)."""
+        return NetworkOut.of(runner.network())
 
     @app.get("/api/controllers", response_model=list[ControllerOut])
     def get_controllers() -> list[ControllerOut]:

@@ -297,6 +297,9 @@ class SimClient:
     def belief(self) -> dict:
         return self._call("belief")
 
+    def network(self) -> dict:
+        return self._call("network")
+
     def record(self, on: bool) -> dict:
         return self._call("record", bool(on))
 
@@ -305,6 +308,9 @@ class SimClient:
 
     def export_recording(self, rec_id: str, fmt: str = "json"):
         return self._call("export_recording", str(rec_id), str(fmt))
+
+    def upload_recording(self, data: dict) -> dict:
+        return self._call("upload_recording", data)
 
     def replay(self, rec_id: str | None) -> dict | None:
         return self._call("replay", rec_id)

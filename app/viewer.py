@@ -29,6 +29,7 @@ from app.live_cfg import (
     SPEED_RANGE,
     LiveCfg,
 )
+from app.network import staircase
 from app.proxy import VISER_HOST
 from app.scene import (
     COMPARE_RGB,
@@ -57,6 +58,12 @@ VIEW_HZ = 30.0
 SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
 CHART_EVERY = 6  # frames: charts at 5 Hz
+NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
+FAULT_FILL = "rgba(214, 39, 40, 0.15)"
+FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
+"""The charts' fault marks: a shaded band while an injected or configured fault acts."""
+LOST_ROW_S = 0.15
+"""Lost packets are drawn on a row this far below the timeline's oldest send time."""
 STATS_EVERY = 10  # frames: stats at 3 Hz
 FAULT_BUTTONS = {
     "Outage 2 s": "outage:0:2",
@@ -64,6 +71,15 @@ FAULT_BUTTONS = {
     "Delay spike (5 % of packets, +300 ms)": "spike:0.05:300",
 }
 """One click, one fault from now (the specs of ``drrl eval --fault``)."""
+CHART_PX = 150
+"""Each chart's height: the readout and two charts fit a 1280 x 800 window."""
+CHARTS_PANEL_PX = 380
+LEGEND = (
+    "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
+    "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
+    "(spheres, or translucent arms; green line: the estimator's rollout)."
+)
+"""The view's legend: every colour drawn in the scene (the charts have their own)."""
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 COMPARE_OFF = "off"
@@ -195,19 +211,30 @@ class Viewer:
             if len(self._trail_c) > 2:
                 self.trail_c = self._trail("/trails/compare", self._trail_c, COMPARE_RGB)
         if self.frames % CHART_EVERY == 0:
-            t, e, a, ce = self.runner.chart_data()
+            t, e, a, ce, fault = self.runner.chart_data()
             if len(t) >= 2:
-                self.error_plot.data = (t, e * 1000.0)
-                self.age_plot.data = (t, a)
+                # The fault band reaches the top of each chart where a fault acts.
+                self.error_plot.data = (t, e * 1000.0, np.where(fault, e.max() * 1000.0, 0.0))
+                self.age_plot.data = (t, a, np.where(fault, a.max(), 0.0))
             both = np.isfinite(ce)
-            self.ab_plot.visible = snap.compare is not None
+            ab_text = (
+                "No compare follower: choose one in the Agent tab."
+                if snap.compare is None
+                else f"Purple: the compare follower ({snap.compare['controller']})."
+            )
+            if self.ab_text.content != ab_text:
+                self.ab_text.content = ab_text
             if snap.compare is not None and both.sum() >= 2:
                 # The A/B chart covers the steps both followers ran.
                 self.ab_plot.data = (t[both], e[both] * 1000.0, ce[both] * 1000.0)
+        if self.frames % NETWORK_EVERY == 0:
+            self._draw_network()
         if self.frames % STATS_EVERY == 0:
             self.stats.content = self._stats_text()
             if self.torque_box.value:
                 self.torques.content = torque_text(snap.torque_nm, snap.gains, TORQUE_LIMIT_NM)
+            elif self.torques.content:
+                self.torques.content = ""
         if self.frames % int(2 * VIEW_HZ) == 0:
             # Controllers registered later show up; ones that cannot be built do not.
             names = tuple(self.runner.refresh_controllers())
@@ -250,6 +277,47 @@ class Viewer:
                     h.visible = True
         self._ghost_scales = scales
 
+    def _draw_network(self) -> None:
+        """The delay charts: the held ages against the configured delay, the packets."""
+        nw = self.runner.network()
+        h, pk = nw["histogram"], nw["packets"]
+        x, held = staircase(h["edges_ms"], h["held"])
+        _, conf = staircase(h["edges_ms"], h["configured"])
+        # Fixed x ranges, changed only with the config: viser's client keeps an auto x range
+        # relative to the data, and a chart first drawn in a hidden tab then shows nothing.
+        self._set_range(self.hist_plot, "x", [float(x[0]), float(x[-1])])
+        self.hist_plot.data = (x, held, conf)
+        sent, arrival, lost = pk["sent_s"], pk["arrival_s"], pk["lost"]
+        if len(sent) >= 2:
+            floor = float(np.floor(sent[0] * 4) / 4)  # in steps of 0.25 s: few rescales
+            top = float(np.ceil((max(0.05, float(arrival.max())) + 0.05) * 4) / 4)
+            self._set_range(self.timeline_plot, "x", [floor, 0.0])
+            self._set_range(self.timeline_plot, "y", [floor - LOST_ROW_S - 0.05, top])
+            floor -= LOST_ROW_S
+            nan = np.full(len(sent), np.nan)  # a fixed y range: NaN leaves a point out
+            self.timeline_plot.data = (
+                sent, sent,
+                np.where(~lost & (arrival <= 1e-9), arrival, nan),
+                np.where(~lost & (arrival > 1e-9), arrival, nan),
+                np.where(lost, floor, nan),
+            )  # fmt: skip
+        held_ms = h["held_mean_ms"]
+        self.network_text.content = (
+            f"Held sample age, last 10 s: mean {held_ms or 0:.0f} ms; configured per-packet "
+            f"delay {nw['configured']}: mean {h['configured_mean_ms']:.0f} ms "
+            f"({nw['receiver']} receiver, loss {nw['loss']:.0%}).  \n"
+            f"Last {nw['window_s']:g} s: {len(sent)} packets, {int(lost.sum())} lost, "
+            f"{pk['in_flight']} in flight."
+        )
+
+    @staticmethod
+    def _set_range(plot, axis: str, rng: list[float]) -> None:
+        """A fixed range for one axis of a chart, sent only when it changes."""
+        scales = {k: dict(v) for k, v in (plot.scales or {}).items()}
+        if scales.get(axis, {}).get("range") != rng:
+            scales[axis] = {**scales.get(axis, {}), "range": rng}
+            plot.scales = scales
+
     def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
         segs = trail_segments(pts)
         return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
@@ -264,12 +332,12 @@ class Viewer:
     def _add_gui(self) -> None:
         gui = self.server.gui
         cfg = self.runner.cfg
-        gui.add_markdown(
-            "**Leader** (red) follows its target; its joint state reaches the agent beside "
-            "the **follower** (blue) through a delayed network. Orange: the delayed sample "
-            "the agent holds; green: its estimator's prediction."
-        )
-        with gui.add_folder("Agent and network"):
+        gui.add_markdown(LEGEND)
+        # The controls in tabs and the readout and charts in a panel of their own, docked on
+        # the left: at 1280 x 800 every control of a tab, the readout and both charts show
+        # without scrolling (tests/test_browser.py checks it at 1280 x 800 and 1920 x 1080).
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Agent"):
             self.controller = gui.add_dropdown(
                 "Controller", tuple(self.runner.available), initial_value=cfg.controller
             )
@@ -279,6 +347,12 @@ class Viewer:
                 hint="A/B: a second follower (purple) driven by this controller on the same "
                 "leader and the same delayed samples",
             )  # fmt: skip
+            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.loop.receiver)
+            self.plant = gui.add_dropdown(
+                "Follower plant", (*PLANT_PRESETS, "custom"), initial_value=cfg.plant_preset,
+                hint="the simulated follower; the agent's model stays the nominal one",
+            )  # fmt: skip
+        with tabs.add_tab("Network"):
             self.delay_preset = gui.add_dropdown(
                 "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset,
                 hint=preset_hint(),
@@ -296,16 +370,11 @@ class Viewer:
                 "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.action_delay_ms
             )
             self.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loop.loss)
-            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.loop.receiver)
-            self.plant = gui.add_dropdown(
-                "Follower plant", (*PLANT_PRESETS, "custom"), initial_value=cfg.plant_preset,
-                hint="the simulated follower; the agent's model stays the nominal one",
-            )  # fmt: skip
-        with gui.add_folder("Leader"):
+        with tabs.add_tab("Leader"):
             self.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
             self.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
             self.overlay_box = gui.add_checkbox("Overlay the robots", False)
-        with gui.add_folder("What the agent believes"):
+        with tabs.add_tab("View"):
             self.sample_arm_box = gui.add_checkbox(
                 "Arm at its sample", False, hint="a translucent orange Panda at the delayed "
                 "sample the agent holds, on the leader's base",
@@ -321,13 +390,17 @@ class Viewer:
             self.compare_arm_box = gui.add_checkbox(
                 "Compare arm", True, hint="the compare follower (purple) when one runs"
             )
+            self.torque_box = gui.add_checkbox(
+                "Show torques", False, hint="per-joint bars of the command's parts (in the "
+                "Tracking tab of the charts), and PMDC's gains"
+            )  # fmt: skip
         self._view_boxes = {
             "sample_arm": self.sample_arm_box,
             "estimate_arm": self.estimate_arm_box,
             "rollout": self.rollout_box,
             "compare_arm": self.compare_arm_box,
         }
-        with gui.add_folder("Run"):
+        with tabs.add_tab("Run"):
             self.sim_speed = gui.add_slider(
                 "Slow motion", SIM_SPEED_RANGE[0], SIM_SPEED_RANGE[1], 0.05, cfg.sim_speed,
                 hint="the whole simulation at this fraction of real time",
@@ -335,42 +408,19 @@ class Viewer:
             self.paused_box = gui.add_checkbox("Paused", self.runner.paused)
             self.step_button = gui.add_button(f"Step ({self.runner.period_s * 1000:g} ms)")
             self.reset_button = gui.add_button("Reset")
-        with gui.add_folder("Faults"):
             self.fault_buttons = {
-                label: gui.add_button(label, hint=f"the channel fault {spec}")
+                label: gui.add_button(label, hint=f"the channel fault {spec}; shaded on the charts")
                 for label, spec in FAULT_BUTTONS.items()
             }
             self.clear_faults_button = gui.add_button("Clear faults")
-        with gui.add_folder("Lessons", expand_by_default=False):
+        with tabs.add_tab("Lessons"):
             self.lesson = gui.add_dropdown(
                 "Lesson", tuple(les.title for les in lessons.LESSONS),
                 hint="a one-click scene: show A, then B, and watch the difference",
             )  # fmt: skip
             self.lesson_caption = gui.add_markdown(self._caption(lessons.LESSONS[0]))
             self.lesson_buttons = {v: gui.add_button(f"Show {v}") for v in lessons.VARIANTS}
-        # The readout and charts change size as they update: below the controls, so that
-        # nothing moves under the user's pointer.
-        self.stats = gui.add_markdown("starting...")
-        self.torque_box = gui.add_checkbox("Show torques", False)
-        self.torques = gui.add_markdown("")
-        empty = (np.zeros(2), np.zeros(2))
-        self.error_plot = gui.add_uplot(
-            empty,
-            ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5}),
-            title="Tracking error", scales={"x": {"time": False}}, aspect=2.0,
-        )  # fmt: skip
-        self.ab_plot = gui.add_uplot(
-            (np.zeros(2), np.zeros(2), np.zeros(2)),
-            ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
-             {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
-            title="A/B: tracking error of both followers", scales={"x": {"time": False}},
-            aspect=2.0, visible=False,
-        )  # fmt: skip
-        self.age_plot = gui.add_uplot(
-            empty,
-            ({"label": "t (s)"}, {"label": "sample age (ms)", "stroke": "#ff9900", "width": 1.5}),
-            title="Age of the agent's sample", scales={"x": {"time": False}}, aspect=2.0,
-        )  # fmt: skip
+        self._add_charts()
 
         def on(handle, make_patch):
             @handle.on_update
@@ -430,6 +480,70 @@ class Viewer:
             self.runner.reset()
             self._trail_l.clear()
             self._trail_f.clear()
+
+    def _add_charts(self) -> None:
+        """The readout and the charts: a panel docked on the left, in three tabs."""
+        gui = self.server.gui
+        self.charts = gui.add_panel()
+        empty = (np.array([0.0, 1.0]), np.zeros(2))  # a zero x span upsets uPlot's scales
+        fault = {"label": "fault", "stroke": FAULT_STROKE, "fill": FAULT_FILL, "width": 0}
+        with self.charts.add_tab("Tracking"):
+            # The readout keeps its number of lines: nothing moves under the pointer.
+            self.stats = gui.add_markdown("starting...")
+            self.torques = gui.add_markdown("")
+            self.error_plot = gui.add_uplot(
+                (*empty, np.zeros(2)),
+                ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
+                 fault),
+                title="Tracking error", scales={"x": {"time": False}}, height=CHART_PX,
+            )  # fmt: skip
+            self.age_plot = gui.add_uplot(
+                (*empty, np.zeros(2)),
+                ({"label": "t (s)"},
+                 {"label": "sample age (ms)", "stroke": "#ff9900", "width": 1.5}, fault),
+                title="Age of the agent's sample", scales={"x": {"time": False}},
+                height=CHART_PX,
+            )  # fmt: skip
+        with self.charts.add_tab("A/B"):
+            self.ab_text = gui.add_markdown("No compare follower: choose one in the Agent tab.")
+            self.ab_plot = gui.add_uplot(
+                (np.zeros(2), np.zeros(2), np.zeros(2)),
+                ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
+                 {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
+                title="A/B: tracking error of both followers", scales={"x": {"time": False}},
+                height=CHART_PX,
+            )  # fmt: skip
+        with self.charts.add_tab("Delay"):
+            self.network_text = gui.add_markdown("")
+            self.hist_plot = gui.add_uplot(
+                (*empty, np.zeros(2)),
+                ({"label": "age (ms)"},
+                 {"label": "held (10 s)", "stroke": "#ff9900", "width": 1,
+                  "fill": "rgba(255, 153, 0, 0.3)"},
+                 {"label": "configured", "stroke": "#444444", "width": 1.5, "dash": [4, 3]}),
+                title="Sample ages held vs the configured delay",
+                scales={"x": {"time": False, "range": [0.0, 250.0]}},
+                height=CHART_PX,
+            )  # fmt: skip
+            dots = {"show": True, "size": 4}
+            self.timeline_plot = gui.add_uplot(
+                (*empty, *(np.zeros(2),) * 3),
+                ({"label": "sent (s)"},
+                 {"label": "no delay", "stroke": "#999999", "width": 1, "dash": [2, 2]},
+                 {"label": "arrived", "stroke": "#1f5eea", "width": 0,
+                  "points": {**dots, "fill": "#1f5eea"}},
+                 {"label": "in flight", "stroke": "#14be5a", "width": 0,
+                  "points": {**dots, "fill": "#14be5a"}},
+                 {"label": "lost (bottom row)", "stroke": "#d62728", "width": 0,
+                  "points": {**dots, "fill": "#d62728"}}),
+                title="Packets, last 2 s: arrival (s) against send", height=CHART_PX,
+                scales={"x": {"time": False, "range": [-2.25, 0.0]},
+                        "y": {"range": [-2.45 - LOST_ROW_S, 0.25]}},
+            )  # fmt: skip
+        self.charts.dock_left()
+        self.charts.set_width(CHARTS_PANEL_PX)
+        # Docked, not floating: the robots stand in the canvas between the two panels.
+        gui.main_panel.dock_right()
 
     @staticmethod
     def _slider_range(cfg: LiveCfg) -> tuple[int, int]:

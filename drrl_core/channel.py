@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -201,6 +202,18 @@ class Received:
     """True when this sample is not the one held at the previous step."""
 
 
+class Packet(NamedTuple):
+    """The packet of one step, for the playground's timeline (it changes nothing). Under
+    ``newest`` it is the packet sent at this step; under ``resample``, the draw of this step:
+    the state sent ``delay`` steps ago, arriving now."""
+
+    sent_step: int
+    arrival_step: int
+    """The step from which it is usable (under ``newest`` possibly in the future)."""
+    lost: bool
+    """Lost (or blocked by an outage): it never arrives."""
+
+
 class StateChannel:
     """Delivers delayed leader states to the agent. Deterministic for a seed."""
 
@@ -229,6 +242,7 @@ class StateChannel:
         self._lost = np.empty(0, dtype=bool)
         self._draw_pos = 0
         self.step_index = 0
+        self.last_packet: Packet | None = None
 
     def _next_draw(self) -> tuple[int, bool]:
         if self._draw_pos >= len(self._draws):
@@ -255,14 +269,19 @@ class StateChannel:
         prev = self._held
         if self.cfg.receiver == "resample":
             # The paper's omega_s(t): a fresh age each step; a lost draw keeps the old sample.
-            if not lost and not (faults and faults.blocked(k)):
-                self._held = max(k - min(delay, n - 1), -1)
+            sent = k - min(delay, n - 1)
+            lost = lost or bool(faults and faults.blocked(k))
+            if not lost:
+                self._held = max(sent, -1)
+            self.last_packet = Packet(sent, k, lost)
         else:
             if faults and faults.blocked(k + delay):
                 lost = True  # it would arrive during an outage
-            if not lost and delay < n:
+            lost = lost or delay >= n  # beyond the kept history: never delivered
+            if not lost:
                 slot = (k + delay) % n
                 self._arrivals[slot] = max(self._arrivals[slot], k)
+            self.last_packet = Packet(k, k + delay, lost)
             arrived = self._arrivals[k % n]
             self._arrivals[k % n] = -(10**9)
             if arrived > self._held:

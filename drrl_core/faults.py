@@ -110,6 +110,11 @@ class FaultSchedule:
             f.extra_ms for f in self.faults if f.kind == "spike" and self.rng.random() < f.prob
         )
 
+    def active(self, step: int) -> bool:
+        """A fault acts at ``step``: inside an outage's or a burst's window, or a spike (which
+        acts until cleared). Draws nothing: the charts' marks, not a decision."""
+        return any(f.kind == "spike" or self._in(f, step) for f in self.faults)
+
     def windows_s(self) -> list[tuple[float, float]]:
         return [w for f in self.faults if (w := f.window_s) is not None]
 

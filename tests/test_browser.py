@@ -28,6 +28,7 @@ from app.devtools.browser import (
     wait_for_robots,
 )
 from app.server import Playground, ServeCfg
+from app.viewer import FAULT_BUTTONS
 
 pytestmark = [
     pytest.mark.browser,
@@ -100,6 +101,29 @@ def _wait_for(pred, timeout_s: float = 10.0):
         time.sleep(0.1)
 
 
+def _tab(page, name: str) -> None:
+    """Open a tab of the controls (Agent, Network, Leader, View, Run, Lessons) or of the
+    charts panel (Tracking, A/B, Delay)."""
+    # force: no waiting for "stable" frames of the busy software renderer (seconds a click).
+    page.frame_locator("#view").get_by_role("tab", name=name, exact=True).click(
+        force=True, timeout=90_000
+    )
+
+
+def _charts(page) -> dict:
+    """The uPlot charts drawn now, by title: their series' labels and data (viser's client
+    registers every chart it draws under ``window.__viserTestpoints``)."""
+    frame = next(f for f in page.frames if "/viser/" in f.url)
+    return frame.evaluate(
+        """() => Object.fromEntries(Object.values(window.__viserTestpoints?.uplots ?? {})
+            .filter(u => u.chart.root.isConnected && u.chart.width > 0)
+            .map(u => [u.chart.root.querySelector('.u-title')?.textContent ?? '',
+                       {labels: u.chart.series.map(s => s.label),
+                        data: u.chart.data.map(a => Array.from(a, v => Number.isFinite(v)
+                                                                  ? v : null))}]))"""
+    )
+
+
 def test_the_page_shows_both_robots(page, playground):
     assert "drrl playground" in page.title()
     assert page.locator("a[href='/docs']").count() == 1
@@ -126,6 +150,7 @@ def test_the_page_shows_both_robots(page, playground):
 
 def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
     wait_for_robots(page)  # the viewer's loading overlay is gone
+    _tab(page, "Network")
     box = page.frame_locator("#view").get_by_label("State delay", exact=True)
     assert box.input_value() == "paper-var"
     # The keyboard, as a user could: open the list, one up from paper-var (the options are
@@ -146,6 +171,7 @@ def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
 
 def test_an_api_change_shows_in_the_browser_gui(page, playground):
     _api(playground, "PUT", "/api/config", json={"controller": "oracle-ahead"})
+    _tab(page, "Agent")
     box = page.frame_locator("#view").get_by_label("Controller", exact=True)
     _wait_for(lambda: box.input_value() == "oracle-ahead")
 
@@ -161,22 +187,33 @@ def test_moving_the_target_moves_the_leader(page, playground):
 
     _wait_for(near, timeout_s=15)
     assert np.linalg.norm(before - goal) > 0.05  # it really moved there
+    _tab(page, "Leader")
     mode = page.frame_locator("#view").get_by_label("Mode", exact=True)
     _wait_for(lambda: mode.input_value() == "drag")
 
 
 def test_an_api_plant_change_shows_in_the_browser_gui(page, playground):
     _api(playground, "PUT", "/api/config", json={"plant": "sim2real"})
+    _tab(page, "Agent")
     box = page.frame_locator("#view").get_by_label("Follower plant", exact=True)
     _wait_for(lambda: box.input_value() == "sim2real", timeout_s=20)
     _api(playground, "PUT", "/api/config", json={"plant": "payload:0.3"})  # not a preset
     _wait_for(lambda: box.input_value() == "custom", timeout_s=20)
+    _api(playground, "PUT", "/api/config", json={"plant": "nominal"})
+    _wait_for(lambda: box.input_value() == "nominal", timeout_s=20)
+    # The GUI's choice reaches the simulation: one down from nominal is sim2real.
+    box.click(timeout=90_000)
+    box.press("ArrowDown")
+    box.press("Enter")
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["plant"] == "sim2real", 20)
     _api(playground, "PUT", "/api/config", json={"plant": "nominal"})
 
 
 def test_a_fault_button_reaches_the_simulation(page, playground):
     wait_for_robots(page)
     _api(playground, "DELETE", "/api/fault")
+    _tab(page, "Run")
+    _tab(page, "Tracking")
     button = page.frame_locator("#view").get_by_role("button", name="Outage 2 s")
     button.click(timeout=90_000)
     # During the 2 s outage nothing gets through and the held sample only ages: watch the
@@ -189,6 +226,19 @@ def test_a_fault_button_reaches_the_simulation(page, playground):
     specs = [f["spec"] for f in _api(playground, "GET", "/api/metrics")["injected_faults"]]
     assert specs == ["outage:0:2"]
     assert oldest >= 1000  # the paper delays alone never hold a sample past 244 ms
+
+    def marked(title: str) -> int:  # points of the chart's fault band above zero
+        c = _charts(page).get(title)
+        return 0 if c is None else sum(1 for v in c["data"][c["labels"].index("fault")] if v)
+
+    # The outage is shaded on both charts: about 2 s of the 10 s window (100 of 500 points).
+    _wait_for(lambda: marked("Tracking error") >= 60 and marked("Age of the agent's sample")
+              >= 60, timeout_s=20)  # fmt: skip
+    _api(playground, "DELETE", "/api/fault")
+    # An API fault shows too: a spike acts until cleared, so the band grows from now on.
+    _wait_for(lambda: marked("Tracking error") == 0, timeout_s=30)
+    _api(playground, "POST", "/api/fault", json={"spec": "spike:0.05:300"})
+    _wait_for(lambda: marked("Tracking error") >= 10, timeout_s=20)
     _api(playground, "DELETE", "/api/fault")
 
 
@@ -217,6 +267,7 @@ def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playgro
     _wait_for(lambda: _purple_pixels(page) > before + 300, timeout_s=30)
     # An API change shows in both GUIs (viser's dropdown and the page's).
     _api(playground, "PUT", "/api/config", json={"compare": "oracle"})
+    _tab(page, "Agent")
     box = page.frame_locator("#view").get_by_label("Compare with", exact=True)
     _wait_for(lambda: box.input_value() == "oracle", timeout_s=20)
     _wait_for(lambda: select.input_value() == "oracle", timeout_s=20)
@@ -280,6 +331,7 @@ def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, play
     page.wait_for_timeout(1000)
     before = _orange_pixels(page)
     view = page.frame_locator("#view")
+    _tab(page, "View")
     box = view.get_by_label("Arm at its sample", exact=True)
     box.check(timeout=90_000)  # the GUI's checkbox reaches the simulation process
     _wait_for(lambda: _api(playground, "GET", "/api/view")["sample_arm"])
@@ -303,7 +355,7 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
 
     wait_for_robots(page)
     frame = page.frame_locator("#view")
-    frame.get_by_text("Lessons", exact=True).click(timeout=60_000)
+    _tab(page, "Lessons")
     les = lesson("variance")  # the third of the list
     box = frame.get_by_label("Lesson", exact=True)
     box.click(timeout=60_000)  # the keyboard, as in the delay test: clicks on items are flaky
@@ -320,3 +372,195 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
               timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["controller"] == "extrapolate"
     _api(playground, "PUT", "/api/config", json={"delay": "paper-var"})
+
+
+def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, playground):
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"receiver": "resample", "loss": 0.0,
+                                                 "delay": "paper-var"})  # fmt: skip
+    frame = page.frame_locator("#view")
+    _tab(page, "Delay")
+    hist, packets = "Sample ages held vs the configured delay", "Packets, last 2 s: arrival (s) "
+    packets += "against send"
+    _wait_for(lambda: {hist, packets} <= set(_charts(page)), timeout_s=30)
+    c = _charts(page)
+    assert c[hist]["labels"] == ["age (ms)", "held (10 s)", "configured"]
+    assert c[packets]["labels"] == ["sent (s)", "no delay", "arrived", "in flight",
+                                    "lost (bottom row)"]  # fmt: skip
+    _wait_for(lambda: frame.get_by_text("resample receiver", exact=False).count() > 0, 20)
+
+    def in_flight() -> int:
+        d = _charts(page).get(packets)
+        return 0 if d is None else sum(v is not None for v in d["data"][3])
+
+    assert in_flight() == 0  # resample: every draw is delivered at its step
+    # The GUI's receiver reaches the simulation, and the charts show what it does: packets
+    # in flight, and held samples younger than the per-packet delay.
+    _tab(page, "Agent")
+    box = frame.get_by_label("Receiver", exact=True)
+    box.click(timeout=90_000)
+    box.press("ArrowDown")  # resample, newest
+    box.press("Enter")
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["receiver"] == "newest", 20)
+    _wait_for(lambda: in_flight() > 5, timeout_s=30)
+    _wait_for(lambda: frame.get_by_text("newest receiver", exact=False).count() > 0, 20)
+    # An API change shows: a constant delay is one bin of the configured distribution.
+    _api(playground, "PUT", "/api/config", json={"delay": "constant:100"})
+    _wait_for(lambda: frame.get_by_text("delay 100 ms", exact=False).count() > 0, 20)
+    _wait_for(lambda: max(_charts(page)[hist]["data"][2]) == pytest.approx(1.0), 20)
+    _api(playground, "PUT", "/api/config", json={"receiver": "resample", "delay": "paper-var"})
+    _tab(page, "Tracking")
+
+
+def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground):
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"controller": "drrl", "compare": None})
+    frame = page.frame_locator("#view")
+    _tab(page, "View")
+    _tab(page, "Tracking")
+    box = frame.get_by_label("Show torques", exact=True)
+    box.check(timeout=90_000)
+    # The bars for drrl: the nominal torque against each joint's limit, the residual
+    # against its bound.
+    _wait_for(lambda: frame.get_by_text("residual: of its bound", exact=False).count() > 0, 30)
+    assert frame.get_by_text("/ 87 Nm", exact=False).count() > 0  # J1's limit is marked
+    torque = _api(playground, "GET", "/api/state")["torque"]
+    assert len(torque["nominal_nm"]) == 7 and torque["residual_bound_nm"] is not None
+    # An API change shows: PMDC sets per-joint gains, and they appear beside the bars.
+    _api(playground, "PUT", "/api/config", json={"controller": "pmdc"})
+    _wait_for(lambda: frame.get_by_text("kp ", exact=False).count() > 0, 30)
+    assert _api(playground, "GET", "/api/state")["gains"] is not None
+    box.uncheck()
+    _wait_for(lambda: frame.get_by_text("share of the limit", exact=False).count() == 0, 20)
+    _api(playground, "PUT", "/api/config", json={"controller": "extrapolate"})
+
+
+def test_slow_motion_from_the_gui_reaches_the_simulation_and_api_changes_show(page, playground):
+    wait_for_robots(page)
+    frame = page.frame_locator("#view")
+    _tab(page, "Run")
+    slider = frame.locator("label", has_text="Slow motion").get_attribute("for", timeout=60_000)
+    thumb = frame.locator(f"[id='{slider}'] [role=slider]")
+    thumb.focus()
+    thumb.press("ArrowLeft")  # the keyboard, as a user could: 0.05 a press
+    thumb.press("ArrowLeft")
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["sim_speed"] == pytest.approx(0.9))
+    _api(playground, "PUT", "/api/config", json={"sim_speed": 0.3})
+    _wait_for(lambda: thumb.get_attribute("aria-valuenow") == "0.3", timeout_s=20)
+    _tab(page, "Tracking")
+    _wait_for(lambda: frame.get_by_text("slow motion 0.3x", exact=False).count() > 0, 30)
+    # Simulated time runs at 0.3 of the wall clock.
+    t0, w0 = _api(playground, "GET", "/api/state")["t"], time.monotonic()
+    time.sleep(3.0)
+    rate = (_api(playground, "GET", "/api/state")["t"] - t0) / (time.monotonic() - w0)
+    assert 0.2 < rate < 0.35, rate
+    _api(playground, "PUT", "/api/config", json={"sim_speed": 1.0})
+
+
+CONTROL_TABS = {
+    "Agent": ("Controller", "Compare with", "Receiver", "Follower plant"),
+    "Network": ("State delay", "State delay (ms)", "Obs. delay (ms)", "Action delay (ms)",
+                "Packet loss"),
+    "Leader": ("Mode", "Speed", "Overlay the robots"),
+    "View": ("Arm at its sample", "Arm at its estimate", "Estimator's rollout", "Compare arm",
+             "Show torques"),
+    "Run": ("Slow motion", "Paused", "Step (4 ms)", "Reset", *FAULT_BUTTONS, "Clear faults"),
+    "Lessons": ("Lesson", "Show A", "Show B"),
+}  # fmt: skip
+"""Every control of the GUI, by tab (what the layout test checks is on screen)."""
+
+
+LAYOUT_JS = """async ({labels, titles}) => {
+    await new Promise(r => setTimeout(r, 300));  // the tab just opened draws its controls
+    // The deepest visible element whose text is t (a label, a button's text).
+    const find = (t, exact) => [...document.querySelectorAll('*')].filter(e => {
+        const s = e.textContent.trim();
+        return (exact ? s === t : s.includes(t)) && e.getClientRects().length > 0 &&
+            ![...e.children].some(c => (exact ? c.textContent.trim() === t
+                                              : c.textContent.includes(t)));
+    })[0];
+    const box = e => { if (!e) return null; const r = e.getBoundingClientRect();
+                       return [r.left, r.top, r.right, r.bottom]; };
+    const items = labels.map(l => [l, box(find(l, true))]);
+    items.push(['the readout', box(find('resets after divergence', false))]);
+    for (const t of titles) {
+        const u = [...document.querySelectorAll('.uplot')].find(
+            e => e.querySelector('.u-title')?.textContent === t && e.getClientRects().length);
+        items.push(['the chart ' + t, box(u)]);
+    }
+    return {w: innerWidth, h: innerHeight, items};
+}"""
+"""The boxes (in the view's frame) of the controls named, the readout and the charts."""
+
+
+def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(page, playground):
+    """At 1280 x 800 and 1920 x 1080: every control of each tab, the readout and both
+    charts inside the window (the panels unscrolled), and legends naming every colour."""
+    wait_for_robots(page)
+    frame = page.frame_locator("#view")
+    view = next(f for f in page.frames if "/viser/" in f.url)
+    titles = ["Tracking error", "Age of the agent's sample"]
+    try:
+        for w, h in ((1280, 800), (1920, 1080)):
+            page.set_viewport_size({"width": w, "height": h})
+            page.wait_for_timeout(2000)
+            # The view's frame fills the window below the header.
+            b = page.locator("#view").bounding_box(timeout=60_000)
+            assert b["y"] + b["height"] <= h + 1 and b["x"] + b["width"] <= w + 1
+            _tab(page, "Tracking")
+            for tab, labels in CONTROL_TABS.items():
+                # force: no waiting for the busy software renderer's "stable" frames.
+                frame.get_by_role("tab", name=tab, exact=True).click(force=True, timeout=60_000)
+                out = view.evaluate(LAYOUT_JS, {"labels": labels, "titles": titles})
+                for what, r in out["items"]:
+                    assert r is not None, f"{tab}: {what} is not drawn at {w} x {h}"
+                    x0, y0, x1, y1 = r
+                    inside = 0 <= x0 and x1 <= out["w"] + 1 and 0 <= y0 and y1 <= out["h"] + 1
+                    assert inside, f"{tab}: {what} at {w} x {h} is off screen: {r} in {out}"
+    finally:
+        page.set_viewport_size(VIEWPORT)
+        _tab(page, "Agent")
+    # The legend names every colour of the scene; each chart's legend every series.
+    legend = frame.get_by_text("their trails", exact=False).inner_text().lower()
+    for colour in ("red", "blue", "purple", "orange", "green"):
+        assert colour in legend, colour
+    charts = _charts(page)
+    assert set(titles) <= set(charts)
+    for title, c in charts.items():
+        assert all(c["labels"]), title
+        text = frame.locator(".uplot", has_text=title).locator(".u-legend").inner_text()
+        assert all(label in text for label in c["labels"]), (title, text)
+
+
+def test_a_downloaded_recording_uploads_from_the_page_and_replays(page, playground, tmp_path):
+    import json
+
+    wait_for_robots(page)
+    _api(playground, "POST", "/api/record", json={"on": True})
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["recording"]["t_s"] > 1.5, 20)
+    rid = _api(playground, "POST", "/api/record", json={"on": False})["id"]
+    base = f"http://127.0.0.1:{playground.cfg.port}"
+    download = httpx.get(f"{base}/api/recordings/{rid}?format=json", timeout=10).json()
+    path = tmp_path / f"{rid}.json"
+    path.write_text(json.dumps(download))
+    before = {r["id"] for r in _api(playground, "GET", "/api/recordings")}
+    page.locator("#loadrec").set_input_files(str(path))  # the page POSTs /api/recordings
+    _wait_for(lambda: _api(playground, "GET", "/api/recordings")[0]["id"] not in before, 20)
+    new = _api(playground, "GET", "/api/recordings")[0]
+    assert new["id"] not in before and new["steps"] == download["steps"] and not new["recording"]
+    entry = page.locator(f"#recordings .rec[data-id='{new['id']}']")
+    _wait_for(lambda: entry.count() == 1 and entry.locator("button.replay").count() == 1)
+    assert page.locator("#refused").inner_text() == ""
+    entry.locator("button.replay").click()
+    _wait_for(lambda: (_api(playground, "GET", "/api/state")["replay"] or {}).get("done"), 30)
+    rp = _api(playground, "GET", "/api/state")["replay"]
+    assert rp["id"] == new["id"] and rp["max_deviation_rad"] == 0.0 and rp["desync"] == ""
+    _api(playground, "POST", "/api/replay", json={"id": None})
+    # A malformed file: refused, named in the header, nothing stored.
+    download["data"]["follower_q3"].pop()
+    path.write_text(json.dumps(download))
+    page.locator("#loadrec").set_input_files(str(path))
+    refused = page.locator("#refused")
+    _wait_for(lambda: "data.follower_q3 has" in refused.inner_text(), 20)
+    assert refused.inner_text().startswith("refused: recording upload: ")
+    assert _api(playground, "GET", "/api/recordings")[0]["id"] == new["id"]  # none stored

@@ -133,3 +133,40 @@ def test_delay_line():
     out = [line.push(np.full(2, float(i)))[0] for i in range(1, 7)]
     assert out == [0, 0, 0, 1, 2, 3]
     assert DelayLine(0, np.zeros(1)).push(np.ones(1))[0] == 1.0
+
+
+@pytest.mark.parametrize("receiver", ["resample", "newest"])
+def test_the_packet_log_explains_every_sample_held(receiver):
+    """The timeline's packets (``last_packet``) are the ones the agent's samples came from:
+    under ``newest`` the held sample is the newest packet arrived by then; under
+    ``resample`` the draw that was not lost is the sample held at that step."""
+    from drrl_core.faults import parse_fault
+
+    ch = StateChannel(ChannelCfg(delay="paper-var", receiver=receiver, loss=0.2,
+                                 faults=("outage:1:0.4",)))  # fmt: skip
+    assert parse_fault("outage:1:0.4").window_s == (1.0, 1.4)
+    ch.reset(np.zeros(7), seed=3)
+    packets, held = [], []
+    for k in range(800):
+        r = ch.step(np.full(7, float(k)), np.zeros(7))
+        packets.append(ch.last_packet)
+        held.append(r.sent_step)
+    lost = np.array([p.lost for p in packets])
+    assert 0.15 < lost.mean() < 0.35  # the 20 % loss and the 0.4 s outage
+    for k, p in enumerate(packets):
+        if receiver == "newest":
+            assert p.sent_step == k and 10 <= p.arrival_step - k <= 60  # U(40, 240) ms
+            arrived = [q.sent_step for q in packets[: k + 1]
+                       if not q.lost and q.arrival_step <= k]  # fmt: skip
+            assert held[k] == max(arrived, default=-1)
+        else:
+            assert p.arrival_step == k and 10 <= k - p.sent_step <= 60
+            if not p.lost:
+                assert held[k] == max(p.sent_step, -1)
+            else:
+                assert held[k] == held[k - 1]  # a lost draw keeps the old sample
+    # Nothing gets through the outage (steps 250 to 349).
+    if receiver == "resample":
+        assert all(p.lost for p in packets[250:350])
+    else:
+        assert all(p.lost for p in packets if 250 <= p.arrival_step < 350)

@@ -86,3 +86,18 @@ def test_eval_fault_flag(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["eval", "--fault", "outage:x:1", "--duration", "1", "--out", str(out)])
     assert "T must be a number" in capsys.readouterr().err
+
+
+def test_active_marks_the_windows_and_spikes_without_drawing():
+    from drrl_core.faults import FaultSchedule
+
+    fs = FaultSchedule(("outage:1:0.5", "burst:3:1:0.2"), 0.004)
+    state = fs.rng.bit_generator.state
+    marks = [fs.active(k) for k in range(1500)]
+    assert fs.rng.bit_generator.state == state  # a mark draws nothing: decisions unchanged
+    on = np.nonzero(marks)[0]
+    assert on.tolist() == list(range(250, 375)) + list(range(750, 1000))
+    fs.add(parse_fault("spike:0.1:300"))
+    assert fs.active(0) and fs.active(1499)  # a spike acts until cleared
+    fs.clear_added()
+    assert not fs.active(0)

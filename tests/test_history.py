@@ -82,7 +82,7 @@ def test_history_keeps_the_window_oldest_first_and_its_stats_match_numpy():
     assert s["p95_error_m"] == pytest.approx(np.sort(errors[15:])[8] * 0.45 +
                                              np.sort(errors[15:])[9] * 0.55)  # fmt: skip
     assert s["step_cost_median_ms"] == pytest.approx(np.median(costs[15:]))
-    tc, ec, ac, cc = h.chart(max_points=5)
+    tc, ec, ac, cc, fc = h.chart(max_points=5)
     assert len(tc) == 5 and tc == pytest.approx(t[::2]) and ec == pytest.approx(e[::2])
     h.clear()
     assert h.stats()["samples"] == 0 and len(h.chart()[0]) == 0

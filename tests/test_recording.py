@@ -214,3 +214,146 @@ def test_bad_recording_requests_name_the_problem(client, runner, method, path, b
     r = client.request(method.upper(), path, json=body)
     assert r.status_code == status and message in r.json()["detail"]
     assert runner.loop is loop and runner._recording is None  # nothing started or rebuilt
+
+
+# -- upload -----------------------------------------------------------------------------------
+
+
+def _download(runner, rid: str) -> dict:
+    """The JSON export as a browser saves it (through the JSON text)."""
+    return json.loads(json.dumps(runner.export_recording(rid)))
+
+
+def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
+    rid = _record_a_busy_run(runner)
+    rec = runner.recordings.get(rid)
+    body = _download(runner, rid)
+    assert body["targets"] == len(body["target_calls"]) == len(rec.targets)  # count kept
+    assert body["lookahead_steps"] == 13 and body["events"][0]["cfg"]["compare"] == "hold"
+    up = runner.upload_recording(body)
+    assert up["id"] not in (rid, body["id"]) and up["id"] == "rec-0002"  # the server's id
+    assert not up["recording"] and up["steps"] == rec.n == 700 and up["events"] == 6
+    assert up["mean_error_m"] == rec.summary()["mean_error_m"]
+    loaded = runner.recordings.get(up["id"])
+    assert loaded.cfg == rec.cfg and loaded.stopped == "uploaded"
+    assert [e.get("cfg") for e in loaded.events] == [e.get("cfg") for e in rec.events]
+    # Its export is the download again (bar the id, the time and how it ended).
+    again = json.loads(json.dumps(runner.export_recording(up["id"])))
+    assert {k for k in body if body[k] != again[k]} == {"id", "created", "stopped", "eval"}
+    runner.replay(up["id"])
+    replayed = []
+    for _ in range(loaded.n):
+        runner.step(1)
+        replayed.append(runner.snapshot().record.follower_q)
+    st = runner._replay.status(False)
+    assert st["done"] and st["desync"] == "" and st["max_deviation_rad"] == 0.0
+    np.testing.assert_allclose(replayed, _follower_q(rec.rows), atol=1e-9, rtol=0)
+    assert runner.cfg.loop.delay.text == "paper-high"  # the uploaded change, replayed
+    runner.replay(None)
+
+
+@pytest.fixture(scope="module")
+def download() -> dict:
+    """A short recording's JSON with a compare follower, a drag, a fault and a rebuild."""
+    r = LiveRunner()
+    rid = r.record(True)["id"]
+    r.step(30)
+    r.apply({"compare": "hold"})
+    r.step(20)
+    r.set_target([0.45, -0.15, 0.3])
+    r.step(20)
+    r.inject_fault("burst:0:0.2:0.5")
+    r.step(10)
+    r.apply({"delay": "paper-high"})
+    r.step(20)
+    r.record(False)
+    body = _download(r, rid)
+    assert [e["kind"] for e in body["events"]] == ["config", "config", "target", "fault",
+                                                   "config"]  # fmt: skip
+    return body
+
+
+def _set(path: str, value):
+    """A change of ``body`` at a path of keys and indices (``data.follower_q3``...)."""
+
+    def change(body):
+        *head, last = path.split(".")
+        d = body
+        for k in head:
+            d = d[int(k)] if isinstance(d, list) else d[k]
+        if isinstance(d, list):
+            last = int(last)
+        if value is _DROP:
+            del d[last]
+        else:
+            d[last] = value(d[last]) if callable(value) else value
+
+    return change
+
+
+_DROP = object()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (_set("target_calls", _DROP), "missing field(s) target_calls"),
+        (_set("columns", lambda c: c[:-1]), "columns: not this playground's columns"),
+        (
+            _set("data.follower_q3", lambda c: c[:-1]),
+            "data.follower_q3 has 99 values, expected 100 (steps)",
+        ),
+        (_set("data.error_m", _DROP), "data.error_m: missing"),
+        (_set("data.time_s.5", None), "data.time_s[5]: null where a finite number"),
+        (_set("data.tau2.7", "1.0"), "data.tau2[7]: expected a number or null, got str"),
+        (_set("config.controller", "x"), "config: unknown controller 'x'"),
+        (_set("config.loss", 2.0), "config: "),
+        (_set("config.speed", "fast"), "config.speed: expected a finite number"),
+        (_set("config.receiver", _DROP), "config: missing field(s) receiver"),
+        (_set("config.period", 0.002), "config: unknown field(s) period"),
+        (_set("events.4.cfg.delay", "bogus"), "events[4].cfg: unknown delay spec 'bogus'"),
+        (_set("events.1.kind", "foo"), "events[1].kind 'foo' unknown"),
+        (_set("events.3.step", 10), "events[3].step 10 comes before"),
+        (_set("events.4.step", 101), "events[4].step 101: expected a step in [0, 100]"),
+        (_set("events.3.spec", "outage:x"), "events[3].spec: "),
+        (
+            _set("events.4.rebuilt", False),
+            "events[4].rebuilt is false, but the config change it records gives true",
+        ),
+        (
+            _set("target_calls.12", lambda c: [c[0], float("nan"), *c[2:]]),
+            "target_calls[12]: not 4 finite numbers",
+        ),
+        (_set("target_calls.3", lambda c: c[:3]), "target_calls[3]: not 4 finite numbers"),
+        (_set("targets", 5), "targets 5 is not the number of target_calls"),
+        (_set("period_s", 0.002), "period_s 0.002 differs from this playground's 0.004 s"),
+        (_set("seed", 3), "seed 3 differs from this playground's 0"),
+        (_set("steps", 15_001), "steps 15001: expected 1 to 15000 (60 s"),
+        (_set("lookahead_steps", 12), "lookahead_steps 12 is not the config's action delay"),
+        (_set("events.4.cfg.delay", "trace:/etc/passwd"), "events[4].cfg.delay: trace files"),
+        (lambda b: b.clear() or b.update({"x": [1]}), "missing field(s) seed, period_s"),
+    ],
+)
+def test_a_malformed_upload_is_422_naming_the_field_and_changes_nothing(client, runner,
+                                                                        download, change,
+                                                                        message):  # fmt: skip
+    import copy
+
+    rid = runner.record(True)["id"]  # a recording running: it stays, and keeps recording
+    client.post("/api/step", json={"n": 10})
+    body = copy.deepcopy(download)
+    change(body)
+    cfg, loop, steps = runner.cfg, runner.loop, runner.total_steps
+    r = client.post("/api/recordings", content=json.dumps(body),
+                    headers={"content-type": "application/json"})  # fmt: skip
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"].startswith("recording upload: ")
+    assert message in r.json()["detail"]
+    assert runner.cfg == cfg and runner.loop is loop and runner.total_steps == steps
+    client.post("/api/step", json={"n": 5})
+    assert runner.total_steps == steps + 5 and runner.loop.step_index == 15
+    assert [x["id"] for x in client.get("/api/recordings").json()] == [rid]
+    assert client.post("/api/record", json={"on": False}).json()["steps"] == 15
+    # The download itself loads (no id was spent on the refused one).
+    ok = client.post("/api/recordings", json=download)
+    assert ok.status_code == 200 and ok.json()["id"] == "rec-0002"

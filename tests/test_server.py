@@ -443,3 +443,79 @@ def test_compare_runs_a_second_follower_on_the_same_stream(client, runner):
         assert client.get("/api/config").json()["compare"] == "oracle"
     finally:
         viewer.stop()
+
+
+def test_a_downloaded_recording_uploads_and_replays(client, runner):
+    client.put("/api/config", json={"compare": "hold"})
+    rid = client.post("/api/record", json={"on": True}).json()["id"]
+    client.post("/api/step", json={"n": 60})
+    client.post("/api/fault", json={"spec": "outage:0:0.1"})
+    client.post("/api/step", json={"n": 60})
+    client.post("/api/record", json={"on": False})
+    download = client.get(f"/api/recordings/{rid}").json()
+    up = client.post("/api/recordings", json=download)
+    assert up.status_code == 200, up.text
+    new = up.json()
+    assert new["id"] not in (rid, download["id"]) and new["steps"] == 120
+    assert not new["recording"] and new["compare"] == "hold"
+    assert [r["id"] for r in client.get("/api/recordings").json()] == [new["id"], rid]
+    assert client.post("/api/replay", json={"id": new["id"]}).status_code == 200
+    client.post("/api/step", json={"n": 130})
+    rp = client.get("/api/state").json()["replay"]
+    assert rp["done"] and rp["step"] == 120 and rp["max_deviation_rad"] == 0.0
+    assert rp["desync"] == ""
+    client.post("/api/replay", json={"id": None})
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        ("[1, 2, 3]", "recording upload: expected a JSON object (a recording's JSON download), "
+         "got list"),
+        ('"rec-0001"', "expected a JSON object"),
+        ('{"steps": 10}', "recording upload: missing field(s) seed, period_s"),
+        ("{not json", "JSON decode error"),
+        ("", "Field required"),
+    ],
+)  # fmt: skip
+def test_a_malformed_upload_body_is_422(client, runner, raw, message):
+    loop, cfg = runner.loop, runner.cfg
+    r = client.post("/api/recordings", content=raw, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and message in r.json()["detail"], r.text
+    assert runner.loop is loop and runner.cfg == cfg and client.get("/api/recordings").json() == []
+
+
+def test_an_upload_needs_the_token_when_the_server_has_one(runner):
+    token = "upload-test-token"
+    runner.record(True)
+    runner.step(20)
+    download = runner.export_recording(runner.record(False)["id"])
+    with TestClient(create_app(runner, token=token)) as c:
+        assert c.post("/api/recordings", json=download).status_code == 401
+        bad = {"Authorization": "Bearer wrong-token"}
+        assert c.post("/api/recordings", json=download, headers=bad).status_code == 401
+        assert len(c.get("/api/recordings").json()) == 1  # nothing stored
+        ok = {"Authorization": f"Bearer {token}"}
+        r = c.post("/api/recordings", json=download, headers=ok)
+        assert r.status_code == 200 and r.json()["id"] == "rec-0002"
+
+
+def test_network_shows_the_held_ages_and_the_packets_and_follows_a_config_change(client, runner):
+    runner.step(600)
+    out = client.get("/api/network").json()
+    assert out["delay"] == "paper-var" and out["receiver"] == "resample"
+    h, pk = out["histogram"], out["packets"]
+    assert len(h["edges_ms"]) == len(h["held"]) + 1 == len(h["configured"]) + 1
+    assert sum(h["held"]) == pytest.approx(1.0) and sum(h["configured"]) == pytest.approx(1.0)
+    assert 120 < h["held_mean_ms"] < 165  # U(40, 240) rounded up to 4 ms
+    assert len(pk["sent_s"]) == 500 and pk["sent_s"] == sorted(pk["sent_s"])
+    assert pk["in_flight"] == 0  # resample: every draw is delivered at its step
+    assert client.put("/api/config", json={"delay": "constant:100"}).status_code == 200
+    runner.step(300)
+    out = client.get("/api/network").json()
+    assert out["configured"] == "100 ms"
+    h = out["histogram"]
+    edges = h["edges_ms"]
+    at_100 = [i for i in range(len(edges) - 1) if edges[i] < 100 < edges[i + 1]]
+    assert h["configured"][at_100[0]] == pytest.approx(1.0)
+    assert h["held"][at_100[0]] > 0.9  # the rest: the first 100 ms after the rebuild

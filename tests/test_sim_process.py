@@ -33,7 +33,7 @@ def test_reads_come_from_the_running_child(sim):
     snap = sim.snapshot()
     assert snap.step >= k0 and np.isfinite(snap.record.error_m)
     assert set(sim.metrics()) >= {"mean_error_m", "realtime_factor", "steps"}
-    t, e, a, ce = sim.chart_data(max_points=50)
+    t, e, a, ce, fault = sim.chart_data(max_points=50)
     assert len(t) == len(e) == len(a) == len(ce) <= 50
     assert np.isnan(ce).all()  # no compare follower: its error column is empty
 

@@ -4,8 +4,9 @@
 
 Starts the playground on free ports with one headless Chromium (the code the browser tests
 use), then writes ``playground-ab.png`` (an A/B compare follower), ``playground-belief.png``
-(the belief arms and the estimator's rollout) and ``playground-torques.png`` (the torque
-bars of ``drrl``), each after a few seconds of the scene running.
+(the belief arms and the estimator's rollout), ``playground-torques.png`` (the torque
+bars of ``drrl``) and ``playground-delay.png`` (the delay charts under a ``newest``
+receiver with 10 % loss), each after a few seconds of the scene running.
 """
 
 import sys
@@ -28,6 +29,11 @@ def main() -> None:
         with open_page(pg.url) as page:
             wait_for_robots(page)
             frame = page.frame_locator("#view")
+
+            def tab(name: str) -> None:  # a tab of the controls or of the charts
+                frame.get_by_role("tab", name=name, exact=True).click()
+
+            tab("Leader")
             frame.get_by_label("Overlay the robots", exact=True).check()
             shots = [
                 (
@@ -55,13 +61,29 @@ def main() -> None:
                     },
                     {"sample_arm": False, "estimate_arm": False, "rollout": False},
                 ),  # fmt: skip
+                (
+                    "playground-delay.png",
+                    {
+                        "controller": "drrl-nominal",
+                        "plant": "nominal",
+                        "receiver": "newest",
+                        "loss": 0.1,
+                    },
+                    {},
+                ),  # fmt: skip
             ]
             for name, patch, view in shots:
                 pg.runner.apply(patch)
                 if view:
                     pg.runner.set_view(view)
                 if name == "playground-torques.png":
+                    tab("View")
                     frame.get_by_label("Show torques", exact=True).check()
+                if name == "playground-delay.png":
+                    frame.get_by_label("Show torques", exact=True).uncheck()
+                    tab("Network")
+                    tab("Delay")
+                    time.sleep(6.0)  # the 10 s histogram fills
                 time.sleep(6.0)
                 dismiss_notifications(page)
                 print(save_screenshot(page, out / name))

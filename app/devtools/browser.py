@@ -27,6 +27,10 @@ CHROMIUM_ARGS = (
 )
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
+"""Viser's control panel, docked on the right (with a margin)."""
+CHARTS_PANEL_PX = 400
+"""The readout and charts panel, docked on the left (``app.viewer.CHARTS_PANEL_PX`` and a
+margin)."""
 
 
 def chromium_path() -> str | None:
@@ -70,9 +74,9 @@ def view_pixels(page) -> np.ndarray:
 
 
 def scene_region(rgb: np.ndarray) -> np.ndarray:
-    """The 3D area of the view: without viser's control panel on the right (its sliders are
-    blue too)."""
-    return rgb[:, : max(1, rgb.shape[1] - GUI_PANEL_PX)]
+    """The 3D area of the view: without the panels docked on either side (the controls'
+    sliders are blue, the charts' lines red and orange)."""
+    return rgb[:, CHARTS_PANEL_PX : max(CHARTS_PANEL_PX + 1, rgb.shape[1] - GUI_PANEL_PX)]
 
 
 def scene_colours(rgb: np.ndarray) -> dict[str, int]:
