@@ -80,6 +80,7 @@ LEGEND = (
     "(spheres, or translucent arms; green line: the estimator's rollout)."
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
+TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 COMPARE_OFF = "off"
@@ -233,8 +234,8 @@ class Viewer:
             self.stats.content = self._stats_text()
             if self.torque_box.value:
                 self.torques.content = torque_text(snap.torque_nm, snap.gains, TORQUE_LIMIT_NM)
-            elif self.torques.content:
-                self.torques.content = ""
+            elif self.torques.content != TORQUES_OFF:
+                self.torques.content = TORQUES_OFF
         if self.frames % int(2 * VIEW_HZ) == 0:
             # Controllers registered later show up; ones that cannot be built do not.
             names = tuple(self.runner.refresh_controllers())
@@ -391,8 +392,8 @@ class Viewer:
                 "Compare arm", True, hint="the compare follower (purple) when one runs"
             )
             self.torque_box = gui.add_checkbox(
-                "Show torques", False, hint="per-joint bars of the command's parts (in the "
-                "Tracking tab of the charts), and PMDC's gains"
+                "Show torques", False, hint="per-joint bars of the command's parts (the "
+                "charts' Torques tab), and PMDC's gains"
             )  # fmt: skip
         self._view_boxes = {
             "sample_arm": self.sample_arm_box,
@@ -482,7 +483,7 @@ class Viewer:
             self._trail_f.clear()
 
     def _add_charts(self) -> None:
-        """The readout and the charts: a panel docked on the left, in three tabs."""
+        """The readout and the charts: a panel docked on the left, in four tabs."""
         gui = self.server.gui
         self.charts = gui.add_panel()
         empty = (np.array([0.0, 1.0]), np.zeros(2))  # a zero x span upsets uPlot's scales
@@ -490,7 +491,6 @@ class Viewer:
         with self.charts.add_tab("Tracking"):
             # The readout keeps its number of lines: nothing moves under the pointer.
             self.stats = gui.add_markdown("starting...")
-            self.torques = gui.add_markdown("")
             self.error_plot = gui.add_uplot(
                 (*empty, np.zeros(2)),
                 ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
@@ -513,6 +513,8 @@ class Viewer:
                 title="A/B: tracking error of both followers", scales={"x": {"time": False}},
                 height=CHART_PX,
             )  # fmt: skip
+        with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
+            self.torques = gui.add_markdown(TORQUES_OFF)
         with self.charts.add_tab("Delay"):
             self.network_text = gui.add_markdown("")
             self.hist_plot = gui.add_uplot(

@@ -103,7 +103,7 @@ def _wait_for(pred, timeout_s: float = 10.0):
 
 def _tab(page, name: str) -> None:
     """Open a tab of the controls (Agent, Network, Leader, View, Run, Lessons) or of the
-    charts panel (Tracking, A/B, Delay)."""
+    charts panel (Tracking, A/B, Torques, Delay)."""
     # force: no waiting for "stable" frames of the busy software renderer (seconds a click).
     page.frame_locator("#view").get_by_role("tab", name=name, exact=True).click(
         force=True, timeout=90_000
@@ -417,7 +417,7 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     _api(playground, "PUT", "/api/config", json={"controller": "drrl", "compare": None})
     frame = page.frame_locator("#view")
     _tab(page, "View")
-    _tab(page, "Tracking")
+    _tab(page, "Torques")
     box = frame.get_by_label("Show torques", exact=True)
     box.check(timeout=90_000)
     # The bars for drrl: the nominal torque against each joint's limit, the residual
@@ -432,6 +432,7 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     assert _api(playground, "GET", "/api/state")["gains"] is not None
     box.uncheck()
     _wait_for(lambda: frame.get_by_text("share of the limit", exact=False).count() == 0, 20)
+    _tab(page, "Tracking")
     _api(playground, "PUT", "/api/config", json={"controller": "extrapolate"})
 
 

@@ -78,7 +78,9 @@ def main() -> None:
                     pg.runner.set_view(view)
                 if name == "playground-torques.png":
                     tab("View")
+                    tab("Torques")
                     frame.get_by_label("Show torques", exact=True).check()
+                    page.mouse.move(640, 700)  # no tooltip over the panel
                 if name == "playground-delay.png":
                     frame.get_by_label("Show torques", exact=True).uncheck()
                     tab("Network")
