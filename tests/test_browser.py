@@ -371,7 +371,15 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "uniform:130:150",
               timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["controller"] == "extrapolate"
-    _api(playground, "PUT", "/api/config", json={"delay": "paper-var"})
+    # A lesson from the API shows in the GUI: its scene in the controls.
+    loss = lesson("loss")
+    _api(playground, "POST", "/api/lesson", json={"name": "loss", "variant": "B"})
+    _tab(page, "Network")
+    want = str(loss.b.patch["loss"])
+    packet_loss = frame.locator("label", has_text="Packet loss").get_attribute("for")
+    _wait_for(lambda: frame.locator(f"[id='{packet_loss}'] [role=slider]").get_attribute(
+        "aria-valuenow") == want, timeout_s=20)  # fmt: skip
+    _api(playground, "PUT", "/api/config", json={"delay": "paper-var", "loss": 0.0})
 
 
 def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, playground):

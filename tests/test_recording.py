@@ -77,21 +77,23 @@ def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, c
     assert abs(run["metrics"]["mean_m"] - live_mean) < 1e-9  # in fact the same run
 
 
-def _record_a_busy_run(runner) -> str:
-    """A recording with every kind of event: a compare follower, a rebuild, a drag, a fault."""
-    runner.step(100)
+def _record_a_busy_run(runner, steps=(100, 150, 100, 100, 100, 150, 100), reset=True) -> str:
+    """A recording with every kind of event: a compare follower, a drag, a fault, a rebuild
+    and (with ``reset``) a reset; ``steps`` are run before the start and between events."""
+    runner.step(steps[0])
     rid = runner.record(True)["id"]
-    runner.step(150)
+    runner.step(steps[1])
     runner.apply({"compare": "hold"})
-    runner.step(100)
+    runner.step(steps[2])
     runner.set_target([0.45, -0.15, 0.3])
-    runner.step(100)
+    runner.step(steps[3])
     runner.inject_fault("burst:0:0.2:0.5")
-    runner.step(100)
+    runner.step(steps[4])
     runner.apply({"delay": "paper-high", "speed": 1.5})  # a rebuild
-    runner.step(150)
-    runner.reset()
-    runner.step(100)
+    runner.step(steps[5])
+    if reset:
+        runner.reset()
+        runner.step(steps[6])
     runner.record(False)
     return rid
 
@@ -256,17 +258,7 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
 def download() -> dict:
     """A short recording's JSON with a compare follower, a drag, a fault and a rebuild."""
     r = LiveRunner()
-    rid = r.record(True)["id"]
-    r.step(30)
-    r.apply({"compare": "hold"})
-    r.step(20)
-    r.set_target([0.45, -0.15, 0.3])
-    r.step(20)
-    r.inject_fault("burst:0:0.2:0.5")
-    r.step(10)
-    r.apply({"delay": "paper-high"})
-    r.step(20)
-    r.record(False)
+    rid = _record_a_busy_run(r, steps=(0, 30, 20, 20, 10, 20), reset=False)
     body = _download(r, rid)
     assert [e["kind"] for e in body["events"]] == ["config", "config", "target", "fault",
                                                    "config"]  # fmt: skip
