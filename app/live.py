@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from app import network
 from app.daemon import DaemonLoop
 from app.history import History, Snapshot, compare_view, rest_record
 from app.live_cfg import LiveCfg
@@ -651,8 +652,6 @@ class LiveRunner:
     def network(self) -> dict:
         """The delay itself (:mod:`app.network`): the held samples' ages over the stats
         window beside the configured delay, and the last 2 s of packets."""
-        from app import network
-
         with self._lock:
             spec, period = self.cfg.loop.delay, self.period_s
             hist = network.age_histogram(self.history.ages_steps(), spec, period)

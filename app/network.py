@@ -25,6 +25,8 @@ TIMELINE_S = 2.0
 """The packet timeline covers the last 2 s."""
 HIST_BINS = 40
 """At most this many histogram bins (each a whole number of control periods)."""
+NOW_TOL_S = 1e-9
+"""Arrival times within this of "now" count as arrived (times are sums of periods)."""
 
 
 def configured_step_masses(spec: DelaySpec, period_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -76,10 +78,10 @@ def age_histogram(ages_steps: np.ndarray, spec: DelaySpec, period_s: float) -> d
     }
 
 
-def staircase(edges: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A histogram as a line: (x, y) with each bin's value held across it (uPlot draws
-    lines, not bars)."""
-    return np.repeat(edges, 2)[1:-1], np.repeat(values, 2)
+def staircase(edges: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Histograms over ``edges`` as lines: (x, y, ...) with each bin's value held across it
+    (uPlot draws lines, not bars)."""
+    return (np.repeat(edges, 2)[1:-1], *(np.repeat(v, 2) for v in values))
 
 
 def timeline(t_s: np.ndarray, sent_off: np.ndarray, arrival_off: np.ndarray,
@@ -94,7 +96,7 @@ def timeline(t_s: np.ndarray, sent_off: np.ndarray, arrival_off: np.ndarray,
         "sent_s": sent,
         "arrival_s": arrival,
         "lost": lost,
-        "in_flight": int(np.sum(~lost & (arrival > 1e-9))),
+        "in_flight": int(np.sum(~lost & (arrival > NOW_TOL_S))),
         "lost_fraction": float(lost.mean()) if len(lost) else 0.0,
     }
 

@@ -29,7 +29,7 @@ from app.live_cfg import (
     SPEED_RANGE,
     LiveCfg,
 )
-from app.network import staircase
+from app.network import NOW_TOL_S, staircase
 from app.proxy import VISER_HOST
 from app.scene import (
     COMPARE_RGB,
@@ -81,6 +81,7 @@ LEGEND = (
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
+AB_OFF = "No compare follower: choose one in the Agent tab."
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 COMPARE_OFF = "off"
@@ -219,7 +220,7 @@ class Viewer:
                 self.age_plot.data = (t, a, np.where(fault, a.max(), 0.0))
             both = np.isfinite(ce)
             ab_text = (
-                "No compare follower: choose one in the Agent tab."
+                AB_OFF
                 if snap.compare is None
                 else f"Purple: the compare follower ({snap.compare['controller']})."
             )
@@ -282,8 +283,7 @@ class Viewer:
         """The delay charts: the held ages against the configured delay, the packets."""
         nw = self.runner.network()
         h, pk = nw["histogram"], nw["packets"]
-        x, held = staircase(h["edges_ms"], h["held"])
-        _, conf = staircase(h["edges_ms"], h["configured"])
+        x, held, conf = staircase(h["edges_ms"], h["held"], h["configured"])
         # Fixed x ranges, changed only with the config: viser's client keeps an auto x range
         # relative to the data, and a chart first drawn in a hidden tab then shows nothing.
         self._set_range(self.hist_plot, "x", [float(x[0]), float(x[-1])])
@@ -298,8 +298,8 @@ class Viewer:
             nan = np.full(len(sent), np.nan)  # a fixed y range: NaN leaves a point out
             self.timeline_plot.data = (
                 sent, sent,
-                np.where(~lost & (arrival <= 1e-9), arrival, nan),
-                np.where(~lost & (arrival > 1e-9), arrival, nan),
+                np.where(~lost & (arrival <= NOW_TOL_S), arrival, nan),
+                np.where(~lost & (arrival > NOW_TOL_S), arrival, nan),
                 np.where(lost, floor, nan),
             )  # fmt: skip
         held_ms = h["held_mean_ms"]
@@ -505,9 +505,9 @@ class Viewer:
                 height=CHART_PX,
             )  # fmt: skip
         with self.charts.add_tab("A/B"):
-            self.ab_text = gui.add_markdown("No compare follower: choose one in the Agent tab.")
+            self.ab_text = gui.add_markdown(AB_OFF)
             self.ab_plot = gui.add_uplot(
-                (np.zeros(2), np.zeros(2), np.zeros(2)),
+                (*empty, np.zeros(2)),
                 ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
                  {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
                 title="A/B: tracking error of both followers", scales={"x": {"time": False}},

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app import viewer
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = (
     "--use-gl=swiftshader",
@@ -28,9 +30,8 @@ CHROMIUM_ARGS = (
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
-CHARTS_PANEL_PX = 400
-"""The readout and charts panel, docked on the left (``app.viewer.CHARTS_PANEL_PX`` and a
-margin)."""
+CHARTS_PANEL_PX = viewer.CHARTS_PANEL_PX + 20
+"""The readout and charts panel, docked on the left (with a margin)."""
 
 
 def chromium_path() -> str | None:
