@@ -39,6 +39,9 @@ PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 OOF := extrapolate drrl-nominal drrl-nominal-ff drrl oracle-ahead
 # Follower plants the agent's model does not know (the mismatch issue).
 PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2real
+# Plants that no other table and no training range names (outside the training ranges, or a
+# kind training never draws): the residual on what it has not seen.
+HELDOUT := damping:3 payload:1.5 mass:0.85+payload:0.3 friction:3+torque-lag:8
 eval: venv
 	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff drrl-nominal-dob $(PAPER) \
 	  --out results/resample
@@ -56,9 +59,12 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller $(OOF) \
 	  --trajectory csv:results/references/operator-drag.csv $(PAPER) --duration 30 --out results/oof-operator
 	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
-	  drrl-nominal-dob drrl --delay paper-var --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
-	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob drrl \
-	  --delay uniform:90:290 \
+	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-teacher --delay paper-var \
+	  --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
+	$(VENV)/bin/drrl eval --controller drrl-nominal-ff drrl-nominal-dob drrl-nominal-adapt drrl \
+	  drrl-teacher --delay paper-var --seeds 0 1 2 --plant $(HELDOUT) --out results/mismatch-heldout
+	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
+	  drrl-nominal-adapt drrl drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real
 	$(VENV)/bin/drrl eval --controller pmdc pmdc-fixed $(PAPER) --out results/pmdc
 	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate drrl $(PAPER) \
@@ -74,5 +80,5 @@ readme: venv
 	$(VENV)/bin/python tools/readme_tables.py
 
 bench: venv
-	for c in pd oracle-ahead extrapolate pmdc drrl-nominal drrl-nominal-ff drrl; do \
+	for c in pd oracle-ahead extrapolate pmdc drrl-nominal drrl-nominal-ff drrl-nominal-adapt drrl; do \
 	  $(VENV)/bin/drrl bench --controller $$c --json results/bench_$$c.json; done

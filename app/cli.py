@@ -176,11 +176,18 @@ def _add_run_flags(p, what: str, out: str, seed: int | None, checkpoint: str) ->
     _add_scale_flags(p, "seeds")
 
 
+def _add_device_flag(p) -> None:
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="where torch trains: auto picks a GPU when torch sees one, else "
+                   "the CPU (default auto)")  # fmt: skip
+
+
 def _train_estimator_parser(sub) -> None:
     p = sub.add_parser("train-estimator", help="train the LSTM leader-state estimator")
     p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
                    help="cpu: fits an hour on 2 cores (default); paper: Table 1 sizes")  # fmt: skip
     p.add_argument("--updates", type=int, default=None, help="override the preset's updates")
+    _add_device_flag(p)
     _add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
     p.set_defaults(func=_cmd_train_estimator)
 
@@ -194,10 +201,21 @@ def _train_residual_parser(sub) -> None:
                    help="mismatch: observes the predictor's innovation, shifted and "
                    "normalised reward, randomised plants (default); paper: Sec. 3.2 as "
                    "first shipped")  # fmt: skip
+    p.add_argument("--stage", choices=["bc", "sac"], default=None,
+                   help="bc: a student regresses the privileged teacher, DAgger rounds "
+                   "(the mismatch design's default); sac: SAC from a zero correction (the "
+                   "paper design's)")  # fmt: skip
+    p.add_argument(
+        "--rounds", type=int, default=None, metavar="N", help="bc: DAgger rounds (default 8)"
+    )
+    p.add_argument("--init", type=Path, default=None, metavar="POLICY",
+                   help="sac: fine-tune from this policy file (a bc stage's student): "
+                   "critic burn-in, fixed exploration, a trust region toward it")  # fmt: skip
     p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
                    help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
+    _add_device_flag(p)
     _add_run_flags(p, "policy", "runs/residual", 0, "checkpoint.zip")
     p.set_defaults(func=_cmd_train_residual)
 
@@ -246,6 +264,7 @@ def _cmd_train_estimator(args, parser) -> int:
     from drrl_core.training import estimator, run
 
     over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
+                              ("device", args.device),
                               ("max_wall_min", args.max_wall_min)) if v is not None}  # fmt: skip
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
@@ -266,15 +285,39 @@ def _cmd_train_estimator(args, parser) -> int:
     return _training(args, parser, estimator, cfg, train)
 
 
+def _hidden_sizes(policy_file: Path) -> tuple[int, ...]:
+    """The hidden layer sizes of a policy file (from the ``layers`` of its ``.json``)."""
+    meta_file = policy_file.with_suffix(".json")
+    try:
+        layers = json.loads(meta_file.read_text())["layers"]
+        return tuple(int(rows) for rows, _ in layers[:-1])
+    except (OSError, KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"--init: {meta_file} does not name the policy's layers ({e})") from None
+
+
 def _cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
     from drrl_core.training import residual
 
     try:
-        cfg = residual.ResidualTrainCfg.from_preset(args.preset, seed=args.seed,
-                                                    design=args.design)  # fmt: skip
-        sac = cfg.sac
+        init = None
+        if args.init is not None:
+            if not args.init.is_file():
+                raise ValueError(f"--init: no policy file at {args.init}")
+            init = str(args.init)
+        cfg = residual.ResidualTrainCfg.from_preset(
+            args.preset, seed=args.seed, design=args.design, stage=args.stage, init_policy=init
+        )
+        sup = replace(cfg.supervised, device=args.device)
+        if args.rounds is not None:
+            sup = replace(sup, rounds=args.rounds)
+        if args.max_wall_min is not None:
+            sup = replace(sup, max_wall_s=60.0 * args.max_wall_min)
+        cfg = replace(cfg, supervised=sup)
+        sac = replace(cfg.sac, device=args.device)
+        if init is not None:
+            sac = replace(sac, net_arch=_hidden_sizes(args.init))  # the actor is the student
         if args.steps is not None:
             sac = replace(sac, total_steps=args.steps)
         if args.max_wall_min is not None:

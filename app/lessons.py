@@ -115,14 +115,16 @@ LESSONS: tuple[Lesson, ...] = (
     ),
     Lesson(
         "payload",
-        "A payload the nominal law does not know",
+        "A payload the model does not know",
         (
-            "1 kg at the tool: the agent's model is the identified arm without it, so it sags.",
-            "drrl's residual observes what the follower-side predictor got wrong and pushes back.",
+            "1 kg at the tool that the agent's model lacks. A: the hand-written cancel pushes back "
+            "on what the predictor got wrong, about 100 ms late, so the follower lags and sags;",
+            "B: drrl adds its learned correction on top. Show torques: 'learned' is the "
+            "policy's own part, 'cancel' the hand-written one; purple is the other side.",
         ),
         _s(
-            "drrl-nominal-ff (no residual)",
-            controller="drrl-nominal-ff",
+            "drrl-nominal-dob (hand-written cancel)",
+            controller="drrl-nominal-dob",
             delay="paper-var",
             plant="payload:1",
             compare="drrl",
@@ -132,7 +134,7 @@ LESSONS: tuple[Lesson, ...] = (
             controller="drrl",
             delay="paper-var",
             plant="payload:1",
-            compare="drrl-nominal-ff",
+            compare="drrl-nominal-dob",
         ),  # fmt: skip
     ),
 )

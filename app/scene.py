@@ -204,6 +204,10 @@ def torque_text(torque: dict | None, gains: dict | None, limit_nm) -> str:
         if bound is not None and bound[j] > 0:
             res = float(torque["residual"][j])
             row += f" · residual `{_bar(res, float(bound[j]))}` {res:+.2f} / {bound[j]:g}"
+            if "learned" in torque:
+                # The hand-written cancel and the policy's own correction apart.
+                lrn, lb = float(torque["learned"][j]), float(torque["learned_bound"][j])
+                row += f" (cancel {float(torque['cancel'][j]):+.2f}, learned {lrn:+.2f} / {lb:g})"
         if gains is not None:
             row += f" · kp {float(gains['kp'][j]):.0f}, kd {float(gains['kd'][j]):.0f}"
         lines.append(row)

@@ -8,22 +8,9 @@ from drrl_core import references
 from drrl_core.controllers import AgentContext, make_controller
 from drrl_core.leader import LiveLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
+from drrl_core.threads import limit_threads
 
 PARTS = ("leader", "channel", "estimator", "controller", "physics", "total")
-
-
-def limit_threads() -> None:
-    """One thread for every numeric library that would otherwise use several."""
-    try:
-        import threadpoolctl
-
-        threadpoolctl.threadpool_limits(1)
-    except ImportError:
-        pass
-    import sys
-
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 def run_bench(controller: str, steps: int = 2500, warmup: int = 250, seed: int = 0,

@@ -224,7 +224,8 @@ class TeleopLoop:
         fx = self.follower_tcp_m()
         delayed = self._obs.push(np.concatenate([self.plant.sense(fq), fqd]))
         n = panda.NUM_JOINTS
-        obs = AgentObservation(k, sample, delayed[:n], delayed[n:], truth=self.leader)
+        obs = AgentObservation(k, sample, delayed[:n], delayed[n:], truth=self.leader,
+                               plant=self.plant_params)  # fmt: skip
         self._pending = (obs, lq, lqd, lx, fq, fqd, fx)
         self._t_observe = (t1 - t0, t2 - t1, clock() - t2)
         self._t_agent = 0.0
@@ -239,7 +240,12 @@ class TeleopLoop:
         self._pending = None
         k = self.step_index
         t3 = time.perf_counter()
-        arriving = self.plant.command(self._act.push(tau))
+        acting = self._act.push(tau)
+        self.acting_cmd_nm = acting
+        """The command the follower's actuators received this step (sent ``action_delay``
+        steps ago), before the plant's noise and lag: what a privileged teacher compares
+        the plant's motion with (:mod:`drrl_core.controllers.teacher`)."""
+        arriving = self.plant.command(acting)
         for _ in range(self.cfg.substeps):
             self.data.ctrl[:] = self.plant.actuate(arriving)
             mujoco.mj_step(self.model, self.data)
@@ -358,7 +364,8 @@ class CompareFollower:
         k0, s = self.start_step, obs.sample
         sample = s if k0 == 0 else Received(s.q, s.qd, s.sent_step - k0, s.age_steps, s.new)
         truth = obs.truth if (k0 == 0 or obs.truth is None) else _ShiftedTruth(obs.truth, k0)
-        mine = AgentObservation(obs.step - k0, sample, delayed[:n], delayed[n:], truth=truth)
+        mine = AgentObservation(obs.step - k0, sample, delayed[:n], delayed[n:], truth=truth,
+                                plant=obs.plant)  # fmt: skip
         err = float(np.linalg.norm(leader_x_m - fx))
         try:
             tau = np.asarray(self.controller.act(mine), dtype=float)

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from typing import Any
 
+from drrl_core.threads import limit_threads
+
 RAY_INSTALL_HINT = 'Ray is an optional extra: pip install -e ".[ray]"'
 
 
@@ -112,6 +114,7 @@ class _Pool:
 
 
 def _child(task: Task, conn) -> None:
+    limit_threads()  # one core a worker
     try:
         msg = ("ok", task.fn(*task.args))
     except BaseException:  # noqa: BLE001  (reported to the parent, never silently lost)

@@ -191,9 +191,13 @@ NOMINAL = parse_plant("nominal")
 SIM2REAL = parse_plant("sim2real")
 
 
-def follower_spec(params: PlantParams, timestep_s: float) -> mujoco.MjSpec:
-    """The torque-controlled follower with the plant's structural changes."""
-    spec = panda.arm_spec(panda.PandaCfg(visual_meshes=False, timestep_s=timestep_s))
+def follower_spec(params: PlantParams, timestep_s: float,
+                  joint_limits: bool = True) -> mujoco.MjSpec:  # fmt: skip
+    """The torque-controlled follower with the plant's structural changes (without its joint
+    stops: the plant's rigid-body model as a privileged teacher reads it,
+    :mod:`drrl_core.controllers.teacher`)."""
+    cfg = panda.PandaCfg(visual_meshes=False, joint_limits=joint_limits, timestep_s=timestep_s)
+    spec = panda.arm_spec(cfg)
     if params.mass_scale != 1.0:
         for body in spec.bodies:
             if body.name not in ("world", "link0") and body.mass > 0:
@@ -209,6 +213,7 @@ def follower_spec(params: PlantParams, timestep_s: float) -> mujoco.MjSpec:
         hand = spec.body("hand")
         payload = hand.add_body(name="payload", pos=(0, 0, panda.TCP_OFFSET_M))
         payload.explicitinertial = True
+        payload.ipos = (0, 0, 0)  # (MjSpec would otherwise put its centre a second offset out)
         payload.mass = params.payload_kg
         payload.inertia = (1e-6, 1e-6, 1e-6)  # a point mass (MuJoCo needs some inertia)
     return spec

@@ -153,3 +153,19 @@ def test_a_training_sweep_cannot_resume_all_seeds_at_once(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["train-pmdc", "--out", str(tmp_path), "--seeds", "1", "2", "--resume"])
     assert e.value.code == 2 and "--resume takes one run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--init", "/no/such/policy.pt"], "--init: no policy file"),
+        (["--stage", "bc", "--init", __file__], "starts the sac stage"),
+        (["--rounds", "0"], "rounds must be >= 1"),
+        (["--stage", "bc", "--resume"], "no checkpoint"),
+    ],
+)
+def test_train_residual_refuses_bad_flags(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train-residual", "--out", str(tmp_path / "run"), *args])
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err

@@ -97,3 +97,54 @@ def test_a_replayed_residual_biases_the_predictor():
     _, replayed = _run("payload:1.0", cancel=True,
                        rcfg=replace(MISMATCH_RESIDUAL, replay_residual=True))  # fmt: skip
     assert kept_out.error_sum_m < 0.5 * replayed.error_sum_m
+
+
+def test_the_adaptive_cancel_reads_a_payload_and_a_heavier_arm_by_their_size():
+    """Known answers: at rest a 1 kg payload reads as theta ~ (1, 0, .) and 20 % more link
+    mass as (., 0.2, .); fed forward, the sag is gone. (At rest both are gravity: the two
+    columns are nearly parallel, so part of a payload may read as link mass; the torque is
+    what counts.)"""
+    from drrl_core.controllers.residual import LEARNED_RESIDUAL
+    from drrl_core.controllers.teacher import MismatchTeacher
+
+    free, free_loop = _run("payload:1.0")
+    agent, loop = _run("payload:1.0", cancel=True, rcfg=LEARNED_RESIDUAL)
+    assert agent.adaptive.theta[0] == pytest.approx(1.0, abs=0.15)
+    assert abs(agent.adaptive.theta[1]) < 0.06
+    want = MismatchTeacher(loop.plant_params, agent.dyn).for_agent(agent)
+    np.testing.assert_allclose(agent.adaptive.torque_nm()[:4], want[:4], atol=0.3)
+    assert loop.error_sum_m < 0.3 * free_loop.error_sum_m
+    heavy, _ = _run("mass:1.2", cancel=True, rcfg=LEARNED_RESIDUAL)
+    assert heavy.adaptive.theta[1] == pytest.approx(0.2, abs=0.03)
+    assert heavy.adaptive.theta[0] < 0.1
+
+
+def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():
+    from dataclasses import replace
+
+    from drrl_core.controllers.residual import (
+        LEARNED_RESIDUAL,
+        MISMATCH_RESIDUAL,
+        PLANT_ACTION_SPAN,
+    )
+
+    cfg = replace(LEARNED_RESIDUAL, plant_terms=(0, 1, 2))
+    assert cfg.act_dim == 3 and LEARNED_RESIDUAL.act_dim == 1  # the shipped one: friction
+    basis = np.zeros((3, 7))
+    basis[0, 1] = -5.0  # 1 kg pulls joint 2 by 5 Nm
+    basis[2, 3] = 0.4
+    tau = cfg.residual_nm(np.array([0.5, 0.0, 1.0]), basis)
+    assert tau[1] == pytest.approx(-2.5 * PLANT_ACTION_SPAN[0])
+    assert tau[3] == pytest.approx(0.4 * PLANT_ACTION_SPAN[2])
+    assert tau[6] == 0.0
+    big = cfg.residual_nm(np.array([1.0, 0.0, 0.0]), basis * 10)
+    assert big[1] == -cfg.bound_nm[1]  # clipped to the learned part's bound
+    with pytest.raises(ValueError, match="adaptive cancel"):
+        replace(MISMATCH_RESIDUAL, action="plant")
+    with pytest.raises(ValueError, match="action must be one of"):
+        replace(cfg, action="gains")
+    with pytest.raises(ValueError, match="plant_terms must be distinct"):
+        replace(cfg, plant_terms=(2, 2))
+    only_friction = LEARNED_RESIDUAL.residual_nm(np.array([0.5]), basis)
+    assert only_friction[3] == pytest.approx(0.4 * 0.5 * PLANT_ACTION_SPAN[2])
+    assert only_friction[1] == 0.0

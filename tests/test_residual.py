@@ -158,7 +158,8 @@ def test_training_smoke_run_resume_and_ship(tmp_path, bank_cache):
 
     s2 = train(replace(cfg, sac=replace(sac, total_steps=500)), out, resume=True, progress=False)
     assert s2["steps"] == 500
-    dest = ship(out, tmp_path / "weights" / "residual_policy.pt")
+    dest, stage_file = ship(out, tmp_path / "weights" / "residual_policy.pt")
+    assert stage_file.name == "residual_sac.pt"  # the SAC stage's own row, drrl-sac
     pol, meta = load_policy(dest, cfg.residual.obs_dim, cfg.residual.act_dim)
     assert meta["estimator"] == "extrapolate" and "run" in meta and "train_config" in meta
     assert meta["reward"]["lambda_p"] == 10.0

@@ -99,6 +99,14 @@ def test_torque_bars_show_each_part_against_its_scale():
     )
     assert "kp 900, kd 60" in g and "residual" not in g
     assert torque_text(None, None, lim) == "torques: -"
+    # A residual with a hand-written cancel under a learned correction shows both apart.
+    split = {**torque, "learned": np.array([0.1, -0.2, 0, 0, 0, 0, 0]),
+             "cancel": np.array([0.15, 0.45, 0, 0, 0, 0, 0]),
+             "learned_bound": np.array([4.0] * 6 + [0.0])}  # fmt: skip
+    rows = torque_text(split, None, lim).split("  \n")
+    assert "(cancel +0.15, learned +0.10 / 4)" in rows[1]
+    assert "(cancel +0.45, learned -0.20 / 4)" in rows[2]
+    assert "learned" not in rows[7]
 
 
 def test_ghost_arms_are_light_hulls_posed_like_the_scene_arms():

@@ -27,6 +27,9 @@ class AgentObservation:
     """The follower's joint state, observation-delay steps old."""
     truth: LeaderTruth | None = None
     """The true leader state, read only by privileged (oracle) estimators."""
+    plant: object | None = None
+    """The follower plant's parameters (:class:`~drrl_core.plants.PlantParams`), read only
+    by the privileged teacher (``drrl-teacher``)."""
 
 
 @dataclass

@@ -97,15 +97,30 @@ class NominalAgent:
             return obs.follower_q, obs.follower_qd
         return self.dyn.rollout(obs.follower_q, obs.follower_qd, np.asarray(self._sent))
 
-    def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
-        """Eq. (3)-(4); ``kp``/``kd`` (scalars or per joint) override the configured gains."""
+    def reference_acceleration(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
+        """Eq. (4); ``kp``/``kd`` (scalars or per joint) override the configured gains."""
         c = self.cfg
         kp = c.kp if kp is None else kp
         kd = c.kd if kd is None else kd
         qdd_ref = kp * (lq - fq) + kd * (lqd - fqd)
         if c.acceleration_feedforward:
             qdd_ref = qdd_ref + lqdd
+        return qdd_ref
+
+    def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
+        """Eq. (3)-(4)."""
+        qdd_ref = self.reference_acceleration(lq, lqd, lqdd, fq, fqd, kp, kd)
         return self.dyn.computed_torque(fq, fqd, qdd_ref)
+
+    def law_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The prepared step's (q_f, qd_f, qdd_ref): the state and acceleration the law asks
+        of the follower when its torque acts (the leader target clipped to the joint range,
+        as :meth:`command` clips it)."""
+        info = self._info
+        est = info.leader
+        lq = np.clip(est.q, panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1])
+        fq, fqd = info.follower_q, info.follower_qd
+        return fq, fqd, self.reference_acceleration(lq, est.qd, est.qdd, fq, fqd)
 
     def prepare(self, obs: AgentObservation) -> None:
         """The agent's view of this step: the leader estimate for the time the torque acts

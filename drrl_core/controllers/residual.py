@@ -21,8 +21,9 @@ This module is what runs beside the follower; the reward and the gym spaces are 
 from __future__ import annotations
 
 import json
+import math
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from drrl_core import panda
 from drrl_core.controllers import weights
 from drrl_core.controllers.innovation import InnovationTracker
 from drrl_core.controllers.learned import lstm_estimator
+from drrl_core.controllers.mismatch_basis import N_BASIS, MismatchBasis
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
 from drrl_core.controllers.observation import (
     AGE_SCALE_PER_STEP,
@@ -50,8 +52,20 @@ from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy
 
 N = panda.NUM_JOINTS
 ESTIMATORS = ("lstm", "extrapolate")
+CANCELS = ("dob", "adaptive")
+ACTIONS = ("torque", "plant")
+PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0])
+"""The ``plant`` action's correction at +-1: 1 kg of payload, 30 % of link mass, twice the
+identified friction (the training plants' spread about what the estimate reads)."""
+BASIS_SCALE_PER_NM = 0.2
+"""The basis's torques of a unit plant (5 Nm for 1 kg on joint 2) scaled to order one."""
+THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0]])
+"""The adaptive cancel's plant estimate is kept to the sizes :mod:`drrl_core.plants` allows
+(payload kg, mass scale - 1, friction scale - 1)."""
 
 DRRL_WEIGHTS = ("estimator.pt", "residual_policy.pt")
+BC_FILE, SAC_FILE = "residual_bc.pt", "residual_sac.pt"
+"""Each stage's own shipped policy (``drrl`` runs the one that won validation)."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +93,30 @@ class ResidualCfg:
     """Add minus the disturbance estimate, within this bound on joints 1-6 (Nm), before the
     policy's correction: the policy then learns what that hand-written cancel misses, and a
     zero action is ``drrl-nominal-dob``. None: the policy's output alone."""
+    cancel: str = "dob"
+    """The hand-written cancel under the policy (with ``cancel_bound_nm``): ``dob``, minus the
+    disturbance estimate; ``adaptive``, the mismatch basis times the plant's size read from
+    the disturbance estimate (:class:`AdaptiveCancel`), which also says where the arm
+    will be when the torque acts."""
+    observe_basis: bool = False
+    """Also observe the mismatch basis now and filtered, and the adaptive cancel's estimate
+    of the plant (:mod:`drrl_core.controllers.mismatch_basis`)."""
+    observe_in_flight: bool = False
+    """Also observe the mean of the policy's own actions still in the action delay line: the
+    reward of a step depends on them, and without them the state is not Markov."""
+    action_filter_steps: float = 0.0
+    """Time constant (control periods) of a low-pass filter on the policy's action before
+    it acts (0: none). A plant's size is constant: a student's step-to-step noise about it
+    is not worth acting on."""
+    plant_terms: tuple[int, ...] = (0, 1, 2)
+    """Which of the plant estimate's sizes (payload, mass, friction) a ``plant`` action
+    corrects; the others stay the adaptive cancel's."""
+    action: str = "torque"
+    """What the policy outputs: ``torque``, a residual torque per joint (Eq. 5, within
+    ``bound_nm``); ``plant``, a correction of the adaptive cancel's plant estimate (payload,
+    mass, friction; :data:`PLANT_ACTION_SPAN` at +-1) that the mismatch basis turns into
+    torque where the arm will be (then clipped to ``bound_nm``): the physics is built in,
+    the policy learns what the hand-written estimate gets wrong."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -88,6 +126,19 @@ class ResidualCfg:
             raise ValueError(f"bound_nm {self.bound_nm} exceeds the torque limits {lim}")
         if self.history_steps < 0:
             raise ValueError("history_steps must be >= 0")
+        if not self.action_filter_steps >= 0:
+            raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        if self.action == "plant" and self.cancel != "adaptive":
+            raise ValueError("action 'plant' corrects the adaptive cancel: set cancel='adaptive'")
+        terms = self.plant_terms
+        if not terms or len(set(terms)) != len(terms) or not set(terms) <= set(range(N_BASIS)):
+            raise ValueError(f"plant_terms must be distinct indices of 0..{N_BASIS - 1}: {terms}")
+        if self.cancel not in CANCELS:
+            raise ValueError(f"cancel must be one of {CANCELS}, got {self.cancel!r}")
+        if (self.observe_basis or self.cancel == "adaptive") and not self.observe_mismatch:
+            raise ValueError("observe_basis and the adaptive cancel need observe_mismatch")
         if self.cancel_bound_nm is not None:
             if not self.observe_mismatch:
                 raise ValueError("cancel_bound_nm needs observe_mismatch (the estimate it cancels)")
@@ -102,16 +153,26 @@ class ResidualCfg:
     @property
     def obs_dim(self) -> int:
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
-        return 6 * N + 2 * N * self.history_steps + mismatch
+        in_flight = self.act_dim if self.observe_in_flight else 0
+        basis = (2 * N_BASIS * 6 + N_BASIS) if self.observe_basis else 0
+        return 6 * N + 2 * N * self.history_steps + mismatch + in_flight + basis
 
     @property
     def act_dim(self) -> int:
-        return len(self.bound_nm)
+        return len(self.plant_terms) if self.action == "plant" else len(self.bound_nm)
 
-    def residual_nm(self, action: np.ndarray) -> np.ndarray:
+    def residual_nm(self, action: np.ndarray, basis_nm: np.ndarray | None = None) -> np.ndarray:
+        """The learned torque of ``action`` (``basis_nm``: the mismatch basis now, for the
+        ``plant`` action)."""
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         out = np.zeros(N)
-        out[: self.act_dim] = a * np.asarray(self.bound_nm)
+        bound = np.asarray(self.bound_nm)
+        if self.action == "plant":
+            terms = list(self.plant_terms)
+            theta = a * PLANT_ACTION_SPAN[terms]
+            out[:6] = np.clip((basis_nm[terms].T @ theta)[:6], -bound, bound)
+        else:
+            out[:6] = a * bound
         return out
 
     @classmethod
@@ -135,7 +196,57 @@ MISMATCH_RESIDUAL = ResidualCfg(
     # 8 Nm; joints 5-6 carry the wrist (limit 12 Nm).
     cancel_bound_nm=(12.0, 12.0, 8.0, 8.0, 2.0, 2.0),
 )
-"""The residual of the mismatch design (``drrl train-residual --design mismatch``)."""
+"""The residual of the mismatch design's SAC stage and ``drrl-nominal-dob``."""
+LEARNED_RESIDUAL = replace(MISMATCH_RESIDUAL, cancel="adaptive", observe_basis=True,
+                           observe_in_flight=True, action="plant", plant_terms=(2,),
+                           action_filter_steps=10.0)  # fmt: skip
+"""The residual the supervised student learns (``drrl train-residual``, stage ``bc``): the
+adaptive cancel underneath, the mismatch basis and the actions in flight observed; the
+policy corrects the cancel's friction, which the least squares reads at about a third of
+its size. (On plants held out of a first student's data, an MLP predicted the friction
+estimate's error with a quarter of the zero guess's squared error, and the payload's and
+the link mass's no better than zero: a correction of those only added noise.)"""
+
+
+class AdaptiveCancel:
+    """A hand-written adaptive cancel: the plant's size theta read from the disturbance
+    estimate by least squares with exponential forgetting on the filtered basis
+    (d_hat ~= -Y_filt theta, seven equations a step, the last ``MEMORY_STEPS`` weighted),
+    then Y_now theta, the torque that plant asks for where the arm will be when the torque
+    acts. One step's equations alone confuse friction with a payload (both can look like a
+    steady torque: `friction:2` read as 0.44 kg); a second of motion tells them apart."""
+
+    RIDGE = 1e-2
+    """Keeps theta at zero along a basis the motion does not excite (a friction term at
+    rest)."""
+    MEMORY_STEPS = 250.0
+    """The forgetting's time constant (1 s): long enough to span a velocity reversal,
+    short enough to follow a payload picked up."""
+
+    def __init__(self, basis: MismatchBasis):
+        self.basis = basis
+        self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
+
+    def reset(self, n: int) -> None:
+        self.basis.reset(n)
+        self.theta = np.zeros(N_BASIS)
+        self._gram = np.zeros((N_BASIS, N_BASIS))
+        self._rhs = np.zeros(N_BASIS)
+
+    def update(self, law_state, d_hat_nm: np.ndarray) -> None:
+        self.basis.step(*law_state)
+        a = self.basis.filtered.T
+        gram = self._forget * self._gram + a.T @ a
+        rhs = self._forget * self._rhs - a.T @ d_hat_nm
+        if not (np.all(np.isfinite(gram)) and np.all(np.isfinite(rhs))):
+            return  # a non-finite estimate (a diverging arm) must not stick in the memory
+        self._gram, self._rhs = gram, rhs
+        theta = np.linalg.solve(gram + self.RIDGE * np.eye(N_BASIS), rhs)
+        if np.all(np.isfinite(theta)):
+            self.theta = np.clip(theta, THETA_RANGE[:, 0], THETA_RANGE[:, 1])
+
+    def torque_nm(self) -> np.ndarray:
+        return self.basis.now.T @ self.theta
 
 
 class ResidualAgent(NominalAgent):
@@ -154,14 +265,24 @@ class ResidualAgent(NominalAgent):
         super().__init__(name, estimator, cfg, dyn)
         self.rcfg = rcfg
         self.policy = policy
+        self.anchor: NumpyPolicy | None = None
+        """Training only: a policy whose action this step's is compared with
+        (``anchor_gap``, the SAC fine-tuning's trust region)."""
+        self.anchor_gap = 0.0
         self.replay_residual = rcfg.replay_residual
         bound = np.asarray(rcfg.bound_nm) + np.asarray(rcfg.cancel_bound_nm or 0.0)
         self._bound_nm = np.append(bound, 0.0)  # per joint; joint 7 gets none
+        self._learned_bound_nm = np.append(np.asarray(rcfg.bound_nm), 0.0)
         self.innovation = (
             InnovationTracker(dyn, self.horizon_steps, dyn.cfg.timestep_s, rcfg.d_hat_filter_steps)
             if rcfg.observe_mismatch
             else None
         )
+        uses_basis = rcfg.observe_basis or rcfg.cancel == "adaptive"
+        self.adaptive = None
+        if uses_basis:
+            basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps)
+            self.adaptive = AdaptiveCancel(basis)
 
     def reset(self, q0: np.ndarray) -> np.ndarray:
         tau0 = super().reset(q0)
@@ -171,11 +292,19 @@ class ResidualAgent(NominalAgent):
         self.last_residual_nm = np.zeros(N)
         self.last_learned_nm = np.zeros(N)  # the policy's part (what the reward regularises)
         self._last_action = np.zeros(self.rcfg.act_dim)
+        self._action_f = np.zeros(self.rcfg.act_dim)
+        tc = self.rcfg.action_filter_steps
+        self._action_decay = 1.0 - math.exp(-1.0 / tc) if tc > 0 else 1.0
+        # The policy's actions in the action delay line (the newest last).
+        self._in_flight = deque([np.zeros(self.rcfg.act_dim)] * self.cfg.action_delay_steps,
+                                maxlen=max(self.cfg.action_delay_steps, 1))  # fmt: skip
         # The residuals in flight, as the predictor's window holds the torques.
         self._sent_residual = deque([np.zeros(N)] * self.horizon_steps,
                                     maxlen=max(self.horizon_steps, 1))  # fmt: skip
         if self.innovation is not None:
             self.innovation.reset(q0)
+        if self.adaptive is not None:
+            self.adaptive.reset(len(q0))
         return tau0
 
     def prepare(self, obs) -> None:
@@ -188,6 +317,8 @@ class ResidualAgent(NominalAgent):
             )
             tr.predicted(info.follower_q, info.follower_qd, unreplayed)
             self._age_steps = obs.sample.age_steps
+            if self.adaptive is not None:
+                self.adaptive.update(self.law_state(), tr.d_hat_nm)
 
     def policy_observation(self) -> np.ndarray:
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
@@ -203,26 +334,58 @@ class ResidualAgent(NominalAgent):
                 np.zeros(N) if gap is None else GAP_SCALE * gap,
                 self._last_action,
             ]
+        if self.rcfg.observe_in_flight:
+            parts.append(np.mean(self._in_flight, axis=0))
+        if self.rcfg.observe_basis:
+            b = self.adaptive.basis
+            parts += [
+                BASIS_SCALE_PER_NM * b.now[:, :6].ravel(),
+                BASIS_SCALE_PER_NM * b.filtered[:, :6].ravel(),
+                self.adaptive.theta,
+            ]
         return observation(parts)
+
+    def cancel_nm(self) -> np.ndarray:
+        """The hand-written cancel of the prepared step: minus the disturbance estimate,
+        within ``cancel_bound_nm`` on joints 1-6 (zeros without a cancel)."""
+        out = np.zeros(N)
+        if self.rcfg.cancel_bound_nm is not None:
+            cb = np.asarray(self.rcfg.cancel_bound_nm)
+            if self.rcfg.cancel == "adaptive":
+                want = self.adaptive.torque_nm()
+            else:
+                want = -self.innovation.d_hat_nm
+            out[:6] = np.clip(want[:6], -cb, cb)
+        return out
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         info = self.info
-        learned = self.rcfg.residual_nm(action)
-        res = learned
-        if self.rcfg.cancel_bound_nm is not None:
-            cb = np.asarray(self.rcfg.cancel_bound_nm)
-            res = learned.copy()
-            res[:6] += np.clip(-self.innovation.d_hat_nm[:6], -cb, cb)
+        if self.anchor is not None:
+            gap = np.clip(action, -1.0, 1.0) - self.anchor(self.policy_observation())
+            self.anchor_gap = float(np.mean(gap * gap))
+        basis = self.adaptive.basis.now if self.adaptive is not None else None
+        if self.rcfg.action_filter_steps > 0:
+            a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+            if np.all(np.isfinite(a)):  # (a non-finite action must not stick in the filter)
+                self._action_f += self._action_decay * (a - self._action_f)
+                action = self._action_f.copy()
+        learned = self.rcfg.residual_nm(action, basis)
+        res = learned + self.cancel_nm()
         if not np.all(np.isfinite(res)):
             # A non-finite policy output or estimate: the nominal torque alone.
             learned = res = np.zeros(N)
             action = np.zeros(self.rcfg.act_dim)
         tau = self.command(residual=res)
         info.torque_nm["bound"] = self._bound_nm
+        # The residual's two parts apart (the playground's torque bars and charts).
+        info.torque_nm["learned"] = learned
+        info.torque_nm["cancel"] = res - learned
+        info.torque_nm["learned_bound"] = self._learned_bound_nm
         self.last_residual_nm = res
         self.last_learned_nm = learned
         self._sent_residual.append(res)
         self._last_action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        self._in_flight.append(self._last_action)
         if self.rcfg.history_steps:
             # Shift the follower history: the newest (this step's prediction) first.
             self._hist_q = np.roll(self._hist_q, 1, axis=0)
@@ -252,6 +415,11 @@ def agent_dynamics(ctx: AgentContext, rcfg: ResidualCfg) -> ArmDynamics:
     return ArmDynamics(DynamicsCfg(law_friction=True)) if rcfg.law_friction else ctx.dyn()
 
 
+def load_policy_file(path: Path) -> tuple[NumpyPolicy, ResidualCfg]:
+    """A residual policy file and the config its ``.json`` names (not cached)."""
+    return _load_policy(Path(path))
+
+
 def _load_policy(path: Path) -> tuple[NumpyPolicy, ResidualCfg]:
     meta_path = path.with_suffix(".json")
     try:
@@ -278,6 +446,26 @@ def _drrl(ctx: AgentContext) -> ResidualAgent:
     return ResidualAgent("drrl", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
 
 
+def _policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
+    policy, rcfg = shipped_policy(weights.shipped(file))
+    est = make_estimator("lstm", ctx)
+    return ResidualAgent(name, est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
+
+
+@register("drrl-bc", "ablation: the residual's supervised stage alone (the student of the "
+          "privileged teacher, on its adaptive cancel)",
+          weights=("estimator.pt", BC_FILE))  # fmt: skip
+def _drrl_bc(ctx: AgentContext) -> ResidualAgent:
+    return _policy_agent("drrl-bc", BC_FILE, ctx)
+
+
+@register("drrl-sac", "ablation: the residual's SAC stage from a zero correction on the "
+          "disturbance-estimate cancel (the mismatch design's SAC run)",
+          weights=("estimator.pt", SAC_FILE))  # fmt: skip
+def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
+    return _policy_agent("drrl-sac", SAC_FILE, ctx)
+
+
 @register("drrl-nominal-dob", "drrl-nominal-ff plus minus the follower-side predictor's "
           "disturbance estimate as the residual (hand-written: drrl's cancel with a zero "
           "policy)", weights=("estimator.pt",))  # fmt: skip
@@ -285,3 +473,13 @@ def _drrl_nominal_dob(ctx: AgentContext) -> ResidualAgent:
     rcfg = MISMATCH_RESIDUAL
     est = make_estimator("lstm", ctx)
     return ResidualAgent("drrl-nominal-dob", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
+
+
+@register("drrl-nominal-adapt", "drrl-nominal-ff plus a hand-written adaptive cancel: the "
+          "plant's payload, mass and friction read from the disturbance estimate by "
+          "least squares with forgetting on the mismatch basis, their torque fed forward (drrl's "
+          "cancel with a zero policy)", weights=("estimator.pt",))  # fmt: skip
+def _drrl_nominal_adapt(ctx: AgentContext) -> ResidualAgent:
+    rcfg = LEARNED_RESIDUAL
+    est = make_estimator("lstm", ctx)
+    return ResidualAgent("drrl-nominal-adapt", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)

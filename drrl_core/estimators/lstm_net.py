@@ -189,7 +189,7 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
                     break
                 s = s_next
                 if teacher is not None and teacher_prob > 0:
-                    use = torch.rand(s.shape[0], 1) < teacher_prob
+                    use = torch.rand(s.shape[0], 1, device=s.device) < teacher_prob
                     s = torch.where(use, teacher[:, i], s_next)
                 x = torch.cat([s, omega_roll[:, i : i + 1]], dim=-1)
                 h = self.cell(x, hs, cs)

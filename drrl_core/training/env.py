@@ -103,6 +103,10 @@ class PolicyTask(Protocol):
         """The reward of the step ``record`` describes, ``action`` the policy's."""
         ...
 
+    def divergence_reward(self) -> float:
+        """What a step that diverged (or gave a non-finite reward) is worth."""
+        ...
+
     def own_reward(self, agent: PolicyAgent) -> float:
         """The part of the last reward that scores the action itself (its regulariser), not
         the state: a shifted buffer keeps it with its own action
@@ -161,7 +165,8 @@ class TeleopEnv(gym.Env):
         info = {"error_m": rec.error_m, "follower_x_m": rec.follower_x_m,
                 "own_reward": float(self.task.own_reward(self.agent))}  # fmt: skip
         if not math.isfinite(reward):
-            reward, terminated = 0.0, True
+            # A non-finite state is a divergence: it costs what a divergence costs.
+            reward, terminated = float(self.task.divergence_reward()), True
         return obs, reward, terminated, truncated, info
 
 

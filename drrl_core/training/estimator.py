@@ -91,6 +91,8 @@ class TrainCfg:
     """Gradient-norm clip."""
     seed: int = 7
     """Seed of the bank, the streams, the batches and the initial weights."""
+    device: str = "auto"
+    """Where torch trains (``--device``: auto, cpu, cuda); validation runs on the CPU."""
 
     def __post_init__(self) -> None:
         ints = ("rollout_steps", "batch", "updates", "streams", "refresh_every")
@@ -104,6 +106,8 @@ class TrainCfg:
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"TrainCfg.{k} must be > 0, got {v}")
+        if self.device not in run.DEVICES:
+            raise ValueError(f"TrainCfg.device must be one of {run.DEVICES}: {self.device!r}")
         if not (0 < self.teacher_decay <= 1):
             raise ValueError(f"TrainCfg.teacher_decay must be in (0, 1], got {self.teacher_decay}")
         min_steps = self.net.window_steps + self.net.window_jitter_steps + self.rollout_steps + 80
@@ -235,13 +239,14 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
     )
     norm = normaliser_from_bank(bank)
     torch.manual_seed(cfg.seed)
-    net = build_torch_net(cfg.net, norm)
+    device = run.pick_device(cfg.device)
+    net = build_torch_net(cfg.net, norm).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     rng = np.random.default_rng([cfg.seed, 0x7A1])
     update, prior_s, validated = 0, 0.0, -1
     best = run.Best(higher=False)
     if resume:
-        ck = torch.load(ckpt_file, map_location="cpu", weights_only=False)
+        ck = torch.load(ckpt_file, map_location=device, weights_only=False)
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         update, prior_s = ck["update"], ck["wall_s"]
@@ -266,7 +271,8 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         nonlocal validated
         validated = update
         net.eval()
-        v = validate(FastARLSTM(net.state_dict(), cfg.net), vpaths, cfg)
+        cpu_state = {k: t.detach().cpu() for k, t in net.state_dict().items()}
+        v = validate(FastARLSTM(cpu_state, cfg.net), vpaths, cfg)
         net.train()
         wall = clock.elapsed_s
         logf.row([update, "", "", "", "", round(wall, 1), v["val_mean_m"],
@@ -287,7 +293,7 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         p_tf = cfg.teacher_decay**update
         # Window lengths jitter as the run-time staggered encoders' do.
         w_len = cfg.net.window_steps + int(rng.integers(cfg.net.window_jitter_steps))
-        win, om, tgt = (torch.from_numpy(a) for a in buf.sample(cfg.batch, w_len))
+        win, om, tgt = (torch.from_numpy(a).to(device) for a in buf.sample(cfg.batch, w_len))
         pred = net(win, om, tgt, p_tf)
         loss = torch.mean((pred - tgt) ** 2)
         opt.zero_grad(set_to_none=True)

@@ -143,6 +143,9 @@ class PMDCTask:
     def reward(self, agent: PMDCAgent, record: StepRecord, action, leader) -> float:
         return pmdc_reward(self.reward_cfg, record, agent.action_change)
 
+    def divergence_reward(self) -> float:
+        return 0.0  # as before: PMDC's episode simply ends
+
     def own_reward(self, agent: PMDCAgent) -> float:
         return 0.0  # PMDC's rewards are not shifted
 

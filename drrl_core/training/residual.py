@@ -21,6 +21,8 @@ SAC's horizon, trains on randomised plants and lets a zero correction compete in
 
 from __future__ import annotations
 
+import json
+import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -32,8 +34,11 @@ from drrl_core.controllers.base import AgentInfo
 from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.registry import AgentContext
 from drrl_core.controllers.residual import (
+    BC_FILE,
     ESTIMATORS,
+    LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
+    SAC_FILE,
     ResidualAgent,
     ResidualCfg,
     agent_dynamics,
@@ -42,11 +47,12 @@ from drrl_core.controllers.residual import (
 from drrl_core.controllers.weights import RESIDUAL_POLICY_FILE
 from drrl_core.leader import LeaderSource
 from drrl_core.loop import StepRecord
-from drrl_core.policy_io import NumpyPolicy, save_policy
+from drrl_core.policy_io import NumpyPolicy, PolicyFileError, save_policy
 from drrl_core.training import run
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
 from drrl_core.training.sac import SACCfg, train_sac
+from drrl_core.training.supervised import SupervisedCfg
 from drrl_core.training.sweep import Trainer
 
 PRESETS = {
@@ -110,6 +116,12 @@ class RewardCfg:
     """A divergence ends the episode; it also costs the clip's floor for this many steps.
     Without it an episode of negative rewards pays the policy to diverge early (0: the
     paper design, whose small rewards hid that)."""
+    soft_floor: bool = False
+    """Saturate the state's terms softly below zero, -|low| log(1 + r / low), instead of
+    clipping them at ``reward_clip[0]``: a clip is flat past about 89 mm of error, so an
+    actor at its bounds there sees no slope back. The regulariser stays outside either,
+    so a shifted buffer can take it off exactly. False: the paper design's clip of the
+    whole sum."""
 
     def __post_init__(self) -> None:
         if self.reward_clip[0] >= self.reward_clip[1]:
@@ -131,7 +143,7 @@ class RewardCfg:
 # divergence costs the floor over SAC's horizon, 1 / (1 - gamma) = 100 steps.
 MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.5, tcp_scale_m=0.02,
                             qd_scale_rad_s=1.0, action_normalised=True,
-                            divergence_steps=100)  # fmt: skip
+                            divergence_steps=100, soft_floor=True)  # fmt: skip
 # Domain randomisation of the follower (drawn per episode from its channel seed). Ranges,
 # not the evaluation's values: a payload up to 1.2 kg, link masses -10 % to +25 %, friction
 # half to 2.5x, an actuator lag up to 6 ms, encoder noise up to 2e-4 rad and actuator noise
@@ -175,10 +187,15 @@ def residual_reward(
     q_true_at_target = leader.state(info.target_step)[0]
     e_est = float(np.linalg.norm(info.leader.q - q_true_at_target))
     p_est = rcfg.rho if e_est > rcfg.eps_est_rad else 0.0
-    total = r_track + r_reg + p_joint + p_track + p_est
     terms = {"track": r_track, "reg": r_reg, "joint": p_joint, "track_pen": p_track,
              "est_pen": p_est}  # fmt: skip
-    total = float(np.clip(total, *rcfg.reward_clip))
+    state = r_track + p_joint + p_track + p_est
+    if rcfg.soft_floor:
+        low = abs(rcfg.reward_clip[0])
+        state = -low * math.log1p(-state / low) if state < 0 else min(state, rcfg.reward_clip[1])
+        total = float(state + r_reg)
+    else:
+        total = float(np.clip(state + r_reg, *rcfg.reward_clip))
     if record.diverged:
         total += rcfg.reward_clip[0] * rcfg.divergence_steps
     return total, terms
@@ -192,6 +209,11 @@ class ResidualTask:
     reward_cfg: RewardCfg = field(default_factory=RewardCfg)
     estimator: str = "lstm"
     policy: NumpyPolicy | None = None
+    anchor: NumpyPolicy | None = None
+    """SAC fine-tuning: the supervised student the actor starts at; the regulariser then
+    costs the distance to its action, lambda_bc mean((a - a_student)^2), instead of the
+    action's size (a trust region toward the student, in the reward)."""
+    bc_lambda: float = 0.5
 
     @property
     def obs_dim(self) -> int:
@@ -204,18 +226,34 @@ class ResidualTask:
     def make_agent(self, ctx: AgentContext) -> ResidualAgent:
         est = make_estimator(self.estimator, ctx)
         dyn = agent_dynamics(ctx, self.residual)
-        return ResidualAgent("drrl", est, ctx.nominal, dyn, self.residual, self.policy)
+        agent = ResidualAgent("drrl", est, ctx.nominal, dyn, self.residual, self.policy)
+        agent.anchor = self.anchor
+        return agent
 
     def reward(self, agent: ResidualAgent, record: StepRecord, action, leader) -> float:
-        return residual_reward(self.reward_cfg, record, agent.last_learned_nm, agent.info,
-                               leader, self.act_dim, self.residual.bound_nm)[0]  # fmt: skip
+        r = residual_reward(self.reward_cfg, record, agent.last_learned_nm, agent.info,
+                            leader, 6, self.residual.bound_nm)[0]  # fmt: skip
+        if self.anchor is None or record.diverged:
+            return r
+        return r - self._size_reg(agent) + self._anchor_reg(agent)
+
+    def _size_reg(self, agent: ResidualAgent) -> float:
+        # (on the torque of joints 1-6, whatever the action's own form)
+        return regulariser(self.reward_cfg, agent.last_learned_nm, 6, self.residual.bound_nm)
+
+    def _anchor_reg(self, agent: ResidualAgent) -> float:
+        return -self.bc_lambda * agent.anchor_gap
+
+    def divergence_reward(self) -> float:
+        low = self.reward_cfg.reward_clip[0]
+        return low * (1 + self.reward_cfg.divergence_steps)
 
     def own_reward(self, agent: ResidualAgent) -> float:
-        return regulariser(self.reward_cfg, agent.last_learned_nm, self.act_dim,
-                           self.residual.bound_nm)  # fmt: skip
+        return self._size_reg(agent) if self.anchor is None else self._anchor_reg(agent)
 
 
 DESIGNS = ("mismatch", "paper")
+STAGES = ("bc", "sac")
 
 
 @dataclass(frozen=True)
@@ -241,8 +279,22 @@ class ResidualTrainCfg:
     """Validation selects among the checkpoints *and* a zero policy: if no checkpoint beats
     a zero correction, the zero policy ships (the residual then never adds error to what
     the rest of the agent does; the mismatch design's rule)."""
+    stage: str = "sac"
+    """``bc``: the supervised student of the privileged teacher
+    (:mod:`drrl_core.training.supervised`, the mismatch design's default); ``sac``: SAC
+    from a zero correction (the paper's algorithm)."""
+    supervised: SupervisedCfg = field(default_factory=SupervisedCfg)
+    init_policy: str | None = None
+    """SAC fine-tuning: the policy file (a supervised student) the actor starts at and the
+    reward's trust region pulls toward; validation then scores mean TCP error, as the
+    student's did, and the student is the first candidate."""
 
     def __post_init__(self) -> None:
+        if self.stage not in STAGES:
+            raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
+        if self.init_policy is not None and self.stage != "sac":
+            raise ValueError("init_policy (--init) starts the sac stage; the bc stage has none")
+
         if self.validation_episodes < 1:
             raise ValueError("validation_episodes must be >= 1")
         if self.validation_bank_seed == self.episode.bank.seed:
@@ -254,7 +306,7 @@ class ResidualTrainCfg:
 
     @classmethod
     def from_preset(cls, name: str, seed: int = 0, design: str = "mismatch",
-                    **overrides) -> ResidualTrainCfg:  # fmt: skip
+                    stage: str | None = None, **overrides) -> ResidualTrainCfg:  # fmt: skip
         """The preset's SAC under ``design``: ``mismatch`` (the default) observes the
         predictor's innovation and disturbance estimate, builds on the friction
         feed-forward law, scores each action by the state it reaches (the reward shifted by
@@ -263,20 +315,38 @@ class ResidualTrainCfg:
         if design not in DESIGNS:
             raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
         sac = run.pick_preset(PRESETS, name, seed=seed)
+        overrides_given = set(overrides)
         if design == "mismatch":
-            # Exploration of std e^-2 = 0.14 of the bound around a zero correction; 1,000
-            # uniform random steps first instead of 5,000 (a random correction every step
-            # of an episode is what a policy of the cancel alone never does); lr 1e-4: at
-            # 3e-4, with the regulariser still shifted to a later action, the actor left
-            # the zero correction for one at its bound within 10,000 steps (validation
-            # -16,500 against the cancel's -110).
+            # Exploration of std e^-2 = 0.14 of the bound around a zero correction; no
+            # uniform random steps at the bound (they wrecked the first episode and filled
+            # the buffer at the reward's floor): the zero-started actor explores from the
+            # first step, updates start once a batch is in; lr 1e-4: at 3e-4, with the
+            # regulariser still shifted to a later action, the actor left the zero
+            # correction for one at its bound within 10,000 steps.
             sac = replace(sac, reward_shift_steps=REWARD_SHIFT_STEPS, residual_start_log_std=-2.0,
-                          learning_starts=1_000, lr=1e-4)  # fmt: skip
-            kw = {"residual": MISMATCH_RESIDUAL, "reward": MISMATCH_REWARD,
+                          learning_starts=sac.batch_size, lr=1e-4)  # fmt: skip
+            kw = {"residual": replace(MISMATCH_RESIDUAL, observe_in_flight=True),
+                  "reward": MISMATCH_REWARD,
                   "zero_is_candidate": True,
                   "episode": EpisodeCfg(plant=TRAINING_PLANTS, bank=MISMATCH_BANK)}  # fmt: skip
             overrides = {**kw, **overrides}
-        return cls(preset=name, sac=sac, design=design, **overrides)
+        stage = stage or ("bc" if design == "mismatch" else "sac")
+        fine_tune = overrides.get("init_policy") is not None
+        if (
+            design == "mismatch"
+            and (stage == "bc" or fine_tune)
+            and "residual" not in overrides_given
+        ):
+            overrides["residual"] = LEARNED_RESIDUAL
+        if fine_tune:
+            # From the student: the critic learns alone for 5,000 steps, then the actor
+            # moves with a fixed small exploration (std e^-3 = 5 % of the bound) and no
+            # entropy bonus, held near the student by the reward's trust-region term.
+            sac = replace(sac, residual_start_log_std=-3.0, freeze_log_std=True,
+                          actor_burn_in_steps=5_000, fixed_alpha=0.0)  # fmt: skip
+        sup = replace(overrides.pop("supervised", SupervisedCfg()), seed=seed)
+        return cls(preset=name, sac=sac, design=design, stage=stage, supervised=sup,
+                   **overrides)  # fmt: skip
 
     @property
     def task(self) -> ResidualTask:
@@ -297,11 +367,21 @@ def validation_return(cfg: ResidualTrainCfg, policy: NumpyPolicy, env: TeleopEnv
 
 
 def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
+    """One run of ``cfg.stage``: the supervised student (``bc``) or SAC (``sac``)."""
+    if cfg.stage == "bc":
+        if resume:
+            raise ValueError("--resume: the supervised stage has no checkpoint (a run takes "
+                             "minutes; start it again)")  # fmt: skip
+        from drrl_core.training.supervised import train_student
+
+        return train_student(cfg, out, progress=print if progress else (lambda _m: None))
     rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
     rd.write_json("train_config.json", asdict(cfg))
     t0 = time.perf_counter()
     bank = cfg.episode.bank_of(cfg.episode.bank)
     val_env = TeleopEnv(cfg.task, cfg.episode, cfg.episode.bank_of(cfg.validation_bank))
+    if cfg.init_policy is not None:
+        return _fine_tune(cfg, rd, bank, val_env, resume, progress, t0)
     # The nominal law alone (a zero residual) on the same validation rollouts: the bar a
     # learned residual has to clear.
     n_obs, n_act = cfg.residual.obs_dim, cfg.residual.act_dim
@@ -333,17 +413,70 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
     return summary
 
 
+def _fine_tune(cfg: ResidualTrainCfg, rd: run.RunDir, bank, val_env: TeleopEnv, resume: bool,
+               progress: bool, t0: float) -> dict:  # fmt: skip
+    """SAC from a student (``cfg.init_policy``), selected by mean validation TCP error."""
+    from drrl_core.controllers.residual import load_policy_file
+    from drrl_core.training.supervised import _Teachers, validation_error_m
+
+    try:
+        student, rcfg = load_policy_file(Path(cfg.init_policy))
+    except PolicyFileError as e:
+        raise ValueError(f"--init: {e}") from None
+    if rcfg != cfg.residual:
+        raise ValueError(f"--init {cfg.init_policy}: its residual config differs from the run's "
+                         f"({rcfg} against {cfg.residual})")  # fmt: skip
+    task = replace(cfg.task, anchor=student)
+    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.supervised.validation_episodes)
+    teachers = _Teachers()
+
+    def score(policy: NumpyPolicy) -> float:  # higher is better: minus the mean error in mm
+        return -1e3 * validation_error_m(val_env, policy, seeds, teachers)
+
+    student_score = score(student)
+
+    def on_best(policy: NumpyPolicy, info: dict) -> None:
+        meta = {"what": "DR-RL residual: SAC fine-tuned from the supervised student",
+                "stage": "sac", "init_policy": cfg.init_policy, "seed": cfg.sac.seed,
+                "budget_steps": cfg.sac.total_steps, "design": cfg.design,
+                "estimator": cfg.estimator, "residual": asdict(cfg.residual),
+                "reward": asdict(cfg.reward), "bc_lambda": task.bc_lambda,
+                "validation": "minus the mean TCP error (mm) of the validation episodes",
+                "student_validation_score": student_score, **info}  # fmt: skip
+        save_policy(policy, rd / "best_policy.pt", meta)
+
+    summary = train_sac(lambda: TeleopEnv(task, cfg.episode, bank), cfg.sac, rd.path, score,
+                        on_best, resume=resume, progress=progress,
+                        baseline=None if resume else (student, student_score),
+                        init_policy=student)  # fmt: skip
+    summary["total_wall_s"] = time.perf_counter() - t0
+    summary["student_validation_score"] = student_score
+    rd.write_json("summary.json", summary)
+    return summary
+
+
 def train_seed(cfg: ResidualTrainCfg, seed: int, out: Path) -> dict:
     """One seed of a sweep (:mod:`drrl_core.training.sweep`)."""
-    return train(replace(cfg, sac=replace(cfg.sac, seed=seed)), out, progress=False)
+    cfg = replace(cfg, sac=replace(cfg.sac, seed=seed),
+                  supervised=replace(cfg.supervised, seed=seed))  # fmt: skip
+    return train(cfg, out, progress=False)
 
 
-TRAINER = Trainer("residual", train_seed, lambda s: s["best_return"], higher_is_better=True,
+def _score(summary: dict) -> float:
+    # Higher is better: a SAC run's validation return, a student's negated validation error.
+    return summary["best_return"] if "best_return" in summary else -summary["best_error_m"]
+
+
+TRAINER = Trainer("residual", train_seed, _score, higher_is_better=True,
                   needs_weights=("estimator.pt",))  # fmt: skip
 
 
-def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> Path:
+def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> list[Path]:
     """Copy the run's best policy (and its .json, with the run's summary and config, and the
-    sweep's scores when it was one seed of a sweep) into the package's weights."""
+    sweep's scores when it was one seed of a sweep) into the package's weights: as ``drrl``'s
+    policy and as its stage's own (``drrl-bc``, ``drrl-sac``)."""
     attach = {"run": "summary.json", "train_config": "train_config.json", "sweep": "sweep.json"}
-    return run.ship(out, {"best_policy.pt": dest}, attach)[0]
+    stage = json.loads((Path(out) / "train_config.json").read_text()).get("stage", "sac")
+    stage_file = dest.with_name(BC_FILE if stage == "bc" else SAC_FILE)
+    shipped = run.ship(out, {"best_policy.pt": dest}, attach)
+    return shipped + run.ship(out, {"best_policy.pt": stage_file}, attach)

@@ -28,6 +28,23 @@ def pick_preset(presets: Mapping[str, C], name: str, **overrides: Any) -> C:
     return replace(presets[name], **overrides) if overrides else presets[name]
 
 
+DEVICES = ("auto", "cpu", "cuda")
+"""Where a trainer runs torch (``--device``)."""
+
+
+def pick_device(name: str) -> str:
+    """``auto``: CUDA where torch sees a GPU, else the CPU; ``cuda`` without one is refused."""
+    import torch
+
+    if name not in DEVICES:
+        raise ValueError(f"device must be one of {DEVICES}, got {name!r}")
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda: torch sees no CUDA device here (use auto or cpu)")
+    return name
+
+
 class CsvLog:
     """A CSV log with a fixed header, flushed every row; appended to on resume."""
 

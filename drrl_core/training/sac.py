@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from drrl_core.policy_io import NumpyPolicy, from_sb3_actor
-from drrl_core.training.run import Best, RunDir, WallClock
+from drrl_core.training.run import DEVICES, Best, RunDir, WallClock, pick_device
 
 
 @dataclass(frozen=True)
@@ -51,11 +51,21 @@ class SACCfg:
     """A safety stop: training ends (keeping the best policy) once this much time passed."""
     threads: int = 1
     """Torch threads."""
+    device: str = "cpu"
+    """Where torch trains (:data:`~drrl_core.training.run.DEVICES`; ``--device``)."""
     residual_start_log_std: float | None = None
     """Start the actor at a zero action with this log standard deviation of its exploration
     (residual RL: the first policy is the agent without its learned part, explored gently;
     SB3's random initial actor applies a random correction from the start). None: SB3's
     initialisation."""
+    freeze_log_std: bool = False
+    """Keep the exploration at ``residual_start_log_std`` (SB3 would learn it: its log std
+    grew from -2 to -0.8 within 1,000 updates even at a temperature of 0.01)."""
+    actor_burn_in_steps: int = 0
+    """Steps during which only the critics learn (the actor's learning rate is zero): a
+    critic fitted to the starting policy's data before it steers the actor."""
+    fixed_alpha: float | None = None
+    """A fixed entropy temperature instead of SB3's automatic one."""
     reward_shift_steps: int = 0
     """Store each transition with the reward this many steps later
     (:mod:`drrl_core.training.shifted_buffer`): a torque that acts only after the action
@@ -69,6 +79,14 @@ class SACCfg:
         for k in ("lr", "alpha_lr", "alpha_init", "max_wall_s"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"SACCfg.{k} must be > 0, got {getattr(self, k)}")
+        if self.device not in DEVICES:
+            raise ValueError(f"SACCfg.device must be one of {DEVICES}, got {self.device!r}")
+        if self.actor_burn_in_steps < 0:
+            raise ValueError(f"SACCfg.actor_burn_in_steps must be >= 0: {self.actor_burn_in_steps}")
+        if self.fixed_alpha is not None and not self.fixed_alpha >= 0:
+            raise ValueError(f"SACCfg.fixed_alpha must be >= 0: {self.fixed_alpha}")
+        if self.freeze_log_std and self.residual_start_log_std is None:
+            raise ValueError("SACCfg.freeze_log_std needs residual_start_log_std")
         if self.reward_shift_steps < 0:
             raise ValueError(f"SACCfg.reward_shift_steps must be >= 0: {self.reward_shift_steps}")
         if not (0 < self.gamma < 1 and 0 < self.tau <= 1):
@@ -85,14 +103,34 @@ def _sac_class():
         sets 3e-5 for actor and critic but 3e-4 for alpha; SB3 uses one schedule)."""
 
         alpha_lr: float | None = None
+        actor_burn_in_steps: int = 0
 
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)
             if self.alpha_lr is not None and self.ent_coef_optimizer is not None:
                 for group in self.ent_coef_optimizer.param_groups:
                     group["lr"] = self.alpha_lr
+            if self.num_timesteps < self.actor_burn_in_steps:
+                for group in self.actor.optimizer.param_groups:
+                    group["lr"] = 0.0
 
     return SplitLRSAC
+
+
+def load_actor_mean(actor, policy: NumpyPolicy) -> None:
+    """Set an SB3 actor's deterministic action to ``policy``'s (the inverse of
+    :func:`~drrl_core.policy_io.from_sb3_actor`; the sizes must match)."""
+    import torch
+
+    layers = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
+    shapes = [tuple(m.weight.shape) for m in layers]
+    if shapes != [w.shape for w in policy.weights]:
+        raise ValueError(f"the initial policy's layers {[w.shape for w in policy.weights]} "
+                         f"do not fit the actor's {shapes}: use the same net_arch")  # fmt: skip
+    with torch.no_grad():
+        for m, w, b in zip(layers, policy.weights, policy.biases, strict=True):
+            m.weight.copy_(torch.as_tensor(w))
+            m.bias.copy_(torch.as_tensor(b))
 
 
 def train_sac(
@@ -104,10 +142,12 @@ def train_sac(
     resume: bool = False,
     progress: bool = True,
     baseline: tuple[NumpyPolicy, float] | None = None,
+    init_policy: NumpyPolicy | None = None,
 ) -> dict:
     """Train; ``validate(policy)`` returns the mean deterministic validation return and
     ``on_best(policy, info)`` ships a new best. ``baseline`` (a policy and its validation
-    return) is the first candidate: a checkpoint ships only if it beats it. Returns the
+    return) is the first candidate: a checkpoint ships only if it beats it. ``init_policy``
+    (an exported MLP of the actor's sizes) is where the actor's mean starts. Returns the
     run's summary."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -117,6 +157,7 @@ def train_sac(
     from drrl_core.training.shifted_buffer import ShiftedRewardBuffer
 
     torch.set_num_threads(cfg.threads)
+    device = pick_device(cfg.device)
     run = RunDir(out, resume, checkpoint="checkpoint.zip")
     run.write_json("sac_config.json", asdict(cfg))
     ckpt, buf = run / "checkpoint.zip", run / "replay_buffer.pkl"
@@ -124,7 +165,7 @@ def train_sac(
     sac_cls = _sac_class()
     best, prior_s = Best(higher=True), 0.0
     if resume:
-        model = sac_cls.load(ckpt, env=env, device="cpu")
+        model = sac_cls.load(ckpt, env=env, device=device)
         if buf.is_file():
             model.load_replay_buffer(buf)
         saved = run.read_json("state.json")
@@ -143,20 +184,25 @@ def train_sac(
             train_freq=cfg.train_freq,
             gradient_steps=cfg.gradient_steps,
             policy_kwargs={"net_arch": list(cfg.net_arch)},
-            ent_coef=f"auto_{cfg.alpha_init}",
+            ent_coef=f"auto_{cfg.alpha_init}" if cfg.fixed_alpha is None else cfg.fixed_alpha,
             replay_buffer_class=ShiftedRewardBuffer,
             replay_buffer_kwargs={"reward_shift_steps": cfg.reward_shift_steps},
             seed=cfg.seed,
-            device="cpu",
+            device=device,
             verbose=0,
         )
     model.alpha_lr = cfg.alpha_lr
+    model.actor_burn_in_steps = cfg.actor_burn_in_steps
     if cfg.residual_start_log_std is not None and not resume:
         with torch.no_grad():
             for layer in (model.actor.mu, model.actor.log_std):
                 layer.weight.zero_()
                 layer.bias.zero_()
             model.actor.log_std.bias.fill_(cfg.residual_start_log_std)
+    if init_policy is not None and not resume:
+        load_actor_mean(model.actor, init_policy)
+    if cfg.freeze_log_std:
+        model.actor.log_std.requires_grad_(False)
     if baseline is not None and not resume:
         policy, ret = baseline
         best.offer(ret, step=0)

@@ -1,0 +1,73 @@
+"""The torques a known kind of mismatch would ask for, per unit of it: the residual's
+physical features.
+
+A payload at the tool centre point, a uniform change of link mass and a change of joint
+friction each add to the inverse dynamics a torque linear in its size,
+
+    tau_mis(q, qd, qdd) = Y(q, qd, qdd) theta,   theta = (payload kg, mass scale - 1,
+                                                          friction scale - 1),
+
+and Y is computable from the agent's own model (no privileged knowledge: its columns are
+hypothetical plants of unit size, built once). The residual observes Y at the state the
+torque will act on, and Y filtered the way the disturbance estimate d_hat is
+(:mod:`drrl_core.controllers.innovation`): d_hat ~= -Y_filt theta, so the plant's theta is
+readable from the two, and Y_now theta is the torque to add.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import mujoco
+import numpy as np
+
+from drrl_core.dynamics import ArmDynamics
+from drrl_core.plants import PlantParams, follower_spec
+
+UNIT_PLANTS = (
+    PlantParams(payload_kg=1.0),
+    PlantParams(mass_scale=2.0),
+    PlantParams(friction_scale=2.0),
+)
+"""theta's units: 1 kg of payload, +100 % link mass, +100 % joint friction."""
+N_BASIS = len(UNIT_PLANTS)
+
+
+class MismatchBasis:
+    """Y(q, qd, qdd) from the agent's model, and its filtered lagged copy."""
+
+    def __init__(self, dyn: ArmDynamics, horizon_steps: int, filter_steps: float):
+        self.dyn = dyn
+        self.models = [follower_spec(p, dyn.cfg.timestep_s, joint_limits=False).compile()
+                       for p in UNIT_PLANTS]  # fmt: skip
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.horizon_steps = horizon_steps
+        self._decay = math.exp(-1.0 / filter_steps) if filter_steps > 0 else 0.0
+
+    def reset(self, n: int) -> None:
+        self.now = np.zeros((N_BASIS, n))
+        self.filtered = np.zeros((N_BASIS, n))
+        # The basis at each command's acting state, newest last. d_hat of step j averages
+        # what acted over the innovation's window, the torques commanded at steps
+        # j - 2h + 1 .. j - h: the older half of these 2h.
+        self._sent: deque[np.ndarray] = deque(maxlen=2 * self.horizon_steps)
+
+    def at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Y at (q, qd, qdd): one row per unit plant (Nm)."""
+        base = self.dyn.computed_torque(q, qd, qdd)
+        out = np.empty((N_BASIS, len(q)))
+        for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
+            d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
+            mujoco.mj_inverse(m, d)
+            out[i] = d.qfrc_inverse - base
+        return out
+
+    def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """This step's acting state (the law's q_f, qd_f, qdd_ref)."""
+        self.now = self.at(q, qd, qdd)
+        self._sent.append(self.now)
+        h = self.horizon_steps
+        if len(self._sent) == 2 * h:
+            window = np.mean(np.asarray(self._sent)[:h], axis=0)
+            self.filtered = self._decay * self.filtered + (1.0 - self._decay) * window

@@ -1,0 +1,87 @@
+"""The privileged teacher of the residual: the torque the follower plant needs that the
+agent's model does not give.
+
+In simulation the plant is known. At the state and acceleration the law asks of the follower
+when its torque acts (the predicted follower q_f, qd_f and Eq. (4)'s qdd_ref), the plant's
+inverse dynamics minus the agent's is exactly the residual that makes the plant do what the
+law computed:
+
+    tau_teacher = ID_plant(q_f, qd_f, qdd_ref) - ID_agent(q_f, qd_f, qdd_ref)
+
+(a payload's J^T m g at rest, a heavier arm's (M_p - M) qdd + (h_p - h), more friction's
+extra friction force). Effects that are not a function of the state (actuator lag, noise)
+have no such torque and the teacher leaves them alone. A student on the deployable
+observation regresses it (:mod:`drrl_core.training.supervised`); privileged, it is also the
+bound ``drrl-teacher`` of the mismatch table (:class:`TeacherAgent`).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from drrl_core import panda
+from drrl_core.controllers.registry import AgentContext, register
+from drrl_core.controllers.residual import (
+    ResidualAgent,
+    ResidualCfg,
+    agent_dynamics,
+    make_estimator,
+)
+from drrl_core.dynamics import ArmDynamics
+from drrl_core.plants import PlantParams, follower_spec
+
+TEACHER_RESIDUAL = ResidualCfg(replay_residual=False, law_friction=True)
+"""The teacher's law: the friction feed-forward one the learned residual builds on; its
+torque cancels the plant's, so the follower-side predictor does not replay it."""
+
+
+class MismatchTeacher:
+    """ID_plant - ID_agent at a state and acceleration, for one plant's parameters."""
+
+    def __init__(self, params: PlantParams, agent_dyn: ArmDynamics):
+        self.params = params
+        self.agent_dyn = agent_dyn
+        # The plant's rigid-body model on the agent's integration step (the soft friction
+        # constraint's force depends on it) and without stops, as the agent's own is built.
+        self.model = follower_spec(params, agent_dyn.cfg.timestep_s, joint_limits=False).compile()
+        self.data = mujoco.MjData(self.model)
+
+    def torque_nm(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        d = self.data
+        d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
+        mujoco.mj_inverse(self.model, d)
+        return d.qfrc_inverse - self.agent_dyn.computed_torque(q, qd, qdd)
+
+    def for_agent(self, agent) -> np.ndarray:
+        """The teacher at ``agent``'s prepared step (a :class:`NominalAgent`)."""
+        return self.torque_nm(*agent.law_state())
+
+
+class TeacherAgent(ResidualAgent):
+    """The privileged bound of the residual: the law plus the teacher's torque, read from
+    the true plant (``AgentObservation.plant``) at every step; no cancel, no policy."""
+
+    def __init__(self, name, estimator, cfg, dyn, rcfg):
+        super().__init__(name, estimator, cfg, dyn, rcfg)
+        self._teacher: MismatchTeacher | None = None
+
+    def act(self, obs) -> np.ndarray:
+        self.prepare(obs)
+        params = obs.plant or PlantParams()
+        t = self._teacher
+        if t is None or t.params.structural != params.structural:
+            t = self._teacher = MismatchTeacher(params, self.dyn)
+        res = np.clip(t.for_agent(self), -panda.TORQUE_LIMIT_NM, panda.TORQUE_LIMIT_NM)
+        res[6:] = 0.0
+        return self.command(residual=res)
+
+
+@register("drrl-teacher", "drrl-nominal-ff plus the privileged teacher: the torque the true "
+          "plant needs that the agent's model lacks, at the state the law targets (a bound, "
+          "not a controller; what the learned residual regresses)", privileged=True,
+          weights=("estimator.pt",))  # fmt: skip
+def _drrl_teacher(ctx: AgentContext) -> TeacherAgent:
+    rcfg = TEACHER_RESIDUAL
+    est = make_estimator("lstm", ctx)
+    return TeacherAgent("drrl-teacher", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
