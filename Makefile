@@ -61,8 +61,8 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
 	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-teacher --delay paper-var \
 	  --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
-	$(VENV)/bin/drrl eval --controller drrl-nominal-ff drrl-nominal-dob drrl-nominal-adapt drrl \
-	  drrl-teacher --delay paper-var --seeds 0 1 2 --plant $(HELDOUT) --out results/mismatch-heldout
+	$(VENV)/bin/drrl eval --controller drrl-nominal-dob drrl-nominal-adapt drrl --delay paper-var \
+	  --seeds 0 1 2 --plant $(HELDOUT) --out results/mismatch-heldout
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
 	  drrl-nominal-adapt drrl drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real

@@ -240,12 +240,7 @@ class TeleopLoop:
         self._pending = None
         k = self.step_index
         t3 = time.perf_counter()
-        acting = self._act.push(tau)
-        self.acting_cmd_nm = acting
-        """The command the follower's actuators received this step (sent ``action_delay``
-        steps ago), before the plant's noise and lag: what a privileged teacher compares
-        the plant's motion with (:mod:`drrl_core.controllers.teacher`)."""
-        arriving = self.plant.command(acting)
+        arriving = self.plant.command(self._act.push(tau))
         for _ in range(self.cfg.substeps):
             self.data.ctrl[:] = self.plant.actuate(arriving)
             mujoco.mj_step(self.model, self.data)

@@ -39,7 +39,9 @@ def test_seeds_train_in_parallel_and_the_best_is_shipped(tmp_path):
     out = tmp_path / "sweep"
     report = train_seeds(residual.TRAINER, _tiny(tmp_path), [3, 4], out, workers=2)
     _check(report, out, [3, 4])
-    dest = residual.ship(out / f"seed{report['best_seed']}", tmp_path / "w" / "residual_policy.pt")
+    dest, _ = residual.ship(
+        out / f"seed{report['best_seed']}", tmp_path / "w" / "residual_policy.pt"
+    )
     _, meta = load_policy(dest, ResidualCfg().obs_dim, 6)
     assert meta["sweep"]["best_seed"] == report["best_seed"]
     assert set(meta["sweep"]["seeds"]) == {"3", "4"}  # every seed's validation recorded

@@ -17,6 +17,10 @@ That is the ``paper`` design. The default, ``mismatch`` (:meth:`ResidualTrainCfg
 scores the TCP error with normalised terms, shifts each reward to the action whose torque
 reached that state (:mod:`drrl_core.training.shifted_buffer`), penalises a divergence over
 SAC's horizon, trains on randomised plants and lets a zero correction compete in validation.
+
+Two stages train it (``--stage``): ``bc``, the mismatch design's default, regresses a
+privileged teacher in DAgger rounds (:mod:`drrl_core.training.supervised`); ``sac`` is SAC,
+from a zero correction or, with ``init_policy``, fine-tuning a student.
 """
 
 from __future__ import annotations
