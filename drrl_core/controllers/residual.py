@@ -466,20 +466,22 @@ def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
     return _policy_agent("drrl-sac", SAC_FILE, ctx)
 
 
-@register("drrl-nominal-dob", "drrl-nominal-ff plus minus the follower-side predictor's "
-          "disturbance estimate as the residual (hand-written: drrl's cancel with a zero "
-          "policy)", weights=("estimator.pt",))  # fmt: skip
-def _drrl_nominal_dob(ctx: AgentContext) -> ResidualAgent:
-    rcfg = MISMATCH_RESIDUAL
+def _cancel_agent(name: str, rcfg: ResidualCfg, ctx: AgentContext) -> ResidualAgent:
+    """A hand-written cancel alone: ``rcfg``'s residual with no policy."""
     est = make_estimator("lstm", ctx)
-    return ResidualAgent("drrl-nominal-dob", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
+    return ResidualAgent(name, est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
+
+
+@register("drrl-nominal-dob", "drrl-nominal-ff plus minus the follower-side predictor's "
+          "disturbance estimate as the residual (hand-written: drrl-sac's cancel with a "
+          "zero policy)", weights=("estimator.pt",))  # fmt: skip
+def _drrl_nominal_dob(ctx: AgentContext) -> ResidualAgent:
+    return _cancel_agent("drrl-nominal-dob", MISMATCH_RESIDUAL, ctx)
 
 
 @register("drrl-nominal-adapt", "drrl-nominal-ff plus a hand-written adaptive cancel: the "
-          "plant's payload, mass and friction read from the disturbance estimate by "
-          "least squares with forgetting on the mismatch basis, their torque fed forward (drrl's "
+          "plant's payload, mass and friction read from the disturbance estimate by least "
+          "squares with forgetting on the mismatch basis, their torque fed forward (drrl's "
           "cancel with a zero policy)", weights=("estimator.pt",))  # fmt: skip
 def _drrl_nominal_adapt(ctx: AgentContext) -> ResidualAgent:
-    rcfg = LEARNED_RESIDUAL
-    est = make_estimator("lstm", ctx)
-    return ResidualAgent("drrl-nominal-adapt", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg)
+    return _cancel_agent("drrl-nominal-adapt", LEARNED_RESIDUAL, ctx)
