@@ -34,14 +34,26 @@ UNIT_PLANTS = (
 N_BASIS = len(UNIT_PLANTS)
 
 
+def plant_model(params: PlantParams, dyn: ArmDynamics) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The rigid-body model of a plant with ``params``, built as the agent's own is (its
+    integration step, which the soft friction constraint's force depends on; no stops)."""
+    model = follower_spec(params, dyn.cfg.timestep_s, joint_limits=False).compile()
+    return model, mujoco.MjData(model)
+
+
+def inverse_nm(model: mujoco.MjModel, data: mujoco.MjData, q, qd, qdd) -> np.ndarray:
+    """The model's inverse dynamics at (q, qd, qdd) (Nm)."""
+    data.qpos[:], data.qvel[:], data.qacc[:] = q, qd, qdd
+    mujoco.mj_inverse(model, data)
+    return data.qfrc_inverse.copy()
+
+
 class MismatchBasis:
     """Y(q, qd, qdd) from the agent's model, and its filtered lagged copy."""
 
     def __init__(self, dyn: ArmDynamics, horizon_steps: int, filter_steps: float):
         self.dyn = dyn
-        self.models = [follower_spec(p, dyn.cfg.timestep_s, joint_limits=False).compile()
-                       for p in UNIT_PLANTS]  # fmt: skip
-        self.datas = [mujoco.MjData(m) for m in self.models]
+        self._plants = [plant_model(p, dyn) for p in UNIT_PLANTS]
         self.horizon_steps = horizon_steps
         self._decay = math.exp(-1.0 / filter_steps) if filter_steps > 0 else 0.0
 
@@ -57,10 +69,8 @@ class MismatchBasis:
         """Y at (q, qd, qdd): one row per unit plant (Nm)."""
         base = self.dyn.computed_torque(q, qd, qdd)
         out = np.empty((N_BASIS, len(q)))
-        for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
-            d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
-            mujoco.mj_inverse(m, d)
-            out[i] = d.qfrc_inverse - base
+        for i, (m, d) in enumerate(self._plants):
+            out[i] = inverse_nm(m, d, q, qd, qdd) - base
         return out
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:

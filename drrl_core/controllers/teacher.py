@@ -17,10 +17,10 @@ bound ``drrl-teacher`` of the mismatch table (:class:`TeacherAgent`).
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from drrl_core import panda
+from drrl_core.controllers.mismatch_basis import inverse_nm, plant_model
 from drrl_core.controllers.registry import AgentContext, register
 from drrl_core.controllers.residual import (
     ResidualAgent,
@@ -29,7 +29,7 @@ from drrl_core.controllers.residual import (
     make_estimator,
 )
 from drrl_core.dynamics import ArmDynamics
-from drrl_core.plants import PlantParams, follower_spec
+from drrl_core.plants import PlantParams
 
 TEACHER_RESIDUAL = ResidualCfg(replay_residual=False, law_friction=True)
 """The teacher's law: the friction feed-forward one the learned residual builds on; its
@@ -42,16 +42,11 @@ class MismatchTeacher:
     def __init__(self, params: PlantParams, agent_dyn: ArmDynamics):
         self.params = params
         self.agent_dyn = agent_dyn
-        # The plant's rigid-body model on the agent's integration step (the soft friction
-        # constraint's force depends on it) and without stops, as the agent's own is built.
-        self.model = follower_spec(params, agent_dyn.cfg.timestep_s, joint_limits=False).compile()
-        self.data = mujoco.MjData(self.model)
+        self.model, self.data = plant_model(params, agent_dyn)
 
     def torque_nm(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        d = self.data
-        d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
-        mujoco.mj_inverse(self.model, d)
-        return d.qfrc_inverse - self.agent_dyn.computed_torque(q, qd, qdd)
+        plant = inverse_nm(self.model, self.data, q, qd, qdd)
+        return plant - self.agent_dyn.computed_torque(q, qd, qdd)
 
     def for_agent(self, agent) -> np.ndarray:
         """The teacher at ``agent``'s prepared step (a :class:`NominalAgent`)."""

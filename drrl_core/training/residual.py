@@ -56,7 +56,7 @@ from drrl_core.training import run
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv, mean_return
 from drrl_core.training.sac import SACCfg, train_sac
-from drrl_core.training.supervised import SupervisedCfg
+from drrl_core.training.supervised import SupervisedCfg, zero_policy
 from drrl_core.training.sweep import Trainer
 
 PRESETS = {
@@ -388,8 +388,7 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
         return _fine_tune(cfg, rd, bank, val_env, resume, progress, t0)
     # The nominal law alone (a zero residual) on the same validation rollouts: the bar a
     # learned residual has to clear.
-    n_obs, n_act = cfg.residual.obs_dim, cfg.residual.act_dim
-    zero = NumpyPolicy([np.zeros((n_act, n_obs))], [np.zeros(n_act)], n_obs, n_act)
+    zero = zero_policy(cfg.residual.obs_dim, cfg.residual.act_dim)
     zero_return = validation_return(cfg, zero, val_env)
 
     def on_best(policy: NumpyPolicy, info: dict) -> None:

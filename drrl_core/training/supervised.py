@@ -277,7 +277,3 @@ def train_student(cfg, out: Path, progress=print) -> dict:
                "device": device, "total_wall_s": time.perf_counter() - t0}  # fmt: skip
     rd.write_json("summary.json", summary)
     return summary
-
-
-def with_overrides(sup: SupervisedCfg, **kw) -> SupervisedCfg:
-    return replace(sup, **{k: v for k, v in kw.items() if v is not None})
