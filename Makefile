@@ -34,9 +34,9 @@ format: venv
 # the cores (--workers) and skips runs already finished in its --out (OUT/.runs).
 ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
 PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
-# Out-of-family references (the estimator issue): the classical predictor, the learned one
-# with and without the residual, and the floor.
-OOF := extrapolate drrl-nominal drrl-nominal-ff drrl oracle-ahead
+# Out-of-family references (the estimator issue): the classical predictor, the agent's
+# estimator and the network alone, with and without the residual, and the floor.
+OOF := extrapolate drrl-nominal drrl-nominal-lstm drrl-nominal-ff drrl oracle-ahead
 # Follower plants the agent's model does not know (the mismatch issue).
 PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2real
 # Plants that no other table and no training range names (outside the training ranges, or a
@@ -46,10 +46,11 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff drrl-nominal-dob $(PAPER) \
 	  --out results/resample
 	$(VENV)/bin/drrl eval --controller $(ALL) $(PAPER) --receiver newest --out results/newest
-	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-now drrl-nominal-hold \
-	  drrl-nominal-unblended $(PAPER) --out results/estimator
+	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-lstm drrl-nominal-now \
+	  drrl-nominal-hold drrl-nominal-unblended $(PAPER) --out results/estimator
 	$(VENV)/bin/drrl eval --controller oracle-ahead hold extrapolate pmdc drrl-nominal \
-	  drrl-nominal-unblended drrl $(PAPER) --trajectory jumps --duration 30 --out results/jumps
+	  drrl-nominal-lstm drrl-nominal-unblended drrl $(PAPER) --trajectory jumps --duration 30 \
+	  --out results/jumps
 	$(VENV)/bin/drrl eval --controller $(OOF) --trajectory figure8 \
 	  --delay paper-low paper-high paper-var --seeds 100 101 102 --duration 30 --out results/oof-figure8
 	$(VENV)/bin/drrl eval --controller $(OOF) --trajectory circle:0.15:0.5 $(PAPER) --duration 30 \

@@ -43,7 +43,7 @@ def _eval_parser(sub) -> None:
     p.add_argument(
         "--trajectory",
         default="lissajous",
-        help="lissajous, figure8, jumps, circle:RADIUS_M:HZ or csv:PATH",
+        help="lissajous, figure8, jumps, circle:RADIUS_M:HZ, rest:X:Y:Z or csv:PATH",
     )
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--duration", type=float, default=50.0, help="trial length in s")

@@ -205,6 +205,17 @@ def from_csv(path: str | Path) -> Reference:
     return Reference("csv", path_fn, {"file": str(p), "rows": len(rows)})
 
 
+def rest(point_m) -> Reference:
+    """A leader held still at ``point_m`` (the operator who parks the target): the estimators'
+    steady state, which no moving path measures."""
+    p = np.asarray(point_m, dtype=float)
+
+    def path(s):
+        return np.broadcast_to(p, np.shape(s) + (3,)).copy()
+
+    return Reference("rest", path, {"point_m": p.tolist()}, ramp_s=0.0)
+
+
 def jumps(
     rng: np.random.Generator,
     start_m=LISSAJOUS_CENTRE_M,
@@ -246,17 +257,17 @@ def jumps(
 
 def parse_trajectory(spec: str, seed: int = 0) -> Reference:
     """``lissajous``, ``figure8`` (drawn from ``seed``), ``jumps`` (drawn from ``seed``),
-    ``circle:RADIUS_M:HZ`` or ``csv:PATH``."""
-    name, _, rest = spec.partition(":")
-    if name == "lissajous" and not rest:
+    ``circle:RADIUS_M:HZ``, ``rest:X:Y:Z`` or ``csv:PATH``."""
+    name, _, args = spec.partition(":")
+    if name == "lissajous" and not args:
         return lissajous()
-    if name == "figure8" and not rest:
+    if name == "figure8" and not args:
         # Offset the stream so a trajectory seed never equals a channel seed's stream.
         return figure8(np.random.default_rng([seed, 8]))
-    if name == "jumps" and not rest:
+    if name == "jumps" and not args:
         return jumps(np.random.default_rng([seed, 11]))
     if name == "circle":
-        parts = rest.split(":")
+        parts = args.split(":")
         if len(parts) != 2:
             raise ReferenceError(f"circle needs circle:RADIUS_M:HZ, got {spec!r}")
         try:
@@ -264,11 +275,22 @@ def parse_trajectory(spec: str, seed: int = 0) -> Reference:
         except ValueError:
             raise ReferenceError(f"circle:RADIUS_M:HZ needs numbers, got {spec!r}") from None
         return circle(r, hz)
-    if name == "csv" and rest:
-        return from_csv(rest)
+    if name == "rest":
+        parts = args.split(":")
+        try:
+            point = [float(v) for v in parts]
+        except ValueError:
+            raise ReferenceError(f"rest:X:Y:Z needs numbers (m), got {spec!r}") from None
+        if len(point) != 3 or not all(math.isfinite(v) for v in point):
+            raise ReferenceError(
+                f"rest needs rest:X:Y:Z with three finite numbers (m), got {spec!r}"
+            )
+        return rest(point)
+    if name == "csv" and args:
+        return from_csv(args)
     raise ReferenceError(
-        f"unknown trajectory {spec!r}: use lissajous, figure8, jumps, circle:RADIUS_M:HZ "
-        "or csv:PATH"
+        f"unknown trajectory {spec!r}: use lissajous, figure8, jumps, circle:RADIUS_M:HZ, "
+        "rest:X:Y:Z or csv:PATH"
     )
 
 

@@ -38,7 +38,7 @@ def test_the_kalman_rollout_is_its_own_extrapolation_and_re_anchors(runner):
 
 def test_an_anchored_estimator_gives_a_curve_from_its_anchor_to_its_estimate(runner):
     fk = TcpKinematics()
-    runner.apply({"controller": "drrl-nominal"})
+    runner.apply({"controller": "drrl-nominal-lstm"})
     runner.step(400)
     ctrl = runner.loop.controller
     r = rollout_tcp(ctrl, runner.snapshot().record.sample, runner.period_s, fk)

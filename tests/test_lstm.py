@@ -285,7 +285,8 @@ def test_learned_controllers_load_weights_once_and_name_a_missing_file(tmp_path,
         a = make_controller("drrl-nominal", ctx)
         now = make_controller("drrl-nominal-now", ctx)
         hold = make_controller("drrl-nominal-hold", ctx)
-    assert a.estimator.net is fast and now.lead_steps == 0 and a.lead_steps == 13
+    assert a.estimator.correction.net is fast and now.estimator.net is fast
+    assert now.lead_steps == 0 and a.lead_steps == 13
     assert hold.estimator.cfg.mode == "hold"
     path = tmp_path / "w.pt"
     save_weights(net, _norm(), cfg, path)

@@ -1,11 +1,17 @@
 """Controllers with the trained LSTM estimator (DR-RL Section 3.1) and the nominal law.
 
-- ``drrl-nominal``: the LSTM estimator's anchored rollout to the time the torque acts, the
-  follower-side predictor and Eq. (3)-(4); no residual policy.
-- ``drrl-nominal-now``: the same network estimating the paper's "now" (lead 0).
-- ``drrl-nominal-hold``: the same network as a single-step predictor: one step forward per
+The agent's estimator (:func:`agent_estimator`) is the LSTM's anchored rollout fused with
+the Kalman ``extrapolate`` by their recent innovations (:mod:`drrl_core.estimators.fusion`):
+the network where it has been predicting the samples better, the Kalman filter where that
+has (a leader at rest, a slow path).
+
+- ``drrl-nominal``: the agent's estimator to the time the torque acts, the follower-side
+  predictor and Eq. (3)-(4); no residual policy.
+- ``drrl-nominal-lstm``: the network alone (the paper's estimator; ablation).
+- ``drrl-nominal-now``: the network alone estimating the paper's "now" (lead 0).
+- ``drrl-nominal-hold``: the network alone as a single-step predictor: one step forward per
   arrival, held in between (what Section 3.1.2 argues against).
-- ``drrl-nominal-unblended``: ``drrl-nominal`` whose re-anchors reach the law as steps.
+- ``drrl-nominal-unblended``: ``drrl-nominal`` whose network re-anchors reach the law as steps.
 - ``drrl-nominal-ff``: ``drrl-nominal`` whose law feeds the identified Coulomb friction
   forward: the strongest hand-written rival of the residual (the mismatch issue).
 
@@ -23,6 +29,8 @@ from drrl_core.controllers import weights
 from drrl_core.controllers.nominal import NominalAgent
 from drrl_core.controllers.registry import AgentContext, register
 from drrl_core.dynamics import ArmDynamics, DynamicsCfg
+from drrl_core.estimators.fusion import FusionCfg, InnovationFusion
+from drrl_core.estimators.kalman import KalmanExtrapolator
 from drrl_core.estimators.lstm import FastARLSTM, LSTMEstimator, LSTMEstimatorCfg
 from drrl_core.estimators.lstm_net import load_weights
 
@@ -65,49 +73,70 @@ def lstm_estimator(
     return LSTMEstimator(shipped_net(), cfg, name)
 
 
+def agent_estimator(
+    ctx: AgentContext, name: str, blend_steps: float = BLEND_STEPS
+) -> InnovationFusion:
+    """The agent's estimator to the time the torque acts: the Kalman extrapolation corrected
+    by the network as far as its recent innovations earn (the estimator issue)."""
+    lstm = lstm_estimator(ctx, "lstm", None, "rollout", blend_steps)
+    kalman = KalmanExtrapolator(period_s=ctx.period_s)
+    return InnovationFusion(kalman, lstm, FusionCfg(), name, ctx.period_s)
+
+
 def _agent(
     name: str,
     ctx: AgentContext,
-    mode: str,
-    lead_steps: int | None,
+    mode: str = "fused",
+    lead_steps: int | None = None,
     blend_steps: float = BLEND_STEPS,
     dyn: ArmDynamics | None = None,
 ) -> NominalAgent:
-    est = lstm_estimator(ctx, name, lead_steps, mode, blend_steps)
+    """``mode``: ``fused`` (the agent's estimator) or the network alone (``rollout``, ``hold``)."""
+    if mode == "fused":
+        est = agent_estimator(ctx, name, blend_steps)
+    else:
+        est = lstm_estimator(ctx, name, lead_steps, mode, blend_steps)
     return NominalAgent(name, est, replace(ctx.nominal, lead_steps=lead_steps), dyn or ctx.dyn())
 
 
 @register("drrl-nominal", "Eq. (3)-(4) on the LSTM estimator's anchored autoregressive rollout "
-          "(Sec. 3.1) to the time the torque acts, with the follower-side predictor",
+          "(Sec. 3.1) fused with the Kalman extrapolation by their innovations, to the time the "
+          "torque acts, with the follower-side predictor",
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal(ctx: AgentContext):
-    return _agent("drrl-nominal", ctx, "rollout", None)
+    return _agent("drrl-nominal", ctx)
 
 
-@register("drrl-nominal-now", "drrl-nominal with the estimate for the paper's 'now' (lead 0) "
+@register("drrl-nominal-lstm", "drrl-nominal on the LSTM rollout alone, as the paper runs it "
+          "(no Kalman arm; ablation)",
+          weights=ESTIMATOR_WEIGHTS)  # fmt: skip
+def _drrl_nominal_lstm(ctx: AgentContext):
+    return _agent("drrl-nominal-lstm", ctx, "rollout")
+
+
+@register("drrl-nominal-now", "drrl-nominal-lstm with the estimate for the paper's 'now' (lead 0) "
           "instead of the time the torque acts (ablation)",
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_now(ctx: AgentContext):
     return _agent("drrl-nominal-now", ctx, "rollout", 0)
 
 
-@register("drrl-nominal-hold", "drrl-nominal with one LSTM step per arrival, held in between "
-          "(a single-step predictor; ablation)",
+@register("drrl-nominal-hold", "drrl-nominal-lstm with one LSTM step per arrival, held in "
+          "between (a single-step predictor; ablation)",
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_hold(ctx: AgentContext):
-    return _agent("drrl-nominal-hold", ctx, "hold", None)
+    return _agent("drrl-nominal-hold", ctx, "hold")
 
 
-@register("drrl-nominal-unblended", "drrl-nominal without the re-anchor blend: each new anchor "
-          "reaches the law as a step (ablation)",
+@register("drrl-nominal-unblended", "drrl-nominal without the network's re-anchor blend: each "
+          "new anchor reaches the law as a step (ablation)",
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_unblended(ctx: AgentContext):
-    return _agent("drrl-nominal-unblended", ctx, "rollout", None, blend_steps=0.0)
+    return _agent("drrl-nominal-unblended", ctx, blend_steps=0.0)
 
 
 @register("drrl-nominal-ff", "drrl-nominal whose law also feeds the identified Coulomb friction "
           "forward (the agent's analytic model of what the residual could learn)",
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_ff(ctx: AgentContext):
-    return _agent("drrl-nominal-ff", ctx, "rollout", None,
-                  dyn=ArmDynamics(DynamicsCfg(law_friction=True)))  # fmt: skip
+    return _agent("drrl-nominal-ff", ctx, dyn=ArmDynamics(DynamicsCfg(law_friction=True)))

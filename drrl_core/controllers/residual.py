@@ -31,7 +31,7 @@ import numpy as np
 from drrl_core import panda
 from drrl_core.controllers import weights
 from drrl_core.controllers.innovation import InnovationTracker
-from drrl_core.controllers.learned import lstm_estimator
+from drrl_core.controllers.learned import agent_estimator
 from drrl_core.controllers.mismatch_basis import N_BASIS, MismatchBasis
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
 from drrl_core.controllers.observation import (
@@ -401,13 +401,14 @@ class ResidualAgent(NominalAgent):
 
 
 def make_estimator(kind: str, ctx: AgentContext) -> Estimator:
-    """The estimator the residual is trained and deployed with: the shipped LSTM (DR-RL) or,
-    for quick smoke runs, the Kalman ``extrapolate``."""
+    """The estimator the residual is trained and deployed with: ``lstm``, the agent's (the
+    shipped LSTM fused with the Kalman filter, :func:`learned.agent_estimator`) or, for quick
+    smoke runs, the Kalman ``extrapolate`` alone."""
     if kind == "extrapolate":
         return KalmanExtrapolator(period_s=ctx.period_s)
     if kind != "lstm":
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {kind!r}")
-    return lstm_estimator(ctx, "lstm")
+    return agent_estimator(ctx, "lstm")
 
 
 def agent_dynamics(ctx: AgentContext, rcfg: ResidualCfg) -> ArmDynamics:

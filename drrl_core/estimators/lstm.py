@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drrl_core.estimators.base import EstimatorInput, LeaderEstimate
+from drrl_core.estimators.blend import ReanchorBlend
 from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, LSTMNetCfg
 
 
@@ -190,6 +191,7 @@ class LSTMEstimator:
         self.name = name
         self._dt = net.cfg.period_s
         self._w = net.cfg.omega_per_step
+        self._blend = ReanchorBlend(cfg.blend_steps, self._dt)
 
     def reset(self, q0: np.ndarray) -> None:
         q0 = np.asarray(q0, float)
@@ -208,10 +210,7 @@ class LSTMEstimator:
             self._encode(t, x_rest)
         self._start_rollout(0)
         self.rollouts = 0  # re-anchors so far (for tests and diagnostics)
-        self._decay = math.exp(-1.0 / self.cfg.blend_steps) if self.cfg.blend_steps else 0.0
-        z = np.zeros(self._dof)
-        self._gap = (z, z, z)  # (q, qd, qdd) of the re-anchor gap still blended
-        self._last: LeaderEstimate | None = None
+        self._blend.reset(self._dof)
 
     def _encode(self, k: int, x: np.ndarray) -> None:
         """Staggered encoders: encoder m restarts from a zero state at the ticks k with
@@ -260,26 +259,10 @@ class LSTMEstimator:
     def reanchor_gap_q(self) -> np.ndarray:
         """The part of the last re-anchor's jump (rad per joint) the blend still holds back:
         what a residual sees of how far the new anchor moved the estimate."""
-        return self._gap[0]
+        return self._blend.gap[0]
 
     def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
-        raw, anchored = self._estimate(inp)
-        if not self._decay:
-            return raw
-        last = self._last
-        if anchored and last is not None:
-            # Where the previous output was heading this tick, minus where the new rollout is.
-            dt = self._dt
-            gq = (last.q + last.qd * dt + 0.5 * last.qdd * dt * dt) - raw.q
-            gqd = (last.qd + last.qdd * dt) - raw.qd
-            gqdd = last.qdd - raw.qdd
-        else:
-            d = self._decay
-            gq, gqd, gqdd = self._gap[0] * d, self._gap[1] * d, self._gap[2] * d
-        self._gap = (gq, gqd, gqdd)
-        out = LeaderEstimate(raw.q + gq, raw.qd + gqd, raw.qdd + gqdd)
-        self._last = out
-        return out
+        return self._blend.apply(*self._estimate(inp))
 
     def _estimate(self, inp: EstimatorInput) -> tuple[LeaderEstimate, bool]:
         """The rollout's estimate, and whether it re-anchored this tick."""

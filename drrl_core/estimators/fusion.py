@@ -1,0 +1,132 @@
+"""An estimator that is at worst the Kalman filter: the network's prediction as a correction to
+the Kalman extrapolation, weighed by how well each arm has predicted the samples that came in.
+
+Every tick both arms answer for the same target time T = now + lead, and both answers are
+kept in a ring. When a sample sent at step j arrives, the leader's true (q, qd) at j is known,
+and so is what each arm had said for T = j. The fused estimate is
+
+    q = K_q + w_q (L_q - K_q),   qd = K_qd + w_v (L_qd - K_qd),   qdd likewise with w_v,
+    w = clip(A / (B + eps), 0, 1),
+    A = sum_i lambda^(j - j_i) <L_i - K_i, y_i - K_i>,   B = sum_i lambda^(j - j_i) |L_i - K_i|^2,
+
+over the arrivals i, summed over the joints (y the sample, K and L what the Kalman filter and
+the network had said for its send time, lambda from ``memory_s``): the least-squares weight
+of the network's correction, the combination that would have predicted the recent samples
+best. Positions and velocities get a weight each (the samples carry both, and an arm can be
+right about one and not the other). Where the network has been right (the fast curves) w is
+near 1; where the Kalman filter has been exact (a leader at rest, a slow path) A vanishes
+while B does not, so w goes to 0 and the network's bias (up to 23 mm with the leader at rest
+low and to the side, with the shipped weights) never reaches the law. ``eps`` keeps w at the
+Kalman filter while the arms agree to within ``agree_rad``, where the ratio says nothing.
+
+The weight moves with a time constant of ``memory_s``, so it adds no step to the law. Chosen
+on one seed of ``lissajous``, slow ``circle``, ``figure8`` (seed 100) and ``jumps``, 20-30 s:
+a weight per joint, or positions' weight for the velocities too, lost 0.3-0.9 mm on
+``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4 against 6.6 mm at 4 s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drrl_core.estimators.base import Estimator, EstimatorInput, LeaderEstimate
+from drrl_core.timing import CONTROL_PERIOD_S
+
+
+@dataclass(frozen=True)
+class FusionCfg:
+    """How the two arms are weighed."""
+
+    memory_s: float = 4.0
+    """Time constant of the forgetting over arrivals (s)."""
+    agree_rad: float = 2e-4
+    """Differences between the arms below this per joint (rad; about 0.1 mm at the tool)
+    count as agreement: eps = 7 agree_rad^2 for positions, 100x that for velocities (rad/s,
+    about ten times the positions' size over the 40-300 ms horizons)."""
+    ring_steps: int = 512
+    """Targets remembered (control periods): longer than any delay that still carries news
+    (the estimators' horizon caps are 73-75)."""
+
+    def __post_init__(self) -> None:
+        for k in ("memory_s", "agree_rad"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"FusionCfg.{k} must be a finite number > 0, got {v}")
+        if not (isinstance(self.ring_steps, int) and self.ring_steps >= 2):
+            raise ValueError(f"FusionCfg.ring_steps must be an integer >= 2, got {self.ring_steps}")
+
+
+class InnovationFusion:
+    """The Estimator protocol over a base (Kalman) arm and a correction (network) arm."""
+
+    privileged = False
+
+    def __init__(
+        self,
+        base: Estimator,
+        correction: Estimator,
+        cfg: FusionCfg = FusionCfg(),
+        name: str = "fusion",
+        period_s: float = CONTROL_PERIOD_S,
+    ):
+        if base.privileged or correction.privileged:
+            raise ValueError("InnovationFusion fuses deployable estimators only")
+        self.base = base
+        self.correction = correction
+        self.cfg = cfg
+        self.name = name
+        self._lam_per_step = math.exp(-period_s / cfg.memory_s)
+        self._eps = np.array([1.0, 100.0]) * cfg.agree_rad**2
+
+    def reset(self, q0: np.ndarray) -> None:
+        q0 = np.asarray(q0, float)
+        self.base.reset(q0)
+        self.correction.reset(q0)
+        self._eps_total = self._eps * len(q0)
+        r = self.cfg.ring_steps
+        self._ring_t = np.full(r, -(10**9), dtype=np.int64)  # the target step of each slot
+        self._ring = np.zeros((r, 2, 2, len(q0)))  # slot, arm (base, correction), (q, qd)
+        self._A = np.zeros(2)  # per (q, qd)
+        self._B = np.zeros(2)
+        self._newest = -1  # send step of the newest sample scored
+        self.weight = np.zeros(2)
+        """The network's weight now on (positions, velocities); 0: the Kalman filter alone."""
+
+    def _score(self, j: int, y: np.ndarray) -> None:
+        """A sample sent at step j, ``y`` = (q, qd): what each arm had said for j."""
+        slot = j % self.cfg.ring_steps
+        gap = j - self._newest
+        self._newest = j
+        if self._ring_t[slot] != j:
+            return  # no prediction was made for this time (the first ticks, a long outage)
+        lam = self._lam_per_step**gap
+        k, c = self._ring[slot]
+        d = c - k
+        self._A = lam * self._A + np.sum(d * (y - k), axis=1)
+        self._B = lam * self._B + np.sum(d * d, axis=1)
+        self.weight = np.clip(self._A / (self._B + self._eps_total), 0.0, 1.0)
+
+    @property
+    def reanchor_gap_q(self) -> np.ndarray | None:
+        """The correction arm's re-anchor gap still blended, at its weight (what a residual
+        sees of the last re-anchor's jump); None when that arm has none."""
+        gap = getattr(self.correction, "reanchor_gap_q", None)
+        return None if gap is None else self.weight[0] * gap
+
+    def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
+        s = inp.sample
+        if s.sent_step > self._newest:
+            self._score(s.sent_step, np.stack((s.q, s.qd)))
+        k = self.base.estimate(inp)
+        c = self.correction.estimate(inp)
+        t = inp.step + inp.lead_steps
+        slot = t % self.cfg.ring_steps
+        self._ring_t[slot] = t
+        self._ring[slot] = ((k.q, k.qd), (c.q, c.qd))
+        wq, wv = self.weight
+        return LeaderEstimate(
+            k.q + wq * (c.q - k.q), k.qd + wv * (c.qd - k.qd), k.qdd + wv * (c.qdd - k.qdd)
+        )
