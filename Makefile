@@ -59,6 +59,8 @@ eval: venv
 	  --out results/oof-circle-slow
 	$(VENV)/bin/drrl eval --controller $(OOF) \
 	  --trajectory csv:results/references/operator-drag.csv $(PAPER) --duration 30 --out results/oof-operator
+	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-lstm drrl \
+	  --delay constant:40 constant:120 --seeds 0 1 2 --duration 30 --out results/constant-delay
 	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
 	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-teacher --delay paper-var \
 	  --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch

@@ -37,6 +37,7 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Res
 from fastapi.staticfiles import StaticFiles
 
 from app import lessons
+from app.api_docs import add_offline_docs
 from app.live import LiveRunner
 from app.live_cfg import LiveCfg
 from app.proxy import VISER_HOST, add_view_proxy
@@ -184,7 +185,10 @@ def create_app(
         description="Leader and follower Panda under stochastic delays (DR-RL), live. "
         "Every change here shows in the 3D view and the other way round.",
         version="0.1.0",
+        docs_url=None,  # served from the installed Swagger UI (app.api_docs), not a CDN
+        redoc_url=None,
     )
+    add_offline_docs(app)
     app.state.runner = runner
 
     def authorised(authorization: str | None = Header(None)) -> None:

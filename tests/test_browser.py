@@ -573,3 +573,32 @@ def test_a_downloaded_recording_uploads_from_the_page_and_replays(page, playgrou
     _wait_for(lambda: "data.follower_q3 has" in refused.inner_text(), 20)
     assert refused.inner_text().startswith("refused: recording upload: ")
     assert _api(playground, "GET", "/api/recordings")[0]["id"] == new["id"]  # none stored
+
+
+def test_the_api_docs_render_with_the_network_off(page, playground):
+    """``/docs`` from the installed Swagger UI: every request that leaves the machine is
+    refused, and the page still lists the API's operations."""
+    from urllib.parse import urlparse
+
+    ctx = page.context.browser.new_context(viewport=VIEWPORT)
+    left = []
+
+    def loopback_only(route):
+        if urlparse(route.request.url).hostname in ("127.0.0.1", "localhost"):
+            route.continue_()
+        else:
+            left.append(route.request.url)
+            route.abort()
+
+    try:
+        ctx.route("**/*", loopback_only)
+        docs = ctx.new_page()
+        docs.goto(playground.url + "docs", timeout=60_000)
+        title = docs.locator(".swagger-ui .info .title")
+        title.wait_for(timeout=60_000)
+        assert "drrl playground" in title.inner_text()
+        docs.locator(".opblock").first.wait_for(timeout=30_000)
+        assert docs.locator(".opblock").count() >= 20
+        assert left == []
+    finally:
+        ctx.close()

@@ -55,7 +55,7 @@ def test_the_better_arm_wins_each_way():
     f = InnovationFusion(Scripted("base", 0.01), Scripted("net", 0.0), FusionCfg(memory_s=0.2))
     f.reset(np.zeros(7))
     err = run(f, 1000, moving=True)
-    assert np.all(f.weight > 0.99)
+    assert f.weight[0] > 0.99 and f.weight[1] > 0.95  # (velocities: a 10x larger eps)
     assert np.max(np.abs(err)) < 1e-4
     # Swapped: the biased arm is the correction and gets no weight.
     f = InnovationFusion(Scripted("base", 0.0), Scripted("net", 0.01), FusionCfg(memory_s=0.2))
@@ -90,9 +90,24 @@ def test_the_weight_follows_a_change_of_regime():
     f = InnovationFusion(Scripted("base", 0.005), RightWhenMoving("net", 0.0), cfg)
     f.reset(np.zeros(7))
     run(f, 1000, moving=True)
-    assert np.all(f.weight > 0.99)
+    assert f.weight[0] > 0.99 and f.weight[1] > 0.8
     run(f, 1000, moving=False, start=1000)  # 4 s = 16 time constants at rest
     assert np.all(f.weight < 0.3)
+
+
+def test_velocities_get_weight_only_where_positions_do():
+    """A network right about velocities and biased in position: its velocities are not used
+    while its positions earn nothing (the gate)."""
+
+    class RightVelocity(Scripted):
+        def estimate(self, inp):
+            q, qd = truth(inp.step + inp.lead_steps, True)
+            return LeaderEstimate(q + 0.01, qd, np.zeros(7))
+
+    f = InnovationFusion(Scripted("base", 0.0), RightVelocity("net", 0.0), FusionCfg(memory_s=0.2))
+    f.reset(np.zeros(7))
+    run(f, 1000, moving=True)
+    assert f.weight[0] < 1e-3 and f.weight[1] <= 3 * f.weight[0]
 
 
 @pytest.mark.parametrize(

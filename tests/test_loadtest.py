@@ -26,6 +26,9 @@ def test_reduced_load_has_no_error_no_traceback_and_reports_figures():
     assert r["status"]["2xx"] == state["n"] + config["n"]
     for lat in (state, config):
         assert 0 < lat["p50_ms"] <= lat["max_ms"] < 5000  # under the request timeout
+    # ``ok`` is the verdict on the targets too: never true with one of them missed.
+    assert r["healthy"] is True
+    assert r["ok"] is all(r["targets"].values())
 
 
 def test_latency_figures_match_the_raw_samples():

@@ -50,7 +50,16 @@ def test_health_index_docs(client):
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
     assert "<iframe" in page.text and "/docs" in page.text and "/results/" in page.text
     assert 'src="/viser/"' in page.text  # the 3D view through this port, not viser's own
-    assert client.get("/docs").status_code == 200
+    docs = client.get("/docs")
+    assert docs.status_code == 200
+    # Swagger UI from the installed package, not a CDN: every asset the page names is ours.
+    import re
+
+    assets = re.findall(r'(?:src|href)="([^"]+)"', docs.text)
+    assert assets and all(a.startswith("/docs-static/") for a in assets), assets
+    for a in assets:
+        assert client.get(a).status_code == 200, a
+    assert client.get("/redoc", follow_redirects=False).headers["location"] == "/docs"
     paths = client.get("/openapi.json").json()["paths"]
     for p in ("/api/state", "/api/config", "/api/target", "/api/reset", "/api/pause",
               "/api/controllers", "/api/metrics", "/api/health"):  # fmt: skip

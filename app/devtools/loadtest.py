@@ -212,20 +212,22 @@ def run_loadtest(cfg: LoadCfg) -> dict:
     expected_msgs = cfg.streams * cfg.duration_s * STREAM_HZ
     report["stream_delivery"] = report["stream_messages"] / expected_msgs if expected_msgs else 1.0
     report.update(cfg=asdict(cfg), server_tracebacks=tracebacks, server_log=log.name)
-    # The acceptance targets of docs/playground.md, reported, not enforced: a timing depends
-    # on the machine, and ``ok`` must not.
+    # The acceptance targets of docs/playground.md. ``healthy``: no error of any kind (what a
+    # test on any machine may assert); ``ok``: healthy and every target held (a timing
+    # depends on the machine, so only a benchmark run on the machine in question asks it).
     report["targets"] = {
         "state_p99_ms<=250": report["state_latency"].get("p99_ms", 0.0) <= 250.0,
         "config_p99_ms<=500": report["config_latency"].get("p99_ms", 0.0) <= 500.0,
         "stream_delivery>=0.95": report["stream_delivery"] >= 0.95,
         "rtf_loaded>=0.98": report["rtf_loaded"] >= 0.98,
     }
-    report["ok"] = bool(
+    report["healthy"] = bool(
         report["status"].get("5xx", 0) == 0
         and tracebacks == 0
         and report["client_error_count"] == 0
         and report["rtf_ratio"] >= 0.9
     )
+    report["ok"] = report["healthy"] and all(report["targets"].values())
     return report
 
 

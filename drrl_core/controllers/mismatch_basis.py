@@ -16,6 +16,7 @@ readable from the two, and Y_now theta is the torque to add.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 
@@ -79,5 +80,5 @@ class MismatchBasis:
         self._sent.append(self.now)
         h = self.horizon_steps
         if len(self._sent) == 2 * h:
-            window = np.mean(np.asarray(self._sent)[:h], axis=0)
+            window = np.mean(np.stack(list(itertools.islice(self._sent, h))), axis=0)
             self.filtered = self._decay * self.filtered + (1.0 - self._decay) * window

@@ -388,8 +388,8 @@ class ResidualAgent(NominalAgent):
         self._in_flight.append(self._last_action)
         if self.rcfg.history_steps:
             # Shift the follower history: the newest (this step's prediction) first.
-            self._hist_q = np.roll(self._hist_q, 1, axis=0)
-            self._hist_qd = np.roll(self._hist_qd, 1, axis=0)
+            self._hist_q[1:] = self._hist_q[:-1]  # (numpy copies overlapping slices safely)
+            self._hist_qd[1:] = self._hist_qd[:-1]
             self._hist_q[0], self._hist_qd[0] = info.follower_q, info.follower_qd
         return tau
 

@@ -13,7 +13,8 @@ over the arrivals i, summed over the joints (y the sample, K and L what the Kalm
 the network had said for its send time, lambda from ``memory_s``): the least-squares weight
 of the network's correction, the combination that would have predicted the recent samples
 best. Positions and velocities get a weight each (the samples carry both, and an arm can be
-right about one and not the other). Where the network has been right (the fast curves) w is
+right about one and not the other), the velocities' at most ``VELOCITY_GATE`` times the
+positions'. Where the network has been right (the fast curves) w is
 near 1; where the Kalman filter has been exact (a leader at rest, a slow path) A vanishes
 while B does not, so w goes to 0 and the network's bias (up to 23 mm with the leader at rest
 low and to the side, with the shipped weights) never reaches the law. ``eps`` keeps w at the
@@ -22,7 +23,9 @@ Kalman filter while the arms agree to within ``agree_rad``, where the ratio says
 The weight moves with a time constant of ``memory_s``, so it adds no step to the law. Chosen
 on one seed of ``lissajous``, slow ``circle``, ``figure8`` (seed 100) and ``jumps``, 20-30 s:
 a weight per joint, or positions' weight for the velocities too, lost 0.3-0.9 mm on
-``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4 against 6.6 mm at 4 s).
+``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4 against 6.6 mm at 4 s); an
+ungated velocity weight lost 4 % on the slow circle (1.09 against the Kalman filter's
+1.05 mm, ``paper-low``), the gate 0.05 mm on ``lissajous`` (5.25 against 5.19, ``paper-var``).
 """
 
 from __future__ import annotations
@@ -35,6 +38,10 @@ import numpy as np
 from drrl_core.estimators.base import Estimator, EstimatorInput, LeaderEstimate
 from drrl_core.timing import CONTROL_PERIOD_S
 
+VELOCITY_GATE = 3.0
+"""The velocity weight is at most this times the position weight (0 where the network's
+positions have earned none)."""
+
 
 @dataclass(frozen=True)
 class FusionCfg:
@@ -43,9 +50,10 @@ class FusionCfg:
     memory_s: float = 4.0
     """Time constant of the forgetting over arrivals (s)."""
     agree_rad: float = 2e-4
-    """Differences between the arms below this per joint (rad; about 0.1 mm at the tool)
-    count as agreement: eps = 7 agree_rad^2 for positions, 100x that for velocities (rad/s,
-    about ten times the positions' size over the 40-300 ms horizons)."""
+    """Differences between the arms below this per joint and arrival (rad; about 0.1 mm at
+    the tool) count as agreement: eps is agree_rad^2 summed over the joints and the
+    arrivals in memory, for velocities 10x agree_rad (rad/s: velocities are about ten times
+    the positions' size over the 40-300 ms horizons)."""
     ring_steps: int = 512
     """Targets remembered (control periods): longer than any delay that still carries news
     (the estimators' horizon caps are 73-75)."""
@@ -85,7 +93,8 @@ class InnovationFusion:
         q0 = np.asarray(q0, float)
         self.base.reset(q0)
         self.correction.reset(q0)
-        self._eps_total = self._eps * len(q0)
+        # Summed over the joints and over the arrivals the memory holds (1 / (1 - lambda)).
+        self._eps_total = self._eps * len(q0) / (1.0 - self._lam_per_step)
         r = self.cfg.ring_steps
         self._ring_t = np.full(r, -(10**9), dtype=np.int64)  # the target step of each slot
         self._ring = np.zeros((r, 2, 2, len(q0)))  # slot, arm (base, correction), (q, qd)
@@ -107,7 +116,10 @@ class InnovationFusion:
         d = c - k
         self._A = lam * self._A + np.sum(d * (y - k), axis=1)
         self._B = lam * self._B + np.sum(d * d, axis=1)
-        self.weight = np.clip(self._A / (self._B + self._eps_total), 0.0, 1.0)
+        wq, wv = np.clip(self._A / (self._B + self._eps_total), 0.0, 1.0)
+        # Velocities only where positions have earned some weight too: on a slow circle the
+        # network's qd took w_v 0.35 at w_q = 0 and cost 4 % of tracking error.
+        self.weight = np.array([wq, min(wv, VELOCITY_GATE * wq)])
 
     @property
     def reanchor_gap_q(self) -> np.ndarray | None:
