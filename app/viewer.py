@@ -58,6 +58,16 @@ VIEW_HZ = 30.0
 SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
 CHART_EVERY = 6  # frames: charts at 5 Hz
+AB_EMPTY = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
+"""The A/B chart with no compare follower (a zero x span upsets uPlot's scales)."""
+
+
+def time_range(t_s: np.ndarray, step_s: float = 0.5) -> list[float]:
+    """The time charts' x range: the data's span, widened to ``step_s`` steps so it changes
+    (and is sent) at most twice a second."""
+    lo = float(np.floor(t_s[0] / step_s) * step_s)
+    hi = float(np.ceil(t_s[-1] / step_s) * step_s)
+    return [lo, max(hi, lo + step_s)]
 NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
 FAULT_FILL = "rgba(214, 39, 40, 0.15)"
 FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
@@ -118,6 +128,7 @@ class Viewer:
         self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
         self._error_msg = ""
         self.frames = 0
+        self._ab_drawn = False  # the A/B chart holds lines (cleared once compare is off)
         self._thread = DaemonLoop(self._run, "drrl-view")
         self._add_scene_overlays()
         self._add_gui()
@@ -215,6 +226,12 @@ class Viewer:
         if self.frames % CHART_EVERY == 0:
             t, e, a, ce, fault = self.runner.chart_data()
             if len(t) >= 2:
+                # A fixed time range, moved in 0.5 s steps: uPlot's automatic one is kept
+                # from when the chart was last shown, so a chart back from a hidden tab would
+                # show a span far from its data (the lecture issue's blank charts).
+                span = time_range(t)
+                for plot in (self.error_plot, self.age_plot, self.ab_plot):
+                    self._set_range(plot, "x", span)
                 # The fault band reaches the top of each chart where a fault acts.
                 self.error_plot.data = (t, e * 1000.0, np.where(fault, e.max() * 1000.0, 0.0))
                 self.age_plot.data = (t, a, np.where(fault, a.max(), 0.0))
@@ -229,6 +246,9 @@ class Viewer:
             if snap.compare is not None and both.sum() >= 2:
                 # The A/B chart covers the steps both followers ran.
                 self.ab_plot.data = (t[both], e[both] * 1000.0, ce[both] * 1000.0)
+            elif snap.compare is None and self._ab_drawn:
+                self.ab_plot.data = AB_EMPTY  # no stale lines once compare is off
+            self._ab_drawn = snap.compare is not None and both.sum() >= 2
         if self.frames % NETWORK_EVERY == 0:
             self._draw_network()
         if self.frames % STATS_EVERY == 0:

@@ -119,6 +119,7 @@ def _charts(page) -> dict:
             .filter(u => u.chart.root.isConnected && u.chart.width > 0)
             .map(u => [u.chart.root.querySelector('.u-title')?.textContent ?? '',
                        {labels: u.chart.series.map(s => s.label),
+                        x_range: [u.chart.scales.x.min, u.chart.scales.x.max],
                         data: u.chart.data.map(a => Array.from(a, v => Number.isFinite(v)
                                                                   ? v : null))}]))"""
     )
@@ -274,6 +275,42 @@ def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playgro
     assert _api(playground, "GET", "/api/state")["divergences"] == 0
     _api(playground, "PUT", "/api/config", json={"compare": None})
     _wait_for(lambda: select.input_value() == "", timeout_s=20)
+
+
+def test_time_charts_keep_their_data_in_view_across_tab_switches(page, playground):
+    """Tracking -> A/B -> Tracking (and Delay -> Tracking): each time chart's x range covers
+    its data's last seconds, not a window kept from when it was last shown; the A/B chart
+    drops its lines once compare is off."""
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"compare": "hold", "leader_mode": "lissajous"})
+
+    def in_view(title: str) -> bool:
+        chart = _charts(page).get(title)
+        if chart is None or len(chart["data"][0]) < 10:
+            return False
+        t = [v for v in chart["data"][0] if v is not None]
+        lo, hi = chart["x_range"]
+        return lo is not None and lo <= t[-1] <= hi + 0.5 and hi - lo >= 2.0
+
+    tracking = ("Tracking error", "Age of the agent's sample")
+    for other in ("A/B", "Delay", "A/B"):
+        _tab(page, "Tracking")
+        _wait_for(lambda: all(in_view(c) for c in tracking), timeout_s=30)
+        _tab(page, other)
+        time.sleep(3.0)  # the hidden charts' data moves on meanwhile
+        if other == "A/B":
+            _wait_for(lambda: in_view("A/B: tracking error of both followers"), timeout_s=30)
+    _tab(page, "Tracking")
+    _wait_for(lambda: all(in_view(c) for c in tracking), timeout_s=30)
+    _api(playground, "PUT", "/api/config", json={"compare": None})
+    _tab(page, "A/B")
+
+    def ab_empty() -> bool:
+        chart = _charts(page).get("A/B: tracking error of both followers")
+        return chart is not None and not any(chart["data"][1]) and not any(chart["data"][2])
+
+    _wait_for(ab_empty, timeout_s=30)
+    _tab(page, "Tracking")
 
 
 def test_record_download_replay_pause_and_scrub_from_the_page(page, playground):

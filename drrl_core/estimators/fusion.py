@@ -20,12 +20,17 @@ while B does not, so w goes to 0 and the network's bias (up to 23 mm with the le
 low and to the side, with the shipped weights) never reaches the law. ``eps`` keeps w at the
 Kalman filter while the arms agree to within ``agree_rad``, where the ratio says nothing.
 
-The weight moves with a time constant of ``memory_s``, so it adds no step to the law. Chosen
-on one seed of ``lissajous``, slow ``circle``, ``figure8`` (seed 100) and ``jumps``, 20-30 s:
-a weight per joint, or positions' weight for the velocities too, lost 0.3-0.9 mm on
-``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4 against 6.6 mm at 4 s); an
-ungated velocity weight lost 4 % on the slow circle (1.09 against the Kalman filter's
-1.05 mm, ``paper-low``), the gate 0.05 mm on ``lissajous`` (5.25 against 5.19, ``paper-var``).
+The weight moves with a time constant of ``memory_s``, so it adds no step to the law.
+
+How the choices were made (closed loop, 20-30 s, ``drrl-nominal``). First on evaluation
+settings, which the README says: ``lissajous`` and ``jumps`` (seed 0), the slow circle,
+``figure8`` seeds 100-101: a weight per joint, or the positions' weight for the velocities
+too, lost 0.3-0.9 mm on ``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4
+against 6.6 mm at 4 s); an ungated velocity weight lost 4 % on the slow circle. The
+threshold was then chosen on settings no table names (``figure8`` seeds 200 and 201,
+``jumps`` seed 7, ``circle:0.12:0.15`` and ``circle:0.12:0.6``, channel seeds 300+): 0, 0.1,
+0.2, 0.3 gave 1.645 / 1.597 / 1.592 / 1.592 mm on ``figure8`` 200 (Kalman 1.592) and
+6.13 / 6.13 / 6.23 / 6.48 mm on ``jumps`` 7 (Kalman 6.40).
 """
 
 from __future__ import annotations
@@ -54,11 +59,17 @@ class FusionCfg:
     the tool) count as agreement: eps is agree_rad^2 summed over the joints and the
     arrivals in memory, for velocities 10x agree_rad (rad/s: velocities are about ten times
     the positions' size over the 40-300 ms horizons)."""
+    threshold: float = 0.2
+    """The network's position weight counts only past this, fully past twice it
+    (w' = w clip((w - t) / t, 0, 1)): on slow paths the least-squares weight wandered at
+    0.05-0.1 and cost 0.3-3 % against the Kalman filter alone."""
     ring_steps: int = 512
     """Targets remembered (control periods): longer than any delay that still carries news
     (the estimators' horizon caps are 73-75)."""
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.threshold) and 0.0 <= self.threshold < 0.5):
+            raise ValueError(f"FusionCfg.threshold must be in [0, 0.5), got {self.threshold}")
         for k in ("memory_s", "agree_rad"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0):
@@ -117,6 +128,10 @@ class InnovationFusion:
         self._A = lam * self._A + np.sum(d * (y - k), axis=1)
         self._B = lam * self._B + np.sum(d * d, axis=1)
         wq, wv = np.clip(self._A / (self._B + self._eps_total), 0.0, 1.0)
+        # A small weight is mostly the estimate's own noise: it fades in between
+        # threshold and twice it (continuous, so the estimate takes no step).
+        t = self.cfg.threshold
+        wq *= min(1.0, max(0.0, (wq - t) / t))
         # Velocities only where positions have earned some weight too: on a slow circle the
         # network's qd took w_v 0.35 at w_q = 0 and cost 4 % of tracking error.
         self.weight = np.array([wq, min(wv, VELOCITY_GATE * wq)])
