@@ -68,6 +68,8 @@ def time_range(t_s: np.ndarray, step_s: float = 0.5) -> list[float]:
     lo = float(np.floor(t_s[0] / step_s) * step_s)
     hi = float(np.ceil(t_s[-1] / step_s) * step_s)
     return [lo, max(hi, lo + step_s)]
+
+
 NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
 FAULT_FILL = "rgba(214, 39, 40, 0.15)"
 FAULT_STROKE = "rgba(214, 39, 40, 0.6)"

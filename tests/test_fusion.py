@@ -116,6 +116,7 @@ def test_velocities_get_weight_only_where_positions_do():
         ({"memory_s": 0.0}, "memory_s"),
         ({"agree_rad": float("nan")}, "agree_rad"),
         ({"ring_steps": 1}, "ring_steps"),
+        ({"threshold": 0.5}, "threshold"),
     ],  # fmt: skip
 )
 def test_bad_config_names_the_field(kw, field):
