@@ -19,8 +19,11 @@ $(STAMP): pyproject.toml
 run: venv
 	$(VENV)/bin/drrl serve --host $(HOST)
 
+# The unit and integration tests spread over the cores (pytest-xdist); the browser tests
+# after them, one at a time (each drives a real Chromium against one shared server).
 test: venv
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto -m "not browser"
+	$(PY) -m pytest -q -m browser
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from app.live import VIEW_DEFAULTS
+
 VARIANTS = ("A", "B")
 
 _SCENE = {"leader_mode": "lissajous", "speed": 1.0, "sim_speed": 1.0, "loss": 0.0,
@@ -37,6 +39,9 @@ class Lesson:
     a: Setting
     b: Setting
     tags: tuple[str, ...] = field(default=())
+    view: dict = field(default_factory=dict)
+    """What the 3D view draws for this lesson (fields of ``PUT /api/view``, over the
+    defaults): every view its caption names is on."""
 
     def setting(self, variant: str) -> Setting:
         if variant not in VARIANTS:
@@ -82,6 +87,7 @@ LESSONS: tuple[Lesson, ...] = (
         ),
         _s("hold", controller="hold", delay="paper-high", compare="extrapolate"),
         _s("extrapolate", controller="extrapolate", delay="paper-high", compare="hold"),
+        view={"estimate_arm": True, "rollout": True},
     ),
     Lesson(
         "variance",
@@ -97,11 +103,16 @@ LESSONS: tuple[Lesson, ...] = (
         "loss",
         "Packet loss",
         (
-            "A lost packet is a sample that never comes: the held one ages until the next.",
-            "The learned estimator's rollout covers the gap; watch the sample-age chart.",
+            "A lost packet never comes: the agent keeps the newest one it has, which ages until "
+            "the next. At 250 Hz the next is 4 ms away:",
+            "30 % loss adds about 3 ms to the sample's age and the error hardly moves. The Delay "
+            "tab's timeline shows the lost packets in its bottom row.",
         ),
-        _s("no loss", controller="drrl-nominal", delay="paper-low"),
-        _s("30 % loss", controller="drrl-nominal", delay="paper-low", loss=0.3),
+        # The newest receiver, so that a lost packet is what ages the held sample (under
+        # resample every step draws its own delay: 141 against 142 ms at 31 % lost).
+        _s("no loss", controller="drrl-nominal", delay="paper-low", receiver="newest"),
+        _s("30 % loss", controller="drrl-nominal", delay="paper-low", receiver="newest",
+           loss=0.3),  # fmt: skip
     ),
     Lesson(
         "outage",
@@ -156,6 +167,7 @@ def start(runner, name: str, variant: str = "A") -> dict:
     les = lesson(name)
     setting = les.setting(variant)
     runner.apply(les.patch(variant))
+    runner.set_view({**VIEW_DEFAULTS, **les.view})
     fault = runner.inject_fault(setting.fault) if setting.fault else None
     return {"name": name, "variant": variant, "label": setting.label,
             "caption": list(les.caption), "fault": fault}  # fmt: skip

@@ -3,7 +3,7 @@ captions say."""
 
 import pytest
 
-from app.lessons import LESSONS, VARIANTS, lesson
+from app.lessons import LESSONS, VARIANTS, lesson, start
 from app.live import LiveRunner
 from app.live_cfg import LiveCfg
 from drrl_core.faults import parse_fault
@@ -69,3 +69,26 @@ def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):
             assert c.get("/api/config").json() == before  # untouched
     finally:
         runner.stop()
+
+
+def test_a_lesson_turns_on_the_views_its_caption_names():
+    """The green arm is the estimate arm: a caption that names it shows it."""
+    for les in LESSONS:
+        runner = LiveRunner(LiveCfg())
+        runner.set_view({"estimate_arm": True})  # a view left on by what ran before
+        start(runner, les.name, "A")
+        names_green = "green arm" in " ".join(les.caption)
+        assert runner.view["estimate_arm"] is names_green, les.name
+
+
+def test_the_loss_lesson_shows_what_its_caption_says():
+    """About 3 ms more sample age at 30 % loss, and the lost packets in the timeline."""
+    les = lesson("loss")
+    ages, lost = {}, {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(les.patch(v)))
+        runner.step(1000)  # 4 s
+        ages[v] = runner.metrics()["mean_sample_age_ms"]
+        lost[v] = float(runner.network()["packets"]["lost"].mean())
+    assert 1.0 < ages["B"] - ages["A"] < 6.0, ages
+    assert lost["A"] == 0.0 and 0.2 < lost["B"] < 0.4, lost
