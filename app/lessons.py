@@ -111,8 +111,9 @@ LESSONS: tuple[Lesson, ...] = (
         # The newest receiver, so that a lost packet is what ages the held sample (under
         # resample every step draws its own delay: 141 against 142 ms at 31 % lost).
         _s("no loss", controller="drrl-nominal", delay="paper-low", receiver="newest"),
-        _s("30 % loss", controller="drrl-nominal", delay="paper-low", receiver="newest",
-           loss=0.3),  # fmt: skip
+        _s(
+            "30 % loss", controller="drrl-nominal", delay="paper-low", receiver="newest", loss=0.3
+        ),  # fmt: skip
     ),
     Lesson(
         "outage",
