@@ -384,8 +384,11 @@ def test_a_plant_change_rebuilds_the_follower_and_shows_in_the_config(client, ru
 
 @pytest.mark.parametrize("controller", ["drrl", "pmdc", "extrapolate"])
 def test_state_carries_the_torque_parts_and_the_gains(client, controller):
-    assert client.put("/api/config", json={"controller": controller}).status_code == 200
-    client.post("/api/step", json={"n": 30})
+    # A moving leader: at rest the agent's estimate is exact and drrl's plant correction
+    # (friction, payload) has nothing to act on.
+    patch = {"controller": controller, "leader_mode": "lissajous"}
+    assert client.put("/api/config", json=patch).status_code == 200
+    client.post("/api/step", json={"n": 300})
     s = client.get("/api/state").json()
     t = s["torque"]
     nominal, residual, total = (np.array(t[k]) for k in ("nominal_nm", "residual_nm", "total_nm"))

@@ -55,8 +55,11 @@ def test_a_change_is_in_the_answer_and_in_the_next_read(sim):
 def test_pause_and_step(sim):
     sim.set_paused(True)
     assert sim.paused
+    # The step in progress at the pause publishes its state after the call returns (seen
+    # under load): read the count once that has arrived.
+    time.sleep(0.3)
     k = sim.total_steps
-    time.sleep(0.2)
+    time.sleep(0.3)
     assert sim.total_steps == k  # paused: no steps
     sim.step(25)
     assert sim.total_steps == k + 25 and sim.snapshot().step == k + 25

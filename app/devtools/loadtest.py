@@ -220,12 +220,12 @@ def run_loadtest(cfg: LoadCfg) -> dict:
         "config_p99_ms<=500": report["config_latency"].get("p99_ms", 0.0) <= 500.0,
         "stream_delivery>=0.95": report["stream_delivery"] >= 0.95,
         "rtf_loaded>=0.98": report["rtf_loaded"] >= 0.98,
+        "rtf_ratio>=0.9": report["rtf_ratio"] >= 0.9,
     }
     report["healthy"] = bool(
         report["status"].get("5xx", 0) == 0
         and tracebacks == 0
         and report["client_error_count"] == 0
-        and report["rtf_ratio"] >= 0.9
     )
     report["ok"] = report["healthy"] and all(report["targets"].values())
     return report
