@@ -65,6 +65,10 @@ def run_serve_bench(
                 time.sleep(settle_s)
                 k0, d0, w0 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
                 time.sleep(duration_s)
+                # A window too short to see a published step (a busy machine, a controller
+                # still building) is extended until one shows, up to 5 s more.
+                while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
+                    time.sleep(0.02)
                 k1, d1, w1 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
                 m = pg.runner.metrics()
                 results[name] = {
