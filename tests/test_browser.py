@@ -574,7 +574,10 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
     assert set(titles) <= set(charts)
     for title, c in charts.items():
         assert all(c["labels"]), title
-        text = frame.locator(".uplot", has_text=title).locator(".u-legend").inner_text()
+        # The chart whose title is exactly this one ("Tracking error" is also a substring of
+        # the A/B chart's title, drawn once its tab has been opened).
+        own = frame.locator(".uplot").filter(has=frame.get_by_text(title, exact=True))
+        text = own.locator(".u-legend").inner_text()
         assert all(label in text for label in c["labels"]), (title, text)
 
 
