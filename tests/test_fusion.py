@@ -95,6 +95,13 @@ def test_the_weight_follows_a_change_of_regime():
     assert np.all(f.weight < 0.3)
 
 
+def test_a_zero_threshold_is_the_plain_least_squares_weight():
+    f = InnovationFusion(Scripted("base", 0.01), Scripted("net", 0.0), FusionCfg(threshold=0.0))
+    f.reset(np.zeros(7))
+    run(f, 500, moving=True)
+    assert f.weight[0] > 0.99
+
+
 def test_velocities_get_weight_only_where_positions_do():
     """A network right about velocities and biased in position: its velocities are not used
     while its positions earn nothing (the gate)."""

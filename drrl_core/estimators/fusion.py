@@ -131,7 +131,8 @@ class InnovationFusion:
         # A small weight is mostly the estimate's own noise: it fades in between
         # threshold and twice it (continuous, so the estimate takes no step).
         t = self.cfg.threshold
-        wq *= min(1.0, max(0.0, (wq - t) / t))
+        if t > 0:
+            wq *= min(1.0, max(0.0, (wq - t) / t))
         # Velocities only where positions have earned some weight too: on a slow circle the
         # network's qd took w_v 0.35 at w_q = 0 and cost 4 % of tracking error.
         self.weight = np.array([wq, min(wv, VELOCITY_GATE * wq)])
