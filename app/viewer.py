@@ -58,18 +58,6 @@ VIEW_HZ = 30.0
 SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
 CHART_EVERY = 6  # frames: charts at 5 Hz
-AB_EMPTY = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
-"""The A/B chart with no compare follower (a zero x span upsets uPlot's scales)."""
-
-
-def time_range(t_s: np.ndarray, step_s: float = 0.5) -> list[float]:
-    """The time charts' x range: the data's span, widened to ``step_s`` steps so it changes
-    (and is sent) at most twice a second."""
-    lo = float(np.floor(t_s[0] / step_s) * step_s)
-    hi = float(np.ceil(t_s[-1] / step_s) * step_s)
-    return [lo, max(hi, lo + step_s)]
-
-
 NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
 FAULT_FILL = "rgba(214, 39, 40, 0.15)"
 FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
@@ -98,6 +86,16 @@ MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 COMPARE_OFF = "off"
 """The compare dropdown's entry for no compare follower."""
+AB_EMPTY = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
+"""The A/B chart with no compare follower (a zero x span upsets uPlot's scales)."""
+
+
+def time_range(t_s: np.ndarray, step_s: float = 0.5) -> list[float]:
+    """The time charts' x range: the data's span, widened to ``step_s`` steps so it changes
+    (and is sent) at most twice a second."""
+    lo = float(np.floor(t_s[0] / step_s) * step_s)
+    hi = float(np.ceil(t_s[-1] / step_s) * step_s)
+    return [lo, max(hi, lo + step_s)]
 
 
 class Viewer:
