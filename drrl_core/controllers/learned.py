@@ -74,11 +74,12 @@ def lstm_estimator(
 
 
 def agent_estimator(
-    ctx: AgentContext, name: str, blend_steps: float = BLEND_STEPS
+    ctx: AgentContext, name: str, blend_steps: float = BLEND_STEPS, lead_steps: int | None = None
 ) -> InnovationFusion:
-    """The agent's estimator to the time the torque acts: the Kalman extrapolation corrected
-    by the network as far as its recent innovations earn (the estimator issue)."""
-    lstm = lstm_estimator(ctx, "lstm", None, "rollout", blend_steps)
+    """The agent's estimator to ``lead_steps`` past now (None: the time the torque acts): the
+    Kalman extrapolation corrected by the network as far as its recent innovations earn (the
+    estimator issue)."""
+    lstm = lstm_estimator(ctx, "lstm", lead_steps, "rollout", blend_steps)
     kalman = KalmanExtrapolator(period_s=ctx.period_s)
     return InnovationFusion(kalman, lstm, FusionCfg(), name, ctx.period_s)
 
@@ -93,7 +94,7 @@ def _agent(
 ) -> NominalAgent:
     """``mode``: ``fused`` (the agent's estimator) or the network alone (``rollout``, ``hold``)."""
     if mode == "fused":
-        est = agent_estimator(ctx, name, blend_steps)
+        est = agent_estimator(ctx, name, blend_steps, lead_steps)
     else:
         est = lstm_estimator(ctx, name, lead_steps, mode, blend_steps)
     return NominalAgent(name, est, replace(ctx.nominal, lead_steps=lead_steps), dyn or ctx.dyn())
