@@ -21,6 +21,7 @@ from app.devtools.browser import (
     VIEWPORT,
     chromium_path,
     dismiss_notifications,
+    gl_contexts_lost,
     open_page,
     save_screenshot,
     scene_colours,
@@ -82,10 +83,61 @@ def playground():
     pg.stop()
 
 
+_CONSOLE: list[str] = []
+"""The page's console and errors (the iframe's too), quoted when a wait fails."""
+_DIAG: list = []
+"""The module's playground and page, whose counters a failed wait reports."""
+
+
 @pytest.fixture(scope="module")
 def page(playground):
+    _DIAG[:] = [playground]
     with open_page(playground.url) as p:
+        p.on("console", lambda m: _CONSOLE.append(f"{m.type}: {m.text}"[:300]))
+        p.on("pageerror", lambda e: _CONSOLE.append(f"pageerror: {e}"[:300]))
+        p.on("crash", lambda _: _CONSOLE.append("page crashed"))
+        _DIAG.append(p)
         yield p
+
+
+@pytest.fixture(autouse=True)
+def _view_renders(request):
+    """Each test starts on a page whose WebGL context is alive: software WebGL may lose it
+    (its GPU process restarted) and the view then applies no update until a reload. A loss
+    is said in the test's output; what the tests check stays the same."""
+    if "page" not in request.fixturenames:
+        yield
+        return
+    p = request.getfixturevalue("page")
+    if gl_contexts_lost(p):
+        print(f"WebGL context lost before {request.node.name}: page reloaded")
+        p.reload(timeout=60_000)
+        p.frame_locator("#view").locator("canvas").first.wait_for(state="visible",
+                                                                  timeout=60_000)  # fmt: skip
+    yield
+
+
+def _diagnosis() -> str:
+    """What the server and the page said, for a wait that timed out (a stalled view tells
+    its clients, frames and the page's last console lines apart)."""
+    out = []
+    if _DIAG:
+        pg = _DIAG[0]
+        try:
+            out.append(f"view_clients={pg.runner.view_clients} view_frames={pg.runner.view_frames}"
+                       f" rtf={pg.runner.realtime_factor:.2f}")  # fmt: skip
+        except Exception as e:  # the diagnosis must not hide the failure
+            out.append(f"no server counters: {e}")
+    if len(_DIAG) > 1:
+        out.append(_gl_lost_text(_DIAG[1]))
+    return "; ".join(out + ["console: " + " | ".join(_CONSOLE[-12:])])
+
+
+def _gl_lost_text(p) -> str:
+    try:
+        return f"webgl contexts lost={gl_contexts_lost(p)}"
+    except Exception as e:
+        return f"webgl state unknown: {e}"
 
 
 def _api(pg: Playground, method: str, path: str, **kw):
@@ -97,7 +149,7 @@ def _api(pg: Playground, method: str, path: str, **kw):
 def _wait_for(pred, timeout_s: float = 10.0):
     deadline = time.monotonic() + timeout_s
     while not pred():
-        assert time.monotonic() < deadline, "condition not reached in time"
+        assert time.monotonic() < deadline, f"condition not reached in time ({_diagnosis()})"
         time.sleep(0.1)
 
 

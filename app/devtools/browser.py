@@ -26,7 +26,13 @@ CHROMIUM_ARGS = (
     "--disable-component-update",
     "--disable-sync",
     "--no-first-run",
+    # A software-rendered frame on a busy machine can outlast the GPU watchdog, which then
+    # kills the GPU process: WebGL's context is lost and the view stops applying updates.
+    "--disable-gpu-watchdog",
 )
+GL_WATCH_JS = """window.addEventListener('webglcontextlost',
+  () => { window.__drrlGlLost = (window.__drrlGlLost || 0) + 1; }, true);"""
+"""Counts lost WebGL contexts in every frame of the page (read by :func:`gl_contexts_lost`)."""
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
@@ -53,12 +59,19 @@ def open_page(url: str, timeout_s: float = 60.0):
         browser = pw.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS), headless=True)
         try:
             page = browser.new_page(viewport=VIEWPORT)
+            page.add_init_script(GL_WATCH_JS)
             page.goto(url, timeout=timeout_s * 1000)
             frame = page.frame_locator("#view")
             frame.locator("canvas").first.wait_for(state="visible", timeout=timeout_s * 1000)
             yield page
         finally:
             browser.close()
+
+
+def gl_contexts_lost(page) -> int:
+    """WebGL contexts the 3D view's frame lost since it loaded (0 while it renders)."""
+    frame = next((f for f in page.frames if "/viser/" in f.url), None)
+    return 0 if frame is None else int(frame.evaluate("() => window.__drrlGlLost || 0"))
 
 
 def view_pixels(page) -> np.ndarray:
