@@ -95,6 +95,9 @@ def _bench_parser(sub) -> None:
     p.add_argument(
         "--duration", type=float, default=5.0, metavar="S", help="--serve: seconds per controller"
     )
+    p.add_argument("--window", type=float, default=5.0, metavar="S",
+                   help="--serve: the real-time factor is also reported per window of S "
+                   "seconds (the worst one is the target)")  # fmt: skip
     p.add_argument("--compare", default=None, metavar="NAME",
                    help="--serve: run an A/B compare follower with this controller beside "
                    "each one")  # fmt: skip
@@ -492,6 +495,8 @@ def _cmd_bench_serve(args, parser) -> int:
 
     if not (0 < args.duration <= 600):
         parser.error(f"--duration must be in (0, 600] s, got {args.duration}")
+    if not (0 < args.window <= 600):
+        parser.error(f"--window must be in (0, 600] s, got {args.window}")
     try:
         if args.controllers:
             from drrl_core.controllers import get_spec
@@ -499,7 +504,7 @@ def _cmd_bench_serve(args, parser) -> int:
             for name in args.controllers:
                 get_spec(name)  # an unknown name exits 2 before the server starts
         out = run_serve_bench(duration_s=args.duration, compare=args.compare,
-                              belief=args.belief,
+                              belief=args.belief, window_s=args.window,
                               controllers=tuple(args.controllers or ()) or None)  # fmt: skip
     except ValueError as e:
         parser.error(str(e))

@@ -31,6 +31,7 @@ import numpy as np
 from app.live_cfg import LiveCfg
 from app.recording import RecordingNotFound
 from drrl_core.operator import WorkspaceError
+from drrl_core.threads import limit_threads
 
 PUBLISH_HZ = 100.0
 """State updates a second (the stream sends 30 Hz, the view draws in the child)."""
@@ -73,6 +74,9 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     # A GIL switch interval below the control period lets the simulation thread in on time
     # while the view's threads work (the default, 5 ms, is longer than a period).
     sys.setswitchinterval(0.001)
+    # BLAS on one thread: its workers spin on the estimator's small products, and beside a
+    # browser's busy GPU process they turned a 2 ms step into 15-50 ms (real time 0.16).
+    limit_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     from app.live import LiveRunner

@@ -23,8 +23,11 @@ def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
     measured = [row for row in res["controllers"].values() if "error" not in row]
     assert len(measured) >= 5  # pd, hold, oracle, oracle-ahead, extrapolate at least
     for row in measured:
-        assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms"}
+        assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms",
+                            "min_window_realtime_factor", "view_fps", "browser_fps"}  # fmt: skip
         assert row["steps"] > 0 and 0 < row["realtime_factor"] < 2
+        # A run shorter than a window is one window; no browser, no painted frames.
+        assert len(row["window_realtime_factors"]) == 1 and row["browser_fps"] is None
     for row in res["controllers"].values():
         assert "error" not in row or "could not be built" in row["error"]
     assert res["view_frames"] > 0
@@ -34,6 +37,9 @@ def test_bench_serve_refuses_a_bad_duration(capsys):
     with pytest.raises(SystemExit) as e:
         main(["bench", "--serve", "--duration", "-1"])
     assert e.value.code == 2 and "--duration" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--serve", "--window", "0"])
+    assert e.value.code == 2 and "--window" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -42,8 +48,8 @@ def test_bench_serve_measures_with_a_compare_follower_and_the_belief(tmp_path, m
 
     monkeypatch.setattr(app.devtools.bench_serve, "chromium_path", lambda: None)
     out = tmp_path / "serve.json"
-    argv = ["bench", "--serve", "--duration", "0.2", "--compare", "hold", "--belief",
-            "--json", str(out)]  # fmt: skip
+    argv = ["bench", "--serve", "--duration", "0.6", "--window", "0.2", "--compare", "hold",
+            "--belief", "--json", str(out)]  # fmt: skip
     import drrl_core.controllers as controllers
 
     monkeypatch.setattr(app.devtools.bench_serve, "controller_names", lambda: ["extrapolate"])
@@ -52,6 +58,8 @@ def test_bench_serve_measures_with_a_compare_follower_and_the_belief(tmp_path, m
     assert res["compare"] == "hold" and res["belief"] is True
     row = res["controllers"]["extrapolate"]
     assert row["steps"] > 0 and "compare_divergences" in row
+    assert len(row["window_realtime_factors"]) == 3 and res["window_s"] == 0.2
+    assert row["min_window_realtime_factor"] == min(row["window_realtime_factors"]) > 0
     assert controllers.controller_names()  # the registry itself untouched
 
 

@@ -5,6 +5,11 @@ the page, as a user would see it; each registered controller then runs for ``dur
 the simulated time it covered is divided by the wall time. ``compare`` runs an A/B compare
 follower beside every controller and ``belief`` turns the belief arms and the estimator's
 rollout on, so that the table can be measured with them drawn.
+
+Each controller's run is cut into windows of ``window_s`` (5 s by default): the lecture
+issue's target is the worst window, not the mean. Beside each window's real-time factor
+stand the view's own frame rates: the frames the server drew (``view_fps``) and those the
+browser painted (``browser_fps``); they may drop when the machine is short, the loop may not.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import time
 from contextlib import ExitStack, redirect_stdout
 
 from app.devtools import free_port
-from app.devtools.browser import chromium_path, open_page, wait_for_robots
+from app.devtools.browser import chromium_path, open_page, page_frames, wait_for_robots
 from app.server import Playground, ServeCfg
 from drrl_core.controllers import controller_names
 
@@ -26,6 +31,7 @@ def run_serve_bench(
     settle_s: float = 0.5,
     compare: str | None = None,
     belief: bool = False,
+    window_s: float = 5.0,
 ) -> dict:
     """Real-time factor of the live loop per controller (1.0 = real time; the loop never runs
     faster). Without Chromium installed, it runs with no client and says so. ``compare``: a
@@ -33,6 +39,8 @@ def run_serve_bench(
     and estimate) and the estimator's rollout."""
     if not (duration_s > 0):
         raise ValueError(f"duration_s must be positive, got {duration_s}")
+    if not (window_s > 0):
+        raise ValueError(f"window_s must be positive, got {window_s}")
     if compare is not None:
         from drrl_core.controllers import get_spec
 
@@ -52,9 +60,11 @@ def run_serve_bench(
         with ExitStack() as stack:
             # viser prints to stdout; the benchmark's stdout is its JSON alone.
             stack.enter_context(redirect_stdout(sys.stderr))
+            page = None
             if use_browser:
                 # Measure only once the client really draws the scene (shaders compiled).
-                wait_for_robots(stack.enter_context(open_page(pg.url)))
+                page = stack.enter_context(open_page(pg.url))
+                wait_for_robots(page)
                 time.sleep(2.0)  # the client's first frames after the scene appears are slow
             for name in names:
                 try:
@@ -64,8 +74,9 @@ def run_serve_bench(
                     continue
                 time.sleep(settle_s)
                 k0, d0, w0 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
-                time.sleep(duration_s)
-                # A window too short to see a published step (a busy machine, a controller
+                v0, b0 = pg.runner.view_frames, page_frames(page)
+                windows = _windows(pg, duration_s, window_s)
+                # A run too short to see a published step (a busy machine, a controller
                 # still building) is extended until one shows, up to 5 s more.
                 while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
                     time.sleep(0.02)
@@ -73,6 +84,10 @@ def run_serve_bench(
                 m = pg.runner.metrics()
                 results[name] = {
                     "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
+                    "min_window_realtime_factor": min(windows) if windows else None,
+                    "window_realtime_factors": windows,
+                    "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
+                    "browser_fps": None if page is None else (page_frames(page) - b0) / (w1 - w0),
                     "steps": k1 - k0,
                     "divergences": d1 - d0,
                     "step_cost_median_ms": m["step_cost_median_ms"],
@@ -85,6 +100,7 @@ def run_serve_bench(
             pg.stop()
     return {
         "duration_s": duration_s,
+        "window_s": window_s,
         "browser": "chromium (headless, swiftshader)" if use_browser else None,
         "view_frames": pg.runner.view_frames,
         "compare": compare,
@@ -92,3 +108,18 @@ def run_serve_bench(
         "wall_s": time.perf_counter() - t_start,
         "controllers": results,
     }
+
+
+def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:
+    """The real-time factor of each whole ``window_s`` window in ``duration_s`` (a run shorter
+    than one window is one window)."""
+    n = max(1, int(duration_s / window_s + 1e-9))  # 0.6 // 0.2 is 2 in floating point
+    span = duration_s / n
+    out = []
+    k, w = pg.runner.total_steps, time.perf_counter()
+    for _ in range(n):
+        time.sleep(span)
+        k1, w1 = pg.runner.total_steps, time.perf_counter()
+        out.append((k1 - k) * pg.runner.period_s / (w1 - w))
+        k, w = k1, w1
+    return out

@@ -31,8 +31,11 @@ CHROMIUM_ARGS = (
     "--disable-gpu-watchdog",
 )
 GL_WATCH_JS = """window.addEventListener('webglcontextlost',
-  () => { window.__drrlGlLost = (window.__drrlGlLost || 0) + 1; }, true);"""
-"""Counts lost WebGL contexts in every frame of the page (read by :func:`gl_contexts_lost`)."""
+  () => { window.__drrlGlLost = (window.__drrlGlLost || 0) + 1; }, true);
+(function tick() { window.__drrlFrames = (window.__drrlFrames || 0) + 1;
+                   requestAnimationFrame(tick); })();"""
+"""In every frame of the page: counts lost WebGL contexts (:func:`gl_contexts_lost`) and
+painted animation frames (:func:`page_frames`)."""
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
@@ -72,6 +75,14 @@ def gl_contexts_lost(page) -> int:
     """WebGL contexts the 3D view's frame lost since it loaded (0 while it renders)."""
     frame = next((f for f in page.frames if "/viser/" in f.url), None)
     return 0 if frame is None else int(frame.evaluate("() => window.__drrlGlLost || 0"))
+
+
+def page_frames(page) -> int:
+    """Animation frames the 3D view's frame painted since it loaded (0 without a page)."""
+    if page is None:
+        return 0
+    frame = next((f for f in page.frames if "/viser/" in f.url), None)
+    return 0 if frame is None else int(frame.evaluate("() => window.__drrlFrames || 0"))
 
 
 def view_pixels(page) -> np.ndarray:
