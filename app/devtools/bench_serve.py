@@ -73,14 +73,16 @@ def run_serve_bench(
                     results[name] = {"error": str(e)}
                     continue
                 time.sleep(settle_s)
-                k0, d0, w0 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
+                k0, w0 = _fresh_steps(pg)
+                d0 = pg.runner.divergences
                 v0, b0 = pg.runner.view_frames, page_frames(page)
                 windows = _windows(pg, duration_s, window_s)
                 # A run too short to see a published step (a busy machine, a controller
                 # still building) is extended until one shows, up to 5 s more.
                 while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
                     time.sleep(0.02)
-                k1, d1, w1 = pg.runner.total_steps, pg.runner.divergences, time.perf_counter()
+                k1, w1 = _fresh_steps(pg)
+                d1 = pg.runner.divergences
                 m = pg.runner.metrics()
                 results[name] = {
                     "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
@@ -116,10 +118,19 @@ def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:
     n = max(1, int(duration_s / window_s + 1e-9))  # 0.6 // 0.2 is 2 in floating point
     span = duration_s / n
     out = []
-    k, w = pg.runner.total_steps, time.perf_counter()
+    k, w = _fresh_steps(pg)
     for _ in range(n):
         time.sleep(span)
-        k1, w1 = pg.runner.total_steps, time.perf_counter()
+        k1, w1 = _fresh_steps(pg)
         out.append((k1 - k) * pg.runner.period_s / (w1 - w))
         k, w = k1, w1
     return out
+
+
+def _fresh_steps(pg: Playground, timeout_s: float = 0.5) -> tuple[int, float]:
+    """(steps, wall time) just after a new state arrived from the simulation process: a count
+    read between two publishes may be a period old, which a short window would feel."""
+    k, t_end = pg.runner.total_steps, time.perf_counter() + timeout_s
+    while pg.runner.total_steps == k and time.perf_counter() < t_end:
+        time.sleep(0.001)
+    return pg.runner.total_steps, time.perf_counter()
