@@ -50,12 +50,11 @@ from app.scene import (
     torque_text,
     trail_segments,
 )
+from app.view_pacer import VIEW_HZ, ViewPacer
 from drrl_core.channel import RECEIVERS
 from drrl_core.operator import LEADER_MODES, clamp_target
 from drrl_core.panda import TORQUE_LIMIT_NM
 
-VIEW_HZ = 30.0
-SLOW_VIEW_HZ = 10.0
 TRAIL_S = 4.0
 CHART_EVERY = 6  # frames: charts at 5 Hz
 NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
@@ -119,6 +118,7 @@ class Viewer:
         self.overlay = False
         self._dragging = False
         self._syncing = False
+        self.pacer = ViewPacer()
         self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_c: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
@@ -216,6 +216,10 @@ class Viewer:
             if self.trail_c is not None:
                 self.trail_c.remove()
                 self.trail_c = None
+        keep = max(3, int(TRAIL_S * self.pacer.hz))  # a trail spans TRAIL_S at any rate
+        for trail in (self._trail_l, self._trail_f, self._trail_c):
+            while len(trail) > keep:
+                trail.popleft()
         if self.frames % 3 == 0:
             self._draw_rollout(lb)
         if self.frames % 3 == 0 and len(self._trail_l) > 2:
@@ -660,10 +664,10 @@ class Viewer:
     def _run(self, stop: threading.Event) -> None:
         next_t = time.perf_counter()
         while not stop.is_set():
-            # When the simulation falls behind real time, the view steps down to 10 Hz and
-            # leaves it the CPU: motion matters more than frame rate.
-            behind = 0 < self.runner.realtime_factor < 0.97 and not self.runner.paused
-            period = 1.0 / (SLOW_VIEW_HZ if behind else VIEW_HZ)
+            # The simulation first: the view's rate follows the loop's real time (see
+            # app.view_pacer); motion matters more than frame rate.
+            rtf = 0.0 if self.runner.paused else self.runner.realtime_factor
+            period = self.pacer.period_s(rtf, time.perf_counter())
             try:
                 self._draw()
             except Exception as e:  # a drawing glitch must not stop the view
