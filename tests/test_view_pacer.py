@@ -2,7 +2,6 @@ import pytest
 
 from app.view_pacer import DECIDE_EVERY_S, MIN_VIEW_HZ, VIEW_HZ, ViewPacer
 
-
 _clock = {"t": 0.0}
 
 
