@@ -56,14 +56,20 @@ from drrl_core.operator import LEADER_MODES, clamp_target
 from drrl_core.panda import TORQUE_LIMIT_NM
 
 TRAIL_S = 4.0
-CHART_EVERY = 6  # frames: charts at 5 Hz
-NETWORK_EVERY = 12  # frames: the delay charts at 2.5 Hz
+CHART_PERIOD_S = 0.2
+"""The time charts at 5 Hz (or each frame, when the view runs slower)."""
+NETWORK_PERIOD_S = 0.4
+"""The delay charts at 2.5 Hz."""
 FAULT_FILL = "rgba(214, 39, 40, 0.15)"
 FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
 """The charts' fault marks: a shaded band while an injected or configured fault acts."""
 LOST_ROW_S = 0.15
 """Lost packets are drawn on a row this far below the timeline's oldest send time."""
-STATS_EVERY = 10  # frames: stats at 3 Hz
+STATS_PERIOD_S = 0.2
+"""The readout at 5 Hz: in wall time, so a slower view does not leave it behind the
+header (which polls 4 times a second)."""
+CONTROLLERS_PERIOD_S = 2.0
+"""How often the controller list is refreshed (one registered later shows up)."""
 FAULT_BUTTONS = {
     "Outage 2 s": "outage:0:2",
     "Loss burst 2 s (50 %)": "burst:0:2:0.5",
@@ -129,6 +135,7 @@ class Viewer:
         self._error_msg = ""
         self.frames = 0
         self._ab_drawn = False  # the A/B chart holds lines (cleared once compare is off)
+        self._last_s: dict[str, float] = {}  # when each part of the frame was last drawn
         self._thread = DaemonLoop(self._run, "drrl-view")
         self._add_scene_overlays()
         self._add_gui()
@@ -227,7 +234,8 @@ class Viewer:
             self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
             if len(self._trail_c) > 2:
                 self.trail_c = self._trail("/trails/compare", self._trail_c, COMPARE_RGB)
-        if self.frames % CHART_EVERY == 0:
+        now = time.perf_counter()
+        if self._due("charts", CHART_PERIOD_S, now):
             t, e, a, ce, fault = self.runner.chart_data()
             if len(t) >= 2:
                 # A fixed time range, moved in 0.5 s steps: uPlot's automatic one is kept
@@ -253,21 +261,28 @@ class Viewer:
             elif snap.compare is None and self._ab_drawn:
                 self.ab_plot.data = AB_EMPTY  # no stale lines once compare is off
             self._ab_drawn = snap.compare is not None and both.sum() >= 2
-        if self.frames % NETWORK_EVERY == 0:
+        if self._due("network", NETWORK_PERIOD_S, now):
             self._draw_network()
-        if self.frames % STATS_EVERY == 0:
+        if self._due("stats", STATS_PERIOD_S, now):
             self.stats.content = self._stats_text()
             if self.torque_box.value:
                 self.torques.content = torque_text(snap.torque_nm, snap.gains, TORQUE_LIMIT_NM)
             elif self.torques.content != TORQUES_OFF:
                 self.torques.content = TORQUES_OFF
-        if self.frames % int(2 * VIEW_HZ) == 0:
+        if self._due("controllers", CONTROLLERS_PERIOD_S, now):
             # Controllers registered later show up; ones that cannot be built do not.
             names = tuple(self.runner.refresh_controllers())
             if tuple(self.controller.options) != names:
                 self.controller.options = names
                 self.compare.options = (COMPARE_OFF, *names)
         self.frames += 1
+
+    def _due(self, part: str, period_s: float, now_s: float) -> bool:
+        """Whether ``part`` of the frame is due (wall time: the view's rate varies)."""
+        if now_s - self._last_s.get(part, -np.inf) < period_s:
+            return False
+        self._last_s[part] = now_s
+        return True
 
     def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
         """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
