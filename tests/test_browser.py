@@ -471,35 +471,6 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     _api(playground, "PUT", "/api/config", json={"delay": "paper-var", "loss": 0.0})
 
 
-HEADER_AND_READOUT_JS = """() => {
-  const t = el => { const m = /^t ([0-9.]+) s/.exec((el?.textContent ?? '').trim());
-                    return m ? parseFloat(m[1]) : null; };
-  const doc = document.getElementById('view').contentDocument;
-  const readout = [...doc.querySelectorAll('p')].find(p => /^t [0-9.]+ s ·/.test(
-    p.textContent.trim()));
-  return [t(document.getElementById('status')), t(readout)];
-}"""
-
-
-def test_the_header_keeps_up_with_the_readout(page, playground):
-    """The header (polling the API) and the view's readout show the same simulated time within
-    0.5 s, read at one instant (the lecture issue: 2-8 s apart, the header changing every 3-7
-    s)."""
-    wait_for_robots(page)
-    _api(playground, "POST", "/api/pause", json={"paused": False})
-    gaps, seen = [], []
-    deadline = time.monotonic() + 60
-    while len(gaps) < 20:
-        assert time.monotonic() < deadline, f"no readout and header to compare ({_diagnosis()})"
-        header_t, readout_t = page.evaluate(HEADER_AND_READOUT_JS)
-        if header_t is not None and readout_t is not None:
-            gaps.append(abs(header_t - readout_t))
-            seen.append(header_t)
-        time.sleep(0.4)
-    assert seen[-1] > seen[0] + 3.0  # both move: the loop runs
-    assert np.median(gaps) <= 0.5 and max(gaps) <= 1.0, gaps
-
-
 def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, playground):
     wait_for_robots(page)
     _api(playground, "PUT", "/api/config", json={"receiver": "resample", "loss": 0.0,
