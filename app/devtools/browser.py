@@ -71,18 +71,20 @@ def open_page(url: str, timeout_s: float = 60.0):
             browser.close()
 
 
+def _view_counter(page, name: str) -> int:
+    """One of ``GL_WATCH_JS``'s counters in the 3D view's frame (0 before it loads)."""
+    frame = None if page is None else next((f for f in page.frames if "/viser/" in f.url), None)
+    return 0 if frame is None else int(frame.evaluate(f"() => window.{name} || 0"))
+
+
 def gl_contexts_lost(page) -> int:
     """WebGL contexts the 3D view's frame lost since it loaded (0 while it renders)."""
-    frame = next((f for f in page.frames if "/viser/" in f.url), None)
-    return 0 if frame is None else int(frame.evaluate("() => window.__drrlGlLost || 0"))
+    return _view_counter(page, "__drrlGlLost")
 
 
 def page_frames(page) -> int:
     """Animation frames the 3D view's frame painted since it loaded (0 without a page)."""
-    if page is None:
-        return 0
-    frame = next((f for f in page.frames if "/viser/" in f.url), None)
-    return 0 if frame is None else int(frame.evaluate("() => window.__drrlFrames || 0"))
+    return _view_counter(page, "__drrlFrames")
 
 
 def view_pixels(page) -> np.ndarray:
