@@ -65,12 +65,12 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-lstm drrl \
 	  --delay constant:40 constant:120 --seeds 0 1 2 --duration 30 --out results/constant-delay
 	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
-	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-teacher --delay paper-var \
+	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-bc-size drrl-teacher --delay paper-var \
 	  --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
-	$(VENV)/bin/drrl eval --controller drrl-nominal-dob drrl-nominal-adapt drrl --delay paper-var \
-	  --seeds 0 1 2 --plant $(HELDOUT) --out results/mismatch-heldout
+	$(VENV)/bin/drrl eval --controller drrl-nominal-dob drrl-nominal-adapt drrl drrl-bc-size \
+	  --delay paper-var --seeds 0 1 2 --plant $(HELDOUT) --out results/mismatch-heldout
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
-	  drrl-nominal-adapt drrl drrl-teacher --delay uniform:90:290 \
+	  drrl-nominal-adapt drrl drrl-bc-size drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real
 	$(VENV)/bin/drrl eval --controller pmdc pmdc-fixed $(PAPER) --out results/pmdc
 	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate drrl $(PAPER) \

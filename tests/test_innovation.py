@@ -128,7 +128,7 @@ def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():
         PLANT_ACTION_SPAN,
     )
 
-    cfg = replace(LEARNED_RESIDUAL, plant_terms=(0, 1, 2))
+    cfg = replace(LEARNED_RESIDUAL, action="plant", plant_terms=(0, 1, 2))
     assert cfg.act_dim == 3 and LEARNED_RESIDUAL.act_dim == 1  # the shipped one: friction
     basis = np.zeros((3, 7))
     basis[0, 1] = -5.0  # 1 kg pulls joint 2 by 5 Nm
@@ -145,6 +145,26 @@ def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():
         replace(cfg, action="gains")
     with pytest.raises(ValueError, match="plant_terms must be distinct"):
         replace(cfg, plant_terms=(2, 2))
-    only_friction = LEARNED_RESIDUAL.residual_nm(np.array([0.5]), basis)
+    only_friction = replace(cfg, plant_terms=(2,)).residual_nm(np.array([0.5]), basis)
     assert only_friction[3] == pytest.approx(0.4 * 0.5 * PLANT_ACTION_SPAN[2])
     assert only_friction[1] == 0.0
+
+
+def test_the_plant_scale_action_scales_the_cancels_own_reading():
+    """The shipped student's action: a multiple of what the least squares read, so a plant
+    whose friction reads as the model's gets no correction whatever the policy says."""
+    from drrl_core.controllers.residual import LEARNED_RESIDUAL, PLANT_SCALE_SPAN
+
+    assert LEARNED_RESIDUAL.action == "plant-scale" and LEARNED_RESIDUAL.plant_terms == (2,)
+    basis = np.zeros((3, 7))
+    basis[0, 1] = -5.0
+    basis[2, 3] = 0.4
+    read = np.array([0.8, 0.1, 0.37])  # the cancel's theta (payload, mass, friction)
+    tau = LEARNED_RESIDUAL.residual_nm(np.array([0.5]), basis, read)
+    assert tau[3] == pytest.approx(0.4 * 0.37 * 0.5 * PLANT_SCALE_SPAN)
+    assert tau[1] == 0.0  # the payload is the cancel's alone
+    nothing_read = LEARNED_RESIDUAL.residual_nm(np.array([1.0]), basis, np.zeros(3))
+    assert not np.any(nothing_read)
+    # A negative reading is scaled the same way (less friction than the model's).
+    less = LEARNED_RESIDUAL.residual_nm(np.array([0.5]), basis, -read)
+    assert less[3] == pytest.approx(-tau[3])

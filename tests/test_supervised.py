@@ -177,3 +177,26 @@ def test_sac_fine_tuning_starts_at_the_student_and_keeps_it_until_a_checkpoint_b
     save_policy(student, other, {"residual": asdict(replace(cfg.residual, history_steps=2))})
     with pytest.raises(ValueError, match="--init: .*other.pt"):
         train(replace(ft, init_policy=str(other)), tmp_path / "y", progress=False)
+
+
+def test_the_plant_scale_label_is_the_friction_error_and_its_gain_the_cancels_reading(cfg):
+    """The shipped student's target on `friction:2` (true size +1): the error of the cancel's
+    reading in the size's own units, reachable by gain * tanh; no reading, no weight."""
+    from dataclasses import replace
+
+    from drrl_core.controllers.residual import LEARNED_RESIDUAL, PLANT_SCALE_SPAN
+    from drrl_core.training.supervised import teacher_label
+
+    episode = replace(cfg.episode, plant="friction:2")
+    env = TeleopEnv(replace(cfg, residual=LEARNED_RESIDUAL, episode=episode).task, episode)
+    env.reset(seed=501)  # (the reset's warm-up runs the cancel alone)
+    teacher = _Teachers()(env)
+    for _ in range(60):
+        env.step(np.zeros(1))
+    theta = env.agent.adaptive.theta[2]
+    assert 0.1 < theta < 3.0  # the least squares has read some friction
+    label, gain = teacher_label(env, teacher, 0.95)
+    assert gain == pytest.approx([PLANT_SCALE_SPAN * theta])
+    assert label == pytest.approx([np.clip(1.0 - theta, -0.95 * gain[0], 0.95 * gain[0])])
+    env.agent.adaptive.theta[:] = 0.0  # nothing read: no correction to learn, no weight
+    assert teacher_label(env, teacher, 0.95) == (pytest.approx([0.0]), pytest.approx([0.0]))

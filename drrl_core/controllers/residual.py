@@ -53,10 +53,15 @@ from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy
 N = panda.NUM_JOINTS
 ESTIMATORS = ("lstm", "extrapolate")
 CANCELS = ("dob", "adaptive")
-ACTIONS = ("torque", "plant")
+ACTIONS = ("torque", "plant", "plant-scale")
+PLANT_ACTIONS = ("plant", "plant-scale")
 PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0])
 """The ``plant`` action's correction at +-1: 1 kg of payload, 30 % of link mass, twice the
 identified friction (the training plants' spread about what the estimate reads)."""
+PLANT_SCALE_SPAN = 3.0
+"""The ``plant-scale`` action's correction at +-1: the cancel's own reading times 1 + 3 (or
+1 - 3). On `friction:2` the least squares reads 0.37 of the plant's +1.0 (x2.7 to the
+truth: `tools/residual_known_answer.py`)."""
 BASIS_SCALE_PER_NM = 0.2
 """The basis's torques of a unit plant (5 Nm for 1 kg on joint 2) scaled to order one."""
 THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0]])
@@ -66,6 +71,8 @@ THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0]])
 DRRL_WEIGHTS = ("estimator.pt", "residual_policy.pt")
 BC_FILE, SAC_FILE = "residual_bc.pt", "residual_sac.pt"
 """Each stage's own shipped policy (``drrl`` runs the one that won validation)."""
+BC_SIZE_FILE = "residual_bc_size.pt"
+"""The previous supervised student, whose action was the friction's size (``plant``)."""
 
 
 @dataclass(frozen=True)
@@ -130,8 +137,10 @@ class ResidualCfg:
             raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if self.action == "plant" and self.cancel != "adaptive":
-            raise ValueError("action 'plant' corrects the adaptive cancel: set cancel='adaptive'")
+        if self.action in PLANT_ACTIONS and self.cancel != "adaptive":
+            raise ValueError(
+                f"action {self.action!r} corrects the adaptive cancel: set cancel='adaptive'"
+            )
         terms = self.plant_terms
         if not terms or len(set(terms)) != len(terms) or not set(terms) <= set(range(N_BASIS)):
             raise ValueError(f"plant_terms must be distinct indices of 0..{N_BASIS - 1}: {terms}")
@@ -159,18 +168,28 @@ class ResidualCfg:
 
     @property
     def act_dim(self) -> int:
-        return len(self.plant_terms) if self.action == "plant" else len(self.bound_nm)
+        return len(self.plant_terms) if self.action in PLANT_ACTIONS else len(self.bound_nm)
 
-    def residual_nm(self, action: np.ndarray, basis_nm: np.ndarray | None = None) -> np.ndarray:
-        """The learned torque of ``action`` (``basis_nm``: the mismatch basis now, for the
-        ``plant`` action)."""
+    def plant_correction(self, action: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """What a plant action adds to the cancel's estimate of ``plant_terms``' sizes:
+        ``plant``, a size (``PLANT_ACTION_SPAN`` at +-1); ``plant-scale``, a multiple of the
+        cancel's own reading ``theta`` (no reading, no correction)."""
+        terms = list(self.plant_terms)
+        if self.action == "plant-scale":
+            return action * PLANT_SCALE_SPAN * np.asarray(theta)[terms]
+        return action * PLANT_ACTION_SPAN[terms]
+
+    def residual_nm(self, action: np.ndarray, basis_nm: np.ndarray | None = None,
+                    theta: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """The learned torque of ``action`` (for a plant action, ``basis_nm``: the mismatch
+        basis now, and ``theta``: the adaptive cancel's estimate)."""
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         out = np.zeros(N)
         bound = np.asarray(self.bound_nm)
-        if self.action == "plant":
+        if self.action in PLANT_ACTIONS:
             terms = list(self.plant_terms)
-            theta = a * PLANT_ACTION_SPAN[terms]
-            out[:6] = np.clip((basis_nm[terms].T @ theta)[:6], -bound, bound)
+            d_theta = self.plant_correction(a, theta)
+            out[:6] = np.clip((basis_nm[terms].T @ d_theta)[:6], -bound, bound)
         else:
             out[:6] = a * bound
         return out
@@ -198,14 +217,17 @@ MISMATCH_RESIDUAL = ResidualCfg(
 )
 """The residual of the mismatch design's SAC stage and ``drrl-nominal-dob``."""
 LEARNED_RESIDUAL = replace(MISMATCH_RESIDUAL, cancel="adaptive", observe_basis=True,
-                           observe_in_flight=True, action="plant", plant_terms=(2,),
+                           observe_in_flight=True, action="plant-scale", plant_terms=(2,),
                            action_filter_steps=10.0)  # fmt: skip
 """The residual the supervised student learns (``drrl train-residual``, stage ``bc``): the
 adaptive cancel underneath, the mismatch basis and the actions in flight observed; the
 policy corrects the cancel's friction, which the least squares reads at about a third of
-its size. (On plants held out of a first student's data, an MLP predicted the friction
-estimate's error with a quarter of the zero guess's squared error, and the payload's and
-the link mass's no better than zero: a correction of those only added noise.)"""
+its size, as a multiple of that reading. (On plants held out of a first student's data, an
+MLP predicted the friction estimate's error with a quarter of the zero guess's squared
+error, and the payload's and the link mass's no better than zero: a correction of those
+only added noise. A student that output the friction's size itself, the ``plant`` action,
+added +0.15 of the model's friction on the nominal plant, its training prior's lean, and a
+constant +0.15 costs 0.6 mm there: `tools/residual_known_answer.py`.)"""
 
 
 class AdaptiveCancel:
@@ -364,12 +386,13 @@ class ResidualAgent(NominalAgent):
             gap = np.clip(action, -1.0, 1.0) - self.anchor(self.policy_observation())
             self.anchor_gap = float(np.mean(gap * gap))
         basis = self.adaptive.basis.now if self.adaptive is not None else None
+        theta = self.adaptive.theta if self.adaptive is not None else None
         if self.rcfg.action_filter_steps > 0:
             a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
             if np.all(np.isfinite(a)):  # (a non-finite action must not stick in the filter)
                 self._action_f += self._action_decay * (a - self._action_f)
                 action = self._action_f.copy()
-        learned = self.rcfg.residual_nm(action, basis)
+        learned = self.rcfg.residual_nm(action, basis, theta)
         res = learned + self.cancel_nm()
         if not np.all(np.isfinite(res)):
             # A non-finite policy output or estimate: the nominal torque alone.
@@ -458,6 +481,13 @@ def _policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
           weights=("estimator.pt", BC_FILE))  # fmt: skip
 def _drrl_bc(ctx: AgentContext) -> ResidualAgent:
     return _policy_agent("drrl-bc", BC_FILE, ctx)
+
+
+@register("drrl-bc-size", "ablation: the previous supervised student, which outputs the "
+          "friction's size (the plant action) instead of a multiple of the cancel's reading",
+          weights=("estimator.pt", BC_SIZE_FILE))  # fmt: skip
+def _drrl_bc_size(ctx: AgentContext) -> ResidualAgent:
+    return _policy_agent("drrl-bc-size", BC_SIZE_FILE, ctx)
 
 
 @register("drrl-sac", "ablation: the residual's SAC stage from a zero correction on the "

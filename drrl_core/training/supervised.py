@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drrl_core.controllers.residual import PLANT_ACTION_SPAN
+from drrl_core.controllers.residual import PLANT_ACTION_SPAN, PLANT_ACTIONS
 from drrl_core.controllers.teacher import MismatchTeacher
 from drrl_core.policy_io import NumpyPolicy, save_policy
 from drrl_core.threads import limit_threads
@@ -86,19 +86,29 @@ def plant_theta(params) -> np.ndarray:
     return np.array([params.payload_kg, params.mass_scale - 1.0, params.friction_scale - 1.0])
 
 
-def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float) -> np.ndarray:
-    """What the learned action should be at the prepared step (within +-``limit``): for a
-    ``torque`` action, the teacher's torque minus the hand-written cancel as a fraction of
-    the bound; for a ``plant`` action, the true plant's sizes minus the cancel's estimate
-    as a fraction of their span."""
+def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
+    """What the learned action should do at the prepared step, as ``(label, gain)``: the
+    student is fitted so that ``gain * tanh(net(obs))`` matches ``label``. For a ``torque``
+    action, the teacher's torque minus the hand-written cancel as a fraction of the bound
+    (gain 1, within +-``limit``); for a ``plant`` action, the true plant's sizes minus the
+    cancel's estimate as a fraction of their span (gain 1); for ``plant-scale``, that error
+    in the sizes' own units, and the gain is what an action of 1 adds (the span times the
+    cancel's reading: where nothing is read, the label has no weight)."""
     agent = env.agent
     rcfg = agent.rcfg
-    if rcfg.action == "plant":
+    act_dim = rcfg.act_dim
+    if rcfg.action in PLANT_ACTIONS:
         terms = list(rcfg.plant_terms)
-        err = (plant_theta(env.loop.plant_params) - agent.adaptive.theta)[terms]
-        return np.clip(err / PLANT_ACTION_SPAN[terms], -limit, limit)
+        theta = agent.adaptive.theta
+        err = (plant_theta(env.loop.plant_params) - theta)[terms]
+        if rcfg.action == "plant-scale":
+            gain = rcfg.plant_correction(np.ones(act_dim), theta)
+            reach = limit * np.abs(gain)
+            return np.clip(err, -reach, reach), gain
+        return np.clip(err / PLANT_ACTION_SPAN[terms], -limit, limit), np.ones(act_dim)
     want = teacher.for_agent(agent) - agent.cancel_nm()
-    return np.clip(want[: rcfg.act_dim] / np.asarray(rcfg.bound_nm), -limit, limit)
+    label = np.clip(want[:act_dim] / np.asarray(rcfg.bound_nm), -limit, limit)
+    return label, np.ones(act_dim)
 
 
 class _Teachers:
@@ -123,10 +133,12 @@ def rollout(env: TeleopEnv, policy, seed: int, teachers: _Teachers, limit: float
     mean TCP error and whether it diverged."""
     obs, _ = env.reset(seed=seed)
     teacher = teachers(env)
-    xs, ys, errs, done, diverged = [], [], [], False, False
+    xs, ys, gains, errs, done, diverged = [], [], [], [], False, False
     while not done:
         xs.append(obs)
-        ys.append(teacher_label(env, teacher, limit))
+        label, gain = teacher_label(env, teacher, limit)
+        ys.append(label)
+        gains.append(gain)
         a = np.asarray(policy(obs), dtype=np.float64)
         if noise_std > 0:
             a = np.clip(a + rng.normal(0.0, noise_std, a.shape), -1.0, 1.0)
@@ -135,7 +147,8 @@ def rollout(env: TeleopEnv, policy, seed: int, teachers: _Teachers, limit: float
         diverged = diverged or term
         done = term or trunc
     return {"obs": np.asarray(xs, np.float32), "label": np.asarray(ys, np.float32),
-            "mean_error_m": float(np.mean(errs)), "diverged": diverged}  # fmt: skip
+            "gain": np.asarray(gains, np.float32), "mean_error_m": float(np.mean(errs)),
+            "diverged": diverged}  # fmt: skip
 
 
 DIVERGED_ERROR_M = 1.0
@@ -175,22 +188,24 @@ def to_numpy_policy(net, obs_dim: int, act_dim: int) -> NumpyPolicy:
 
 
 def fit(net, x: np.ndarray, y: np.ndarray, cfg: SupervisedCfg, device: str,
-        rng: np.random.Generator, opt=None) -> tuple[float, object]:  # fmt: skip
-    """``cfg.epochs`` passes of MSE between tanh(net(x)) and the labels; returns the last
-    epoch's mean loss and the optimiser (kept across rounds)."""
+        rng: np.random.Generator, opt=None, gain: np.ndarray | None = None):  # fmt: skip
+    """``cfg.epochs`` passes of MSE between gain * tanh(net(x)) and the labels (``gain``:
+    :func:`teacher_label`'s, ones when None); returns the last epoch's mean loss and the
+    optimiser (kept across rounds)."""
     import torch
 
     net.to(device).train()
     opt = opt or torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     xt = torch.as_tensor(x, device=device)
     yt = torch.as_tensor(y, device=device)
+    gt = torch.as_tensor(np.ones_like(y) if gain is None else gain, device=device)
     loss_sum = 0.0
     for _ in range(cfg.epochs):
         order = torch.as_tensor(rng.permutation(len(x)), device=device)
         loss_sum, batches = 0.0, 0
         for i in range(0, len(x), cfg.batch_size):
             idx = order[i : i + cfg.batch_size]
-            loss = torch.mean((torch.tanh(net(xt[idx])) - yt[idx]) ** 2)
+            loss = torch.mean((gt[idx] * torch.tanh(net(xt[idx])) - yt[idx]) ** 2)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -248,7 +263,7 @@ def train_student(cfg, out: Path, progress=print) -> dict:
     progress(f"round -1 (zero correction): validation {1e3 * zero_err:.2f} mm")
     net = _student(n_obs, n_act, sup.net_arch)
     policy, opt = zero, None
-    xs, ys, env_steps, seed = [], [], 0, sup.seed * 100_003 + 17
+    xs, ys, gs, env_steps, seed = [], [], [], 0, sup.seed * 100_003 + 17
     for k in range(sup.rounds):
         errs = []
         for _ in range(sup.episodes_per_round):
@@ -257,10 +272,11 @@ def train_student(cfg, out: Path, progress=print) -> dict:
             r = rollout(env, policy, seed, teachers, sup.label_limit, noise, rng)
             xs.append(r["obs"])
             ys.append(r["label"])
+            gs.append(r["gain"])
             errs.append(r["mean_error_m"])
             env_steps += len(r["obs"])
-        x, y = np.concatenate(xs), np.concatenate(ys)
-        loss, opt = fit(net, x, y, sup, device, rng, opt)
+        x, y, g = np.concatenate(xs), np.concatenate(ys), np.concatenate(gs)
+        loss, opt = fit(net, x, y, sup, device, rng, opt, g)
         policy = to_numpy_policy(net, n_obs, n_act)
         err = validation_error_m(val_env, policy, val_seeds, teachers)
         wall = clock.elapsed_s
