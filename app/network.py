@@ -4,7 +4,7 @@ Two views of the state channel (issue #13 item 4):
 
 - the ages of the samples the agent held over the stats window, as a histogram beside the
   configured per-packet delay distribution, both rounded up to whole control periods as the
-  channel rounds them (:func:`drrl_core.channel.delay_steps`). Under the paper's
+  channel rounds them (:meth:`drrl_core.channel.DelaySpec.step_masses`). Under the paper's
   ``resample`` receiver without loss the two agree; a ``newest`` receiver holds younger
   samples than the per-packet delay, loss and outages older ones: that difference is the
   lesson;
@@ -15,11 +15,9 @@ Two views of the state channel (issue #13 item 4):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from drrl_core.channel import DelaySpec, delay_steps
+from drrl_core.channel import DelaySpec
 
 TIMELINE_S = 2.0
 """The packet timeline covers the last 2 s."""
@@ -29,39 +27,10 @@ NOW_TOL_S = 1e-9
 """Arrival times within this of "now" count as arrived (times are sums of periods)."""
 
 
-def configured_step_masses(spec: DelaySpec, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(steps j, P(delay rounds up to j periods)) of the per-packet delay ``spec``: exact for
-    constant, uniform and normal (clipped at 0 ms) delays, a trace's own frequencies."""
-    dt_ms = period_s * 1000.0
-    if spec.kind == "trace":
-        j, n = np.unique(delay_steps(np.asarray(spec.trace_ms), period_s), return_counts=True)
-        return j, n / n.sum()
-    if spec.kind == "constant" or (spec.kind == "normal" and spec.params[1] == 0.0):
-        return delay_steps(np.array([spec.params[0]]), period_s), np.ones(1)
-    if spec.kind == "uniform":
-        lo, hi = spec.params
-        if hi == lo:
-            return delay_steps(np.array([lo]), period_s), np.ones(1)
-        j = np.arange(int(delay_steps(lo, period_s)), int(delay_steps(hi, period_s)) + 1)
-        # A delay d rounds up to j periods for d in ((j - 1) T, j T].
-        overlap = np.minimum(j * dt_ms, hi) - np.maximum((j - 1) * dt_ms, lo)
-        return j, np.clip(overlap, 0.0, None) / (hi - lo)
-    mean, std = spec.params  # normal, clipped at 0: P(d <= 0) rounds to 0 periods
-
-    def cdf(x_ms: np.ndarray) -> np.ndarray:
-        return 0.5 * (1.0 + np.vectorize(math.erf)((x_ms - mean) / (std * math.sqrt(2.0))))
-
-    j = np.arange(0, int(delay_steps(spec.max_ms, period_s)) + 1)
-    upper = cdf(j * dt_ms)
-    lower = np.where(j == 0, 0.0, cdf((j - 1) * dt_ms))
-    p = upper - lower
-    return j, p / p.sum()
-
-
 def age_histogram(ages_steps: np.ndarray, spec: DelaySpec, period_s: float) -> dict:
     """The held samples' ages beside the configured delay, as fractions per bin; bins are
     whole periods wide, centred on the ages they hold (ages are whole periods)."""
-    j, p = configured_step_masses(spec, period_s)
+    j, p = spec.step_masses(period_s)
     ages = np.asarray(ages_steps, dtype=np.int64)
     top = int(max(j.max(), ages.max() if len(ages) else 0)) + 1
     width = max(1, -(-top // HIST_BINS))  # periods per bin

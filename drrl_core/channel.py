@@ -78,6 +78,34 @@ class DelaySpec:
             return float(np.mean(self.trace_ms))
         return self.params[0]
 
+    def step_masses(self, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(steps j, P(delay rounds up to j periods)), as :func:`delay_steps` rounds: exact for
+        constant, uniform and normal (clipped at 0 ms) delays, a trace's own frequencies."""
+        dt_ms = period_s * 1000.0
+        if self.kind == "trace":
+            j, n = np.unique(delay_steps(np.asarray(self.trace_ms), period_s), return_counts=True)
+            return j, n / n.sum()
+        if self.kind == "constant" or (self.kind == "normal" and self.params[1] == 0.0):
+            return delay_steps(np.array([self.params[0]]), period_s), np.ones(1)
+        if self.kind == "uniform":
+            lo, hi = self.params
+            if hi == lo:
+                return delay_steps(np.array([lo]), period_s), np.ones(1)
+            j = np.arange(int(delay_steps(lo, period_s)), int(delay_steps(hi, period_s)) + 1)
+            # A delay d rounds up to j periods for d in ((j - 1) T, j T].
+            overlap = np.minimum(j * dt_ms, hi) - np.maximum((j - 1) * dt_ms, lo)
+            return j, np.clip(overlap, 0.0, None) / (hi - lo)
+        mean, std = self.params  # normal, clipped at 0: P(d <= 0) rounds to 0 periods
+
+        def cdf(x_ms: np.ndarray) -> np.ndarray:
+            return 0.5 * (1.0 + np.vectorize(math.erf)((x_ms - mean) / (std * math.sqrt(2.0))))
+
+        j = np.arange(0, int(delay_steps(self.max_ms, period_s)) + 1)
+        upper = cdf(j * dt_ms)
+        lower = np.where(j == 0, 0.0, cdf((j - 1) * dt_ms))
+        p = upper - lower
+        return j, p / p.sum()
+
 
 def _number(text: str, what: str, spec: str) -> float:
     try:

@@ -10,6 +10,7 @@ import hashlib
 import json
 import math
 import platform
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -209,6 +210,19 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def trial(controller: str, loop: LoopCfg, path: ik.LeaderPath, num_steps: int, seed: int,
+          weights_files: dict[str, bytes] | None = None):  # fmt: skip
+    """One run, as a task: the :class:`TrialResult`. A remote worker gets the weights files'
+    bytes with the task and loads them from a temporary folder."""
+    if not weights_files:
+        return simulate(controller, loop, path, num_steps, seed)
+    with tempfile.TemporaryDirectory(prefix="drrl-weights-") as d:
+        for name, data in weights_files.items():
+            (Path(d) / name).write_bytes(data)
+        with weights.use_dir(Path(d)):
+            return simulate(controller, loop, path, num_steps, seed)
+
+
 def weights_hashes() -> dict[str, str]:
     """SHA-256 of every shipped weights file (``drrl_core/weights``)."""
     wdir = WEIGHTS_DIR
@@ -250,7 +264,7 @@ def run_eval(
             **ref.params,
             "leader_peak_speed_rad_s": np.round(path.peak_speed_rad_s(), 4).tolist(),
         }
-    cache = runs.RunCache(out_dir)
+    cache = runs.RunCache(out_dir, Trace)
     grid = [(p, d, c, s) for p in cfg.plants for d in cfg.delays for c in cfg.controllers
             for s in cfg.seeds]  # fmt: skip
     specs = [runs.RunSpec(c, d, s) for _, d, c, s in grid]
@@ -273,7 +287,7 @@ def run_eval(
         extra = (payload[spec.controller],) if ray is not None else ()
         args = (spec.controller, loop_cfg, path, cfg.num_steps, spec.seed, *extra)
         # Keyed by grid position: a grid may repeat a controller, delay or seed.
-        tasks.append(parallel.Task(str(i), runs.trial, args))
+        tasks.append(parallel.Task(str(i), trial, args))
     skipped = len(done)
     failed: list[dict] = []
 

@@ -9,8 +9,9 @@ kept in ``OUT/.runs/`` (the run's entry of ``results.json`` and its trace) as th
 re-run with the same ``--out`` skips them and an interrupted sweep loses nothing that
 finished.
 
-The runs themselves go through :func:`drrl_core.parallel.run_tasks`: inline, in local
-processes, or as Ray tasks that carry their leader path and weights files.
+The runs themselves (:func:`drrl_core.evaluate.trial`) go through
+:func:`drrl_core.parallel.run_tasks`: inline, in local processes, or as Ray tasks that carry
+their leader path and weights files.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import tempfile
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -92,21 +94,21 @@ def run_key(spec: RunSpec, loop: LoopCfg, path: ik.LeaderPath, trajectory: str,
 
 
 class RunCache:
-    """Finished runs under ``OUT/.runs``: the entry of ``results.json`` and the trace."""
+    """Finished runs under ``OUT/.runs``: the entry of ``results.json`` and the trace, rebuilt
+    by ``trace_type`` from its arrays (:class:`~drrl_core.evaluate.Trace`)."""
 
-    def __init__(self, out_dir: Path | None):
+    def __init__(self, out_dir: Path | None, trace_type: Callable[..., Any]):
         self.dir = Path(out_dir) / RUNS_DIR if out_dir is not None else None
+        self.trace_type = trace_type
 
     def load(self, key: str):
-        """(run entry, Trace) or None."""
-        from drrl_core.evaluate import Trace
-
+        """(run entry, trace) or None."""
         if self.dir is None or not (self.dir / f"{key}.json").is_file():
             return None
         try:
             run = json.loads((self.dir / f"{key}.json").read_text())
             z = np.load(self.dir / f"{key}.npz")
-            trace = Trace(**{f: z[f] for f in z.files})
+            trace = self.trace_type(**{f: z[f] for f in z.files})
         except (OSError, ValueError, KeyError, TypeError):
             return None  # a damaged entry is run again
         return run, trace
@@ -119,18 +121,3 @@ class RunCache:
         (self.dir / f"{key}.tmp.npz").replace(self.dir / f"{key}.npz")
         (self.dir / f"{key}.tmp").write_text(json.dumps(run) + "\n")
         (self.dir / f"{key}.tmp").replace(self.dir / f"{key}.json")  # last: the run is complete
-
-
-def trial(controller: str, loop: LoopCfg, path: ik.LeaderPath, num_steps: int, seed: int,
-          weights_files: dict[str, bytes] | None = None):  # fmt: skip
-    """One run, as a task: the :class:`~drrl_core.evaluate.TrialResult`. A remote worker
-    gets the weights files' bytes with the task and loads them from a temporary folder."""
-    from drrl_core.evaluate import simulate
-
-    if not weights_files:
-        return simulate(controller, loop, path, num_steps, seed)
-    with tempfile.TemporaryDirectory(prefix="drrl-weights-") as d:
-        for name, data in weights_files.items():
-            (Path(d) / name).write_bytes(data)
-        with weights.use_dir(Path(d)):
-            return simulate(controller, loop, path, num_steps, seed)

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from drrl_core.channel import (
     delay_steps,
     parse_delay,
 )
+from drrl_core.timing import CONTROL_PERIOD_S as DT
 
 
 def run_ages(delay, receiver="resample", steps=20000, loss=0.0, seed=0):
@@ -170,3 +173,19 @@ def test_the_packet_log_explains_every_sample_held(receiver):
         assert all(p.lost for p in packets[250:350])
     else:
         assert all(p.lost for p in packets if 250 <= p.arrival_step < 350)
+
+
+def test_exact_masses_of_a_uniform_and_a_clipped_normal():
+    j, p = parse_delay("uniform:42:50").step_masses(DT)
+    # (40, 44] holds 42..44 (2 ms of 8), (44, 48] 4 ms, (48, 52] 2 ms.
+    assert j.tolist() == [11, 12, 13] and p == pytest.approx([0.25, 0.5, 0.25])
+    j, p = parse_delay("normal:10:20").step_masses(DT)
+    phi = 0.5 * (1 + math.erf((0 - 10) / (20 * math.sqrt(2))))
+    assert j[0] == 0 and p[0] == pytest.approx(phi, rel=1e-6)  # everything clipped to 0 ms
+
+
+def test_a_trace_gives_its_own_frequencies(tmp_path):
+    f = tmp_path / "d.csv"
+    f.write_text("10\n10\n30\n100\n")
+    j, p = parse_delay(f"trace:{f}").step_masses(DT)
+    assert j.tolist() == [3, 8, 25] and p == pytest.approx([0.5, 0.25, 0.25])

@@ -1,14 +1,12 @@
 """The delay view (app/network.py): the configured age distribution, the held ages' histogram
 and the packet timeline, checked against the channel itself and through the runner."""
 
-import math
-
 import numpy as np
 import pytest
 
 from app.live import LiveRunner
 from app.live_cfg import LiveCfg
-from app.network import TIMELINE_S, age_histogram, configured_step_masses, staircase, timeline
+from app.network import TIMELINE_S, age_histogram, staircase, timeline
 from drrl_core.channel import ChannelCfg, StateChannel, parse_delay
 from drrl_core.timing import CONTROL_PERIOD_S as DT
 
@@ -25,28 +23,12 @@ def test_the_configured_distribution_is_what_the_paper_receiver_holds(spec):
     """Under ``resample`` without loss the held age is one draw per step, rounded up: its
     histogram must match the configured masses (to sampling noise)."""
     d = parse_delay(spec)
-    j, p = configured_step_masses(d, DT)
+    j, p = d.step_masses(DT)
     assert p.sum() == pytest.approx(1.0) and (p >= 0).all()
     ages = _channel_ages(spec)
     h = age_histogram(ages, d, DT)
     assert np.abs(h["held"] - h["configured"]).max() < 0.012
     assert h["held_mean_ms"] == pytest.approx(h["configured_mean_ms"], abs=1.5)
-
-
-def test_exact_masses_of_a_uniform_and_a_clipped_normal():
-    j, p = configured_step_masses(parse_delay("uniform:42:50"), DT)
-    # (40, 44] holds 42..44 (2 ms of 8), (44, 48] 4 ms, (48, 52] 2 ms.
-    assert j.tolist() == [11, 12, 13] and p == pytest.approx([0.25, 0.5, 0.25])
-    j, p = configured_step_masses(parse_delay("normal:10:20"), DT)
-    phi = 0.5 * (1 + math.erf((0 - 10) / (20 * math.sqrt(2))))
-    assert j[0] == 0 and p[0] == pytest.approx(phi, rel=1e-6)  # everything clipped to 0 ms
-
-
-def test_a_trace_gives_its_own_frequencies(tmp_path):
-    f = tmp_path / "d.csv"
-    f.write_text("10\n10\n30\n100\n")
-    j, p = configured_step_masses(parse_delay(f"trace:{f}"), DT)
-    assert j.tolist() == [3, 8, 25] and p == pytest.approx([0.5, 0.25, 0.25])
 
 
 def test_newest_holds_younger_and_loss_older_samples_than_the_per_packet_delay():

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.devtools.loadtest import CONFIG_CYCLE, served, server_tracebacks
+from app.devtools.served import CONFIG_CYCLE, served, server_tracebacks
 from drrl_core import references
 
 CONTROLLERS = ("extrapolate", "drrl-nominal", "drrl", "pmdc", "hold", "pd")

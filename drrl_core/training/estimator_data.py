@@ -11,16 +11,23 @@ memory). An item is an anchor event (a tick at which a newer sample arrived): th
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from drrl_core.channel import PAPER_DELAYS, RECEIVERS, ChannelCfg, StateChannel
-from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, Normaliser
+from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, LSTMNetCfg, Normaliser
 from drrl_core.timing import CONTROL_PERIOD_S
 
-if TYPE_CHECKING:
-    from drrl_core.training.estimator import TrainCfg
+
+class StreamCfg(Protocol):
+    """What the buffer reads of the training config
+    (:class:`~drrl_core.training.estimator.TrainCfg`)."""
+
+    net: LSTMNetCfg
+    rollout_steps: int
+    seed: int
+    streams: int
 
 
 def normaliser_from_bank(bank: dict) -> Normaliser:
@@ -45,7 +52,7 @@ def anchor_stream(q: np.ndarray, qd: np.ndarray, delay: str, receiver: str, seed
 class StreamBuffer:
     """Circular replay buffer of delay realisations over the bank (see the module doc)."""
 
-    def __init__(self, bank: dict, norm: Normaliser, cfg: TrainCfg, rng: np.random.Generator):
+    def __init__(self, bank: dict, norm: Normaliser, cfg: StreamCfg, rng: np.random.Generator):
         self.cfg = cfg
         self.rng = rng
         self.q, self.qd = bank["q"], bank["qd"]
