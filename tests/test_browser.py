@@ -28,8 +28,8 @@ from app.devtools.browser import (
     scene_region,
     wait_for_robots,
 )
-from app.server import Playground, ServeCfg
-from app.viewer import FAULT_BUTTONS
+from app.view.viewer import FAULT_BUTTONS
+from app.web.server import Playground, ServeCfg
 
 pytestmark = [
     pytest.mark.browser,
@@ -440,7 +440,7 @@ def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, play
 
 
 def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
-    from app.lessons import lesson
+    from app.sim.lessons import lesson
 
     wait_for_robots(page)
     frame = page.frame_locator("#view")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.live import LiveRunner
+from app.sim.runner import LiveRunner
 from drrl_core.controllers import AgentContext, make_controller
 from drrl_core.leader import PathLeader
 from drrl_core.loop import LoopCfg, TeleopLoop

@@ -89,7 +89,7 @@ def test_a_deployed_controller_needs_no_training_stack(tmp_path):
 
     code = (
         "import sys\n"
-        "from app.cli import main\n"
+        "from app.devtools.cli import main\n"
         "main(['eval', '--controller', 'drrl', 'pmdc', 'drrl-nominal', '--delay', 'paper-var',"
         " '--seeds', '0', '--duration', '0.2', '--no-plots', '--out', sys.argv[1]])\n"
         "bad = [m for m in ('gymnasium', 'stable_baselines3') if m in sys.modules]\n"

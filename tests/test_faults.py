@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from app.cli import main
+from app.devtools.cli import main
 from drrl_core.channel import ChannelCfg, StateChannel
 from drrl_core.evaluate import simulate
 from drrl_core.faults import FaultSpecError, parse_fault, recovery_time_s

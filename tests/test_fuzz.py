@@ -10,8 +10,8 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.live import LiveRunner
-from app.server import create_app
+from app.sim.runner import LiveRunner
+from app.web.server import create_app
 
 EXAMPLES = int(os.environ.get("DRRL_FUZZ_EXAMPLES", "60"))
 CONFIG_KEYS = ["controller", "state_delay_ms", "delay", "obs_delay_ms", "action_delay_ms",

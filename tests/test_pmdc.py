@@ -218,7 +218,7 @@ def test_fixed_gain_ablation_has_no_policy():
 
 
 def test_cli_resume_without_checkpoint_is_refused(tmp_path, capsys):
-    from app.cli import main
+    from app.devtools.cli import main
 
     with pytest.raises(SystemExit) as e:
         main(["train-pmdc", "--out", str(tmp_path / "none"), "--resume"])

@@ -5,9 +5,9 @@ controllers set aside."""
 import pytest
 from fastapi.testclient import TestClient
 
-from app.live import LiveRunner
-from app.live_cfg import LiveCfg
-from app.server import REPO_ROOT, ServeCfg, create_app, is_loopback
+from app.sim.config import LiveCfg
+from app.sim.runner import LiveRunner
+from app.web.server import REPO_ROOT, ServeCfg, create_app, is_loopback
 from drrl_core.controllers import REGISTRY, register
 from drrl_core.policy_io import load_policy
 

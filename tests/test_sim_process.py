@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from app.live_cfg import LiveCfg
-from app.sim_process import SimClient, SimProcessError
+from app.sim.config import LiveCfg
+from app.sim.process import SimClient, SimProcessError
 from drrl_core.operator import WorkspaceError
 
 

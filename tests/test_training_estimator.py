@@ -113,7 +113,7 @@ def test_resume_without_a_checkpoint_is_refused(tmp_path, cache):
 
 
 def test_cli_train_estimator_smoke(tmp_path, monkeypatch):
-    from app.cli import build_parser
+    from app.devtools.cli import build_parser
 
     args = build_parser().parse_args(
         ["train-estimator", "--out", str(tmp_path), "--seed", "3", "--updates", "5"]

@@ -1,6 +1,6 @@
 import pytest
 
-from app.view_pacer import DECIDE_EVERY_S, MIN_VIEW_HZ, VIEW_HZ, ViewPacer
+from app.view.pacer import DECIDE_EVERY_S, MIN_VIEW_HZ, VIEW_HZ, ViewPacer
 
 _clock = {"t": 0.0}
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from app.devtools import free_port
 from app.devtools.browser import dismiss_notifications, open_page, save_screenshot, wait_for_robots
-from app.server import Playground, ServeCfg
+from app.web.server import Playground, ServeCfg
 
 
 def main() -> None:

@@ -1,5 +1,6 @@
-"""Tools for developing the playground, not part of it: the headless browser the tests and
-``drrl bench --serve`` drive, the real-time benchmark, and ``drrl loadtest``."""
+"""The ``drrl`` command line (:mod:`app.devtools.cli`) and the tools that drive the playground
+from outside, not part of it: the headless browser the tests and ``drrl bench --serve`` drive,
+the real-time benchmark, and ``drrl loadtest``."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ from contextlib import ExitStack, redirect_stdout
 
 from app.devtools import free_port
 from app.devtools.browser import chromium_path, open_page, page_frames, wait_for_robots
-from app.server import Playground, ServeCfg
+from app.web.server import Playground, ServeCfg
 from drrl_core.controllers import controller_names
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app import viewer
+from app.view import viewer
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = (

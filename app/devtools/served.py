@@ -36,7 +36,7 @@ def served(controller: str):
 
     port, vport = free_port(HOST), free_port(HOST)
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--host", HOST, "--port", str(port),
+    cmd = [sys.executable, "-m", "app.devtools.cli", "serve", "--host", HOST, "--port", str(port),
            "--viser-port", str(vport), "--controller", controller]  # fmt: skip
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)

@@ -3,7 +3,7 @@ import time
 import numpy as np
 import pytest
 
-from app.live import LiveRunner
+from app.sim.runner import LiveRunner
 from drrl_core.controllers import controller_names
 from drrl_core.operator import WorkspaceError
 

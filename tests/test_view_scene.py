@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.scene import (
+from app.view.scene import (
     FOLLOWER_RGBA,
     LEADER_RGBA,
     SEPARATION_M,
@@ -75,7 +75,7 @@ def test_trails_sliders_and_the_readout():
 
 
 def test_the_delay_preset_hint_gives_each_paper_range():
-    from app.scene import preset_hint
+    from app.view.scene import preset_hint
 
     hint = preset_hint()
     assert "paper-var = U(40, 240) ms" in hint and "paper-low = U(120, 160) ms" in hint
@@ -83,7 +83,7 @@ def test_the_delay_preset_hint_gives_each_paper_range():
 
 
 def test_torque_bars_show_each_part_against_its_scale():
-    from app.scene import BAR_CELLS, torque_text
+    from app.view.scene import BAR_CELLS, torque_text
 
     lim = np.array([87.0] * 4 + [12.0] * 3)
     torque = {"nominal": np.array([87.0, -43.5, 0, 0, 6.0, 0, 0]), "residual": np.full(7, 0.25),
@@ -110,7 +110,7 @@ def test_torque_bars_show_each_part_against_its_scale():
 
 
 def test_ghost_arms_are_light_hulls_posed_like_the_scene_arms():
-    from app.scene import GHOST_BODIES, GhostPoser, ScenePose, ghost_meshes
+    from app.view.scene import GHOST_BODIES, GhostPoser, ScenePose, ghost_meshes
 
     pose = ScenePose()
     meshes = ghost_meshes(pose.model)

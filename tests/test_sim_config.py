@@ -4,7 +4,7 @@ from dataclasses import fields
 
 import pytest
 
-from app.live_cfg import (
+from app.sim.config import (
     DELAY_PRESETS,
     LOOP_PATCH_FIELDS,
     NATURAL_FREQ_RANGE_RAD_S,

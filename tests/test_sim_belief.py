@@ -3,10 +3,10 @@
 import pytest
 from fastapi.testclient import TestClient
 
-from app.belief import ROLLOUT_POINTS, rollout_tcp
 from app.devtools import free_port
-from app.live import VIEW_DEFAULTS, LiveRunner
-from app.server import create_app
+from app.sim.belief import ROLLOUT_POINTS, rollout_tcp
+from app.sim.runner import VIEW_DEFAULTS, LiveRunner
+from app.web.server import create_app
 from drrl_core.kinematics import TcpKinematics
 
 
@@ -54,7 +54,7 @@ def test_at_rest_there_is_no_rollout(runner):
 
 
 def test_view_settings_over_the_api_show_in_the_gui_and_draw_the_arms(runner, tmp_path):
-    from app.viewer import Viewer
+    from app.view.viewer import Viewer
 
     viewer = Viewer(runner, port=free_port())
     try:
@@ -91,7 +91,7 @@ def test_a_frame_with_every_arm_and_the_rollout_stays_cheap(runner):
     them costs a few ms at most (the loop's 4 ms step is never waited on)."""
     import time
 
-    from app.viewer import Viewer
+    from app.view.viewer import Viewer
 
     viewer = Viewer(runner, port=free_port())
     try:

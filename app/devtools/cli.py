@@ -127,8 +127,8 @@ def _serve_parser(sub) -> None:
 
 
 def _cmd_serve(args, parser) -> int:
-    from app.live_cfg import LiveCfg
-    from app.server import ServeCfg, serve
+    from app.sim.config import LiveCfg
+    from app.web.server import ServeCfg, serve
 
     try:
         cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port,

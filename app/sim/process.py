@@ -2,7 +2,7 @@
 
 In one process the simulation thread (250 Hz, with the 3D view) and the web server share
 one interpreter lock: under load, ``GET /api/state`` waited hundreds of milliseconds for it.
-Here the child process runs the :class:`~app.live.LiveRunner` and the viser view (bound to
+Here the child process runs the :class:`~app.sim.runner.LiveRunner` and the viser view (bound to
 loopback; the API's port proxies it), exactly as one process did before. The parent (the
 FastAPI app) holds a :class:`SimClient`:
 
@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from app.live_cfg import LiveCfg
-from app.recording import RecordingNotFound
+from app.sim.config import LiveCfg
+from app.sim.recording import RecordingNotFound
 from drrl_core.operator import WorkspaceError
 from drrl_core.threads import limit_threads
 
@@ -79,15 +79,15 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     limit_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    from app.live import LiveRunner
+    from app.sim.runner import LiveRunner
 
     try:
         runner = LiveRunner(live_cfg)
         viewer = None
         if viser_port is not None:
-            from app.viewer import Viewer
+            from app.view.viewer import Viewer
 
-            viewer = Viewer(runner, port=viser_port)  # on 127.0.0.1 (app.proxy.VISER_HOST)
+            viewer = Viewer(runner, port=viser_port)  # on 127.0.0.1 (app.web.proxy.VISER_HOST)
     except Exception as e:  # noqa: BLE001  (reported to the parent, which raises it)
         pub.send(("error", f"{type(e).__name__}: {e}"))
         return
@@ -147,7 +147,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
 
 
 class SimClient:
-    """The parent's side: what :func:`app.server.create_app` needs of a runner, answered
+    """The parent's side: what :func:`app.web.server.create_app` needs of a runner, answered
     from the latest published state (reads) or by a command to the child (changes)."""
 
     def __init__(self, live_cfg: LiveCfg | None = None, viser_port: int | None = 8080,

@@ -21,7 +21,7 @@ y, z): x, y, z are the targets of the leader's IK at each step, and t is the ram
 s(t) of docs/benchmark.md ("References") at each step's time, because ``drrl eval``
 evaluates every reference at s(t): so eval's leader is given the very targets the live one
 was, and ``drrl eval --trajectory csv:FILE`` with the recording's config and seed
-(:func:`eval_command`) reproduces its mean error (tests/test_recording.py).
+(:func:`eval_command`) reproduces its mean error (tests/test_sim_recording.py).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from app.live_cfg import LiveCfg
+from app.sim.config import LiveCfg
 from drrl_core.loop import LoopCfg
 from drrl_core.panda import NUM_JOINTS
 from drrl_core.references import ramped_time
@@ -472,7 +472,7 @@ def _from_json(d, rec_id: str, period_s: float, seed: int) -> Recording:
         raise ValueError(f"seed {d['seed']!r} differs from this playground's {seed} (a reset "
                          "after a divergence draws from it)")  # fmt: skip
     if d["columns"] != list(COLUMNS):
-        raise ValueError("columns: not this playground's columns (app/recording.py COLUMNS)")
+        raise ValueError("columns: not this playground's columns (app/sim/recording.py COLUMNS)")
     max_steps = int(round(MAX_RECORDING_S / period_s))
     n = d["steps"]
     if type(n) is not int or not 1 <= n <= max_steps:

@@ -1,6 +1,6 @@
 """The playground's simulation: one :class:`TeleopLoop` stepped in real time on a thread.
 
-No web code here: the FastAPI app (``app.server``) and the viser view (``app.viewer``) both
+No web code here: the FastAPI app (``app.web.server``) and the viser view (``app.view.viewer``) both
 read and change one :class:`LiveRunner`, so a change made in one shows in the other.
 """
 
@@ -15,11 +15,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from app import network
-from app.daemon import DaemonLoop
-from app.history import History, Snapshot, compare_view, rest_record
-from app.live_cfg import LiveCfg
-from app.recording import COL, Recording, RecordingStore, Replay, row_of
+from app.sim import network
+from app.sim.config import LiveCfg
+from app.sim.daemon import DaemonLoop
+from app.sim.history import History, Snapshot, compare_view, rest_record
+from app.sim.recording import COL, Recording, RecordingStore, Replay, row_of
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
@@ -476,7 +476,7 @@ class LiveRunner:
         """The recording as CSV text or a JSON-ready dict (``RecordingNotFound``)."""
         from dataclasses import replace as copy_of
 
-        from app.recording import to_csv, to_json
+        from app.sim.recording import to_csv, to_json
 
         if fmt not in ("csv", "json"):
             raise ValueError(f"format must be csv or json, got {fmt!r}")
@@ -598,8 +598,8 @@ class LiveRunner:
 
     def belief(self) -> dict:
         """What the agent believes now: the joints of its sample and estimate and the
-        estimator's rollout (:mod:`app.belief`), computed here, on demand (the view's rate)."""
-        from app.belief import rollout_tcp
+        estimator's rollout (:mod:`app.sim.belief`), computed here, on demand (the view's rate)."""
+        from app.sim.belief import rollout_tcp
 
         with self._lock:
             snap = self._latest
@@ -650,7 +650,7 @@ class LiveRunner:
             return self.history.chart(max_points)
 
     def network(self) -> dict:
-        """The delay itself (:mod:`app.network`): the held samples' ages over the stats
+        """The delay itself (:mod:`app.sim.network`): the held samples' ages over the stats
         window beside the configured delay, and the last 2 s of packets."""
         with self._lock:
             spec, period = self.cfg.loop.delay, self.period_s

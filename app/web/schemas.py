@@ -1,7 +1,7 @@
 """Pydantic models of the playground's REST and WebSocket API (shown in ``/docs``).
 
 Field checks here catch malformed input (NaN, wrong types, out-of-range numbers, unknown
-fields); :meth:`app.live_cfg.LiveCfg.patched` then checks how the fields combine, so both
+fields); :meth:`app.sim.config.LiveCfg.patched` then checks how the fields combine, so both
 layers answer 422 with a message naming the problem. Names and ranges come from where they
 are defined (the channel's receivers, the loop's predictors, the operator's leader modes).
 """
@@ -13,8 +13,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
-from app.history import Snapshot
-from app.live_cfg import (
+from app.sim.config import (
     DELAY_PRESETS,
     MAX_DELAY_MS,
     NATURAL_FREQ_RANGE_RAD_S,
@@ -22,6 +21,7 @@ from app.live_cfg import (
     SPEED_RANGE,
     LiveCfg,
 )
+from app.sim.history import Snapshot
 from drrl_core import panda
 from drrl_core.channel import RECEIVERS
 from drrl_core.loop import FOLLOWER_PREDICTORS

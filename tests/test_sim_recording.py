@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.live import LiveRunner
-from app.recording import COL, COLUMNS, MAX_RECORDING_S, RECORDINGS_KEPT, eval_command
-from app.server import create_app
+from app.sim.recording import COL, COLUMNS, MAX_RECORDING_S, RECORDINGS_KEPT, eval_command
+from app.sim.runner import LiveRunner
+from app.web.server import create_app
 from drrl_core.panda import NUM_JOINTS
 
 
@@ -51,7 +51,7 @@ def test_a_recording_starts_at_rest_and_keeps_every_step(runner):
 def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, capsys):
     """The CSV's leader path is a csv: reference: drrl eval with the recording's config and
     seed reruns the same run (here to far below the 0.1 mm asked)."""
-    from app.cli import main
+    from app.devtools.cli import main
 
     runner.apply({"delay": "paper-var", "controller": "extrapolate"})
     runner.step(250)  # the autopilot is under way
@@ -138,8 +138,8 @@ def test_a_replay_repeats_the_recording_exactly_and_scrubs(runner):
 
 
 def test_the_store_keeps_the_last_recordings_and_ids_are_never_reused():
-    from app.live_cfg import LiveCfg
-    from app.recording import Recording, RecordingNotFound, RecordingStore
+    from app.sim.config import LiveCfg
+    from app.sim.recording import Recording, RecordingNotFound, RecordingStore
 
     store = RecordingStore()
     for _ in range(RECORDINGS_KEPT + 2):

@@ -54,7 +54,7 @@ class Snapshot:
     recording: dict | None = None
     """The recording running (``id``, ``t_s``, ``steps``), if any."""
     replay: dict | None = None
-    """The replay running (:meth:`app.recording.Replay.status`), if any."""
+    """The replay running (:meth:`app.sim.recording.Replay.status`), if any."""
 
     @classmethod
     def of_step(
@@ -132,7 +132,7 @@ class History:
     """A ring of per-step (t, error, sample age, step cost, compare error, fault) over the
     stats window (the compare error is NaN while no compare follower runs), and each step's
     packet (:class:`~drrl_core.channel.Packet`: its send and arrival as step offsets from the
-    step, and whether it was lost) for the delay charts (:mod:`app.network`)."""
+    step, and whether it was lost) for the delay charts (:mod:`app.sim.network`)."""
 
     def __init__(self, period_s: float, window_s: float = STATS_WINDOW_S):
         self.period_s = period_s

@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -12,8 +13,8 @@ import viser
 from fastapi.testclient import TestClient
 
 from app.devtools import can_bind, free_port
-from app.live import LiveRunner
-from app.server import create_app
+from app.sim.runner import LiveRunner
+from app.web.server import create_app
 from drrl_core.controllers import controller_names
 
 
@@ -64,6 +65,15 @@ def test_health_index_docs(client):
     for p in ("/api/state", "/api/config", "/api/target", "/api/reset", "/api/pause",
               "/api/controllers", "/api/metrics", "/api/health"):  # fmt: skip
         assert p in paths
+
+
+OPENAPI = Path(__file__).parent / "data" / "openapi.json"
+"""The API's schema as served before the playground was split into rooms (issue 22): every
+route with its request and answer shapes. A deliberate API change rewrites this file."""
+
+
+def test_the_api_schema_is_the_recorded_one(client):
+    assert client.get("/openapi.json").json() == json.loads(OPENAPI.read_text())
 
 
 def test_state_has_the_documented_fields(client):
@@ -270,7 +280,7 @@ def test_results_are_served_read_only_inside_the_folder(client):
 
 
 def test_gui_and_api_change_the_same_state(client, runner):
-    from app.viewer import Viewer
+    from app.view.viewer import Viewer
 
     viewer = Viewer(runner, port=free_port())
     try:
@@ -422,7 +432,7 @@ def test_a_fault_on_a_button_reaches_the_channel_and_a_bad_one_is_422(client, ru
 
 
 def test_compare_runs_a_second_follower_on_the_same_stream(client, runner):
-    from app.viewer import Viewer
+    from app.view.viewer import Viewer
 
     viewer = Viewer(runner, port=free_port())
     try:

@@ -18,10 +18,8 @@ import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 
-from app import lessons
-from app.daemon import DaemonLoop
-from app.live import LiveRunner
-from app.live_cfg import (
+from app.sim import lessons
+from app.sim.config import (
     DELAY_PRESETS,
     MAX_DELAY_MS,
     PLANT_PRESETS,
@@ -29,9 +27,11 @@ from app.live_cfg import (
     SPEED_RANGE,
     LiveCfg,
 )
-from app.network import NOW_TOL_S, staircase
-from app.proxy import VISER_HOST
-from app.scene import (
+from app.sim.daemon import DaemonLoop
+from app.sim.network import NOW_TOL_S, staircase
+from app.sim.runner import LiveRunner
+from app.view.pacer import VIEW_HZ, ViewPacer
+from app.view.scene import (
     COMPARE_RGB,
     ESTIMATE_RGB,
     FOLLOWER_TRAIL_RGB,
@@ -50,7 +50,7 @@ from app.scene import (
     torque_text,
     trail_segments,
 )
-from app.view_pacer import VIEW_HZ, ViewPacer
+from app.web.proxy import VISER_HOST
 from drrl_core.channel import RECEIVERS
 from drrl_core.operator import LEADER_MODES, clamp_target
 from drrl_core.panda import TORQUE_LIMIT_NM
@@ -109,7 +109,7 @@ class Viewer:
     def __init__(self, runner: LiveRunner, port: int = 8080):
         self.runner = runner
         # Loopback only, always: beyond this machine the view is reached through the API's
-        # port (``app.proxy``), where the server's token guards it.
+        # port (``app.web.proxy``), where the server's token guards it.
         self.server = viser.ViserServer(
             host=VISER_HOST, port=port, label="drrl playground", verbose=False
         )
@@ -680,7 +680,7 @@ class Viewer:
         next_t = time.perf_counter()
         while not stop.is_set():
             # The simulation first: the view's rate follows the loop's real time (see
-            # app.view_pacer); motion matters more than frame rate.
+            # app.view.pacer); motion matters more than frame rate.
             rtf = 0.0 if self.runner.paused else self.runner.realtime_factor
             period = self.pacer.period_s(rtf, time.perf_counter())
             try:

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from app.cli import main
+from app.devtools.cli import main
 
 RUN_KEYS = {
     "controller",
@@ -103,7 +103,7 @@ def test_bench_output_is_well_formed(tmp_path):
         [
             sys.executable,
             "-m",
-            "app.cli",
+            "app.devtools.cli",
             "bench",
             "--controller",
             "oracle-ahead",
@@ -132,7 +132,7 @@ def test_bench_output_is_well_formed(tmp_path):
 
 
 def test_eval_scale_flags_are_checked(tmp_path, capsys, monkeypatch):
-    from app.cli import main
+    from app.devtools.cli import main
 
     with pytest.raises(SystemExit) as e:
         main(["eval", "--controller", "hold", "--workers", "0", "--out", str(tmp_path)])
@@ -148,7 +148,7 @@ def test_eval_scale_flags_are_checked(tmp_path, capsys, monkeypatch):
 
 
 def test_a_training_sweep_cannot_resume_all_seeds_at_once(tmp_path, capsys):
-    from app.cli import main
+    from app.devtools.cli import main
 
     with pytest.raises(SystemExit) as e:
         main(["train-pmdc", "--out", str(tmp_path), "--seeds", "1", "2", "--resume"])

@@ -1,7 +1,7 @@
 import threading
 import time
 
-from app.daemon import DaemonLoop
+from app.sim.daemon import DaemonLoop
 
 
 def test_a_daemon_loop_starts_once_stops_and_restarts():

@@ -1,4 +1,4 @@
-"""The 3D view through the API's port (``app/proxy.py``): viser on loopback only, its page and
+"""The 3D view through the API's port (``app/web/proxy.py``): viser on loopback only, its page and
 WebSocket under ``/viser``, and no control path without the token when the server has one.
 
 Real servers on free loopback ports: a ``Playground`` with a token (as one bound beyond
@@ -17,8 +17,8 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app.devtools import can_bind, free_port
-from app.proxy import COOKIE
-from app.server import Playground, ServeCfg
+from app.web.proxy import COOKIE
+from app.web.server import Playground, ServeCfg
 
 TOKEN = "proxy-test-token"
 BEARER = {"Authorization": f"Bearer {TOKEN}"}

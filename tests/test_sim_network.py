@@ -1,12 +1,12 @@
-"""The delay view (app/network.py): the configured age distribution, the held ages' histogram
+"""The delay view (app/sim/network.py): the configured age distribution, the held ages' histogram
 and the packet timeline, checked against the channel itself and through the runner."""
 
 import numpy as np
 import pytest
 
-from app.live import LiveRunner
-from app.live_cfg import LiveCfg
-from app.network import TIMELINE_S, age_histogram, staircase, timeline
+from app.sim.config import LiveCfg
+from app.sim.network import TIMELINE_S, age_histogram, staircase, timeline
+from app.sim.runner import LiveRunner
 from drrl_core.channel import ChannelCfg, StateChannel, parse_delay
 from drrl_core.timing import CONTROL_PERIOD_S as DT
 

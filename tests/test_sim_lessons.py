@@ -3,9 +3,9 @@ captions say."""
 
 import pytest
 
-from app.lessons import LESSONS, VARIANTS, lesson, start
-from app.live import LiveRunner
-from app.live_cfg import LiveCfg
+from app.sim.config import LiveCfg
+from app.sim.lessons import LESSONS, VARIANTS, lesson, start
+from app.sim.runner import LiveRunner
 from drrl_core.faults import parse_fault
 
 
@@ -48,7 +48,7 @@ def test_no_prediction_diverges_and_the_predictor_does_not():
 def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):
     from fastapi.testclient import TestClient
 
-    from app.server import create_app
+    from app.web.server import create_app
 
     runner = LiveRunner()
     try:

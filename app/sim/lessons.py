@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from app.live import VIEW_DEFAULTS
+from app.sim.runner import VIEW_DEFAULTS
 
 VARIANTS = ("A", "B")
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.history import History, Snapshot, rest_record
+from app.sim.history import History, Snapshot, rest_record
 from drrl_core.channel import Received
 from drrl_core.controllers import AgentContext, make_controller
 from drrl_core.kinematics import TcpKinematics

@@ -13,7 +13,7 @@ SameSite=Strict cookie that carries a key derived from the token (never the toke
 then redirects to a URL without the token. Every ``/viser`` request, and the WebSocket's
 upgrade, then needs that cookie, ``Authorization: Bearer <token>`` or ``?token=``; without
 it the answer is 401 and, for the WebSocket, viser is never reached. The cookie grants the
-view only: the API's mutating calls still need the Bearer header (``app.server``).
+view only: the API's mutating calls still need the Bearer header (``app.web.server``).
 """
 
 from __future__ import annotations

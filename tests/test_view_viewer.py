@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from app.viewer import time_range
+from app.view.viewer import time_range
 
 
 def test_the_time_range_covers_the_data_in_half_second_steps():

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from app.cli import main
+from app.devtools.cli import main
 from drrl_core.controllers import controller_names
 
 
