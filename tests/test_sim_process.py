@@ -1,5 +1,6 @@
 """The simulation process: reads from the published state, changes as commands, clean stop."""
 
+import inspect
 import os
 import signal
 import time
@@ -9,6 +10,8 @@ import pytest
 
 from app.sim.config import LiveCfg
 from app.sim.process import SimClient, SimProcessError
+from app.sim.protocol import COMMANDS, PUBLISHED, Runner
+from app.sim.runner import LiveRunner
 from drrl_core.operator import WorkspaceError
 
 
@@ -24,6 +27,34 @@ def _wait(pred, timeout_s=20.0):
     while not pred():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.02)
+
+
+def _surface() -> set[str]:
+    """The members :class:`Runner` declares: its attributes and its methods."""
+    own = {n for n in vars(Runner) if not n.startswith("_")}
+    return own | set(Runner.__annotations__)
+
+
+def test_the_client_and_the_runner_expose_the_same_surface(sim):
+    surface = _surface()
+    assert set(COMMANDS) <= surface and set(PUBLISHED) <= surface
+    runner = LiveRunner()
+    try:
+        for name in sorted(surface):
+            assert hasattr(runner, name), f"LiveRunner lacks {name}"
+            assert hasattr(sim, name), f"SimClient lacks {name}"
+            want = getattr(Runner, name, None)
+            if callable(want):  # a method: its parameters first on both sides, then defaults
+                params = list(inspect.signature(want).parameters)[1:]
+                for side in (runner, sim):
+                    got = inspect.signature(getattr(side, name)).parameters
+                    extra = [p.default for n, p in got.items() if n not in params]
+                    assert list(got)[: len(params)] == params, (type(side).__name__, name)
+                    assert inspect.Parameter.empty not in extra, (type(side).__name__, name)
+        for name in PUBLISHED:  # the client's reading is the child's runner's value
+            assert type(getattr(sim, name)) is type(getattr(runner, name)), name
+    finally:
+        runner.stop()
 
 
 def test_reads_come_from_the_running_child(sim):

@@ -21,14 +21,14 @@ port on the way out.
 
 from __future__ import annotations
 
+import inspect
 import multiprocessing as mp
 import signal
 import threading
 from typing import Any
 
-import numpy as np
-
 from app.sim.config import LiveCfg
+from app.sim.protocol import COMMANDS, PUBLISHED, Runner
 from app.sim.recording import RecordingNotFound
 from drrl_core.operator import WorkspaceError
 from drrl_core.threads import limit_threads
@@ -48,18 +48,10 @@ class SimProcessError(RuntimeError):
 
 
 def _state(runner, viewer, with_stats: bool) -> dict:
-    out = {
-        "snapshot": runner.snapshot(),
-        "cfg": runner.cfg,
-        "paused": runner.paused,
-        "total_steps": runner.total_steps,
-        "divergences": runner.divergences,
-        "realtime_factor": runner.realtime_factor,
-        "running": runner.running,
-        "view_clients": 0 if viewer is None else len(viewer.server.get_clients()),
-        "view_frames": 0 if viewer is None else viewer.frames,
-        "view": dict(runner.view),
-    }
+    out = {name: getattr(runner, name) for name in PUBLISHED}
+    out["snapshot"] = runner.snapshot()
+    out["view_clients"] = 0 if viewer is None else len(viewer.server.get_clients())
+    out["view_frames"] = 0 if viewer is None else viewer.frames
     if with_stats:
         out["metrics"] = runner.metrics()
         out["chart"] = runner.chart_data()
@@ -130,6 +122,8 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
             if name == "stop":
                 break
             try:
+                if name not in COMMANDS:
+                    raise ValueError(f"not a command of the runner: {name!r}")
                 value = getattr(runner, name)(*args)
                 reply = ("ok", value, _state(runner, viewer, True))
             except Exception as e:  # noqa: BLE001  (the parent re-raises it)
@@ -147,8 +141,10 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
 
 
 class SimClient:
-    """The parent's side: what :func:`app.web.server.create_app` needs of a runner, answered
-    from the latest published state (reads) or by a command to the child (changes)."""
+    """The parent's side: the :class:`~app.sim.protocol.Runner` that
+    :func:`app.web.server.create_app` needs, answered from the latest published state
+    (:data:`~app.sim.protocol.PUBLISHED`) or by a command to the child
+    (:data:`~app.sim.protocol.COMMANDS`), plus the process's own counters."""
 
     def __init__(self, live_cfg: LiveCfg | None = None, viser_port: int | None = 8080,
                  start_timeout_s: float = 90.0):  # fmt: skip
@@ -194,27 +190,7 @@ class SimClient:
             if kind == "state":
                 self._state = {**self._state, **payload}  # one swap: readers never see half
 
-    # -- reads: the latest published state --------------------------------------------------
-
-    @property
-    def cfg(self) -> LiveCfg:
-        return self._state["cfg"]
-
-    @property
-    def paused(self) -> bool:
-        return self._state["paused"]
-
-    @property
-    def total_steps(self) -> int:
-        return self._state["total_steps"]
-
-    @property
-    def divergences(self) -> int:
-        return self._state["divergences"]
-
-    @property
-    def realtime_factor(self) -> float:
-        return self._state["realtime_factor"]
+    # -- reads: the latest published state (and the commands, added below) ---------------
 
     @property
     def running(self) -> bool:
@@ -245,8 +221,6 @@ class SimClient:
         stride = max(1, -(-len(chart[0]) // max_points))  # ceil: at most max_points
         return tuple(c[::stride] for c in chart)
 
-    # -- changes: commands to the child -----------------------------------------------------
-
     def _call(self, name: str, *args):
         with self._lock:
             if self._closed or not self._proc.is_alive():
@@ -266,61 +240,6 @@ class SimClient:
         value, state = rest
         self._state = {**self._state, **state}
         return value
-
-    def apply(self, patch: dict) -> LiveCfg:
-        return self._call("apply", dict(patch))
-
-    def set_target(self, position_m) -> np.ndarray:
-        return self._call("set_target", np.asarray(position_m, dtype=float))
-
-    def reset(self) -> None:
-        self._call("reset")
-
-    def set_paused(self, paused: bool) -> None:
-        self._call("set_paused", bool(paused))
-
-    def step(self, n: int = 1) -> None:
-        self._call("step", int(n))
-
-    def inject_fault(self, spec: str) -> dict:
-        return self._call("inject_fault", str(spec))
-
-    def clear_faults(self) -> None:
-        self._call("clear_faults")
-
-    def refresh_controllers(self) -> list[str]:
-        return self._call("refresh_controllers")
-
-    @property
-    def view(self) -> dict:
-        return self._state["view"]
-
-    def set_view(self, patch: dict) -> dict:
-        return self._call("set_view", dict(patch))
-
-    def belief(self) -> dict:
-        return self._call("belief")
-
-    def network(self) -> dict:
-        return self._call("network")
-
-    def record(self, on: bool) -> dict:
-        return self._call("record", bool(on))
-
-    def list_recordings(self) -> list[dict]:
-        return self._call("list_recordings")
-
-    def export_recording(self, rec_id: str, fmt: str = "json"):
-        return self._call("export_recording", str(rec_id), str(fmt))
-
-    def upload_recording(self, data: dict) -> dict:
-        return self._call("upload_recording", data)
-
-    def replay(self, rec_id: str | None) -> dict | None:
-        return self._call("replay", rec_id)
-
-    def seek(self, t_s: float) -> dict:
-        return self._call("seek", float(t_s))
 
     def start(self) -> None:
         """The child steps from its start; nothing to do (the runner's interface)."""
@@ -347,3 +266,25 @@ class SimClient:
         reader = getattr(self, "_reader", None)  # absent when the start itself failed
         if reader is not None:
             reader.join(2.0)
+
+
+def _reading(name: str) -> property:
+    return property(lambda self: self._state[name], doc=f"The child's latest ``{name}``.")
+
+
+def _command(name: str):
+    def forward(self, *args):
+        return self._call(name, *args)
+
+    proto = getattr(Runner, name)
+    forward.__name__, forward.__qualname__ = name, f"SimClient.{name}"
+    forward.__signature__ = inspect.signature(proto)
+    forward.__doc__ = f"Runs :meth:`~app.sim.runner.LiveRunner.{name}` in the child."
+    return forward
+
+
+for _name in PUBLISHED:
+    if _name not in vars(SimClient):  # ``running`` also asks whether the child lives
+        setattr(SimClient, _name, _reading(_name))
+for _name in COMMANDS:
+    setattr(SimClient, _name, _command(_name))
