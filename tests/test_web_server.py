@@ -73,7 +73,9 @@ route with its request and answer shapes. A deliberate API change rewrites this 
 
 
 def test_the_api_schema_is_the_recorded_one(client):
-    assert client.get("/openapi.json").json() == json.loads(OPENAPI.read_text())
+    served, recorded = client.get("/openapi.json").json(), json.loads(OPENAPI.read_text())
+    assert served == recorded
+    assert list(served["paths"]) == list(recorded["paths"])  # the order /docs lists them in
 
 
 def test_state_has_the_documented_fields(client):

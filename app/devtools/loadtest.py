@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from app.devtools.served import CONFIG_CYCLE, served, server_tracebacks
-from app.web.server import STREAM_HZ
+from app.web.routes.state import STREAM_HZ
 
 
 @dataclass(frozen=True)

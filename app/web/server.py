@@ -1,17 +1,16 @@
 """The playground's web server: a FastAPI app over the simulation (a :class:`SimClient` of the
-simulation process, or a :class:`LiveRunner` in this process for tests), beside viser.
+simulation process, or a :class:`~app.sim.runner.LiveRunner` in this process for tests).
 
-``create_app`` builds the REST + WebSocket API, serves ``static/index.html`` and the
-benchmark results read-only, and reaches the 3D view (viser, on loopback only) through its
-own port under ``/viser/`` (``app.web.proxy``, behind the token when there is one); ``serve``
-runs it all in one process (``drrl serve``).
+``create_app`` includes one router per feature (``app.web.routes``), turns a refused change
+(``ValueError``) into one 422 and an unknown recording into a 404, serves the benchmark
+results read-only, and reaches the 3D view (viser, on loopback only) through its own port
+under ``/viser/`` (``app.web.proxy``, behind the token when there is one). :class:`Playground`
+runs it beside the simulation process (``drrl serve``).
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
-import hmac
 import ipaddress
 import signal
 import sys
@@ -19,61 +18,26 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
 
 import uvicorn
-from fastapi import (
-    Body,
-    Depends,
-    FastAPI,
-    Header,
-    HTTPException,
-    Request,
-    WebSocket,
-    WebSocketDisconnect,
-)
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from app.sim import lessons
 from app.sim.config import LiveCfg
 from app.sim.process import SimClient
+from app.sim.protocol import Runner
 from app.sim.recording import RecordingNotFound
-from app.sim.runner import LiveRunner
 from app.web.api_docs import add_offline_docs
+from app.web.deps import ApiCfg
 from app.web.proxy import VISER_HOST, add_view_proxy
-from app.web.schemas import (
-    BeliefOut,
-    ConfigOut,
-    ConfigPatch,
-    ControllerOut,
-    FaultIn,
-    FaultOut,
-    HealthOut,
-    LessonIn,
-    LessonOut,
-    MetricsOut,
-    NetworkOut,
-    PauseIn,
-    RecordIn,
-    RecordingOut,
-    ReplayIn,
-    ReplayOut,
-    ResultsDir,
-    SeekIn,
-    StateOut,
-    StepIn,
-    TargetIn,
-    ViewOut,
-    ViewPatch,
-)
+from app.web.routes import faults, info, lessons, recordings, run, state, view
+from app.web.routes.state import StateJson
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 STATIC_DIR = REPO_ROOT / "static"
 RESULTS_DIR = REPO_ROOT / "results"
-STREAM_HZ = 30.0
-RESULT_SUFFIXES = (".md", ".json", ".png", ".csv")
 
 
 @dataclass(frozen=True)
@@ -119,57 +83,8 @@ def is_loopback(host: str) -> bool:
         return False  # a host name other than localhost: treat as exposed
 
 
-def _unprocessable(e: Exception) -> HTTPException:
-    return HTTPException(status_code=422, detail=str(e))
-
-
-def _check_trace_path(delay: str | None, trace_root: Path) -> None:
-    """A ``trace:PATH`` from the web may only name a file inside ``trace_root``: the trace
-    reader's error messages quote the file, and no other file of the host is the web's."""
-    if delay is None or not delay.strip().startswith("trace:"):
-        return
-    path = Path(delay.strip()[len("trace:") :])
-    full = (trace_root / path).resolve()
-    if not full.is_relative_to(trace_root.resolve()):
-        raise ValueError(f"trace files must lie inside {trace_root} (the server's folder)")
-
-
-def _check_upload_traces(body, trace_root: Path) -> None:
-    """The delay specs an uploaded recording names (its config's and its changes') pass
-    :func:`_check_trace_path`, as in ``PUT /api/config``."""
-    if not isinstance(body, dict):
-        return  # refused by the runner, naming what it is
-    events = body.get("events")
-    cfgs = [("config", body.get("config"))]
-    if isinstance(events, list):
-        cfgs += [(f"events[{i}].cfg", e.get("cfg")) for i, e in enumerate(events)
-                 if isinstance(e, dict)]  # fmt: skip
-    for where, c in cfgs:
-        if isinstance(c, dict) and isinstance(c.get("delay"), str):
-            try:
-                _check_trace_path(c["delay"], trace_root)
-            except ValueError as e:
-                raise ValueError(f"recording upload: {where}.delay: {e}") from None
-
-
-def _list_results(results_dir: Path) -> list[ResultsDir]:
-    if not results_dir.is_dir():
-        return []
-    out = []
-    for d in sorted(p for p in results_dir.iterdir() if p.is_dir() and not p.is_symlink()):
-        files = sorted(
-            f"{d.name}/{f.name}"
-            for f in d.iterdir()
-            if f.is_file() and not f.is_symlink() and f.suffix in RESULT_SUFFIXES
-        )
-        if files:
-            mtime = max((results_dir / f).stat().st_mtime for f in files)
-            out.append(ResultsDir(name=d.name, modified=mtime, files=files))
-    return sorted(out, key=lambda r: -r.modified)
-
-
 def create_app(
-    runner: LiveRunner | SimClient,
+    runner: Runner,
     viser_port: int | None = None,
     results_dir: Path = RESULTS_DIR,
     static_dir: Path = STATIC_DIR,
@@ -179,7 +94,6 @@ def create_app(
     """The API over ``runner``. The runner's thread is started and stopped by the caller.
     ``trace_root`` (default: the working directory) holds the delay traces the API may use.
     With ``viser_port``, the 3D view on ``127.0.0.1:viser_port`` is proxied at ``/viser/``."""
-    trace_root = Path.cwd() if trace_root is None else trace_root
     app = FastAPI(
         title="drrl playground",
         description="Leader and follower Panda under stochastic delays (DR-RL), live. "
@@ -190,273 +104,17 @@ def create_app(
     )
     add_offline_docs(app)
     app.state.runner = runner
-
-    def authorised(authorization: str | None = Header(None)) -> None:
-        """With a token (a server bound beyond loopback), every mutating call must carry
-        ``Authorization: Bearer <token>``."""
-        if token is None:
-            return
-        if authorization is None or not hmac.compare_digest(
-            authorization.encode(), f"Bearer {token}".encode()
-        ):
-            raise HTTPException(status_code=401, detail="this server needs its token: send "
-                                "the header 'Authorization: Bearer <token>'")  # fmt: skip
-
-    guarded = [Depends(authorised)]
-
-    @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        # One readable message naming each bad field; the offending input is not echoed
-        # (it may hold NaN, which JSON cannot carry).
-        errors = [
-            {"loc": [str(p) for p in e.get("loc", ()) if p != "body"],
-             "msg": e.get("msg", "").removeprefix("Value error, ")}
-            for e in exc.errors()
-        ]  # fmt: skip
-        text = "; ".join(
-            f"{'.'.join(e['loc'])}: {e['msg']}" if e["loc"] else e["msg"] for e in errors
-        )
-        return JSONResponse(status_code=422, content={"detail": text, "errors": errors})
-
+    app.state.cfg = ApiCfg(viser_port=viser_port, results_dir=results_dir,
+                           static_dir=static_dir, token=token,
+                           trace_root=Path.cwd() if trace_root is None else trace_root)  # fmt: skip
+    app.state.state_json = StateJson(runner)
     app.state.shutdown = threading.Event()
     app.state.exiting = lambda: False  # Playground points this at uvicorn's should_exit
-
-    def state() -> StateOut:
-        return StateOut.of(runner.snapshot(), runner.cfg)
-
-    json_cache: dict = {"key": None, "text": ""}
-
-    def state_json() -> str:
-        """``state()`` as JSON, made once per published snapshot: the simulation process
-        publishes at 100 Hz, and fifty pollers need not serialise the same state fifty
-        times (a runner in this process gives a new snapshot each call: no reuse)."""
-        snap, cfg = runner.snapshot(), runner.cfg
-        key = (id(snap), id(cfg))
-        if json_cache["key"] != key:
-            text = StateOut.of(snap, cfg).model_dump_json()
-            json_cache.update(key=key, text=text, refs=(snap, cfg))  # refs keep the ids valid
-        return json_cache["text"]
-
-    def config() -> ConfigOut:
-        return ConfigOut.of(runner.cfg, runner.paused)
-
-    @app.get("/", include_in_schema=False)
-    def index() -> FileResponse:
-        return FileResponse(static_dir / "index.html", media_type="text/html")
-
-    @app.get("/api/health", response_model=HealthOut)
-    def health() -> HealthOut:
-        return HealthOut(status="ok", viser_port=viser_port, sim_running=runner.running)
-
-    @app.get("/api/state", response_model=StateOut)
-    async def get_state() -> Response:
-        """Simulation time, both robots, error, sample age, real-time factor."""
-        return Response(state_json(), media_type="application/json")
-
-    @app.get("/api/config", response_model=ConfigOut)
-    def get_config() -> ConfigOut:
-        return config()
-
-    @app.put("/api/config", response_model=ConfigOut, dependencies=guarded)
-    def put_config(patch: ConfigPatch) -> ConfigOut:
-        """Change any subset of the config. Validated completely before the running
-        simulation is touched; a rejected change (422) leaves it as it was."""
-        try:
-            _check_trace_path(patch.delay, trace_root)
-            runner.apply(patch.as_patch())
-        except ValueError as e:
-            raise _unprocessable(e) from None
-        return config()
-
-    @app.post("/api/target", response_model=StateOut, dependencies=guarded)
-    def post_target(target: TargetIn) -> StateOut:
-        """Move the leader's target (m, leader base frame); switches the leader to drag."""
-        try:
-            runner.set_target(target.position)
-        except ValueError as e:
-            raise _unprocessable(e) from None
-        return state()
-
-    @app.post("/api/fault", response_model=FaultOut, dependencies=guarded)
-    def post_fault(body: FaultIn) -> FaultOut:
-        """Inject a network fault now (the specs of ``drrl eval --fault``; T counts from
-        now): ``outage:0:2``, ``burst:0:2:0.5``, ``spike:0.05:300`` (until cleared)."""
-        try:
-            return FaultOut(**runner.inject_fault(body.spec))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.get("/api/lessons")
-    def get_lessons() -> list[dict]:
-        """The one-click scenes: each a caption and two settings, A and B (config patches,
-        and a fault where the lesson has one)."""
-        return [les.to_dict() for les in lessons.LESSONS]
-
-    @app.post("/api/lesson", response_model=LessonOut, dependencies=guarded)
-    def post_lesson(body: LessonIn) -> LessonOut:
-        """Show setting A or B of a lesson: its config (every field it names), then its
-        fault. An unknown lesson is a 422 and changes nothing."""
-        try:
-            return LessonOut(**lessons.start(runner, body.name, body.variant))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.delete("/api/fault", response_model=StateOut, dependencies=guarded)
-    def delete_fault() -> StateOut:
-        """Clear every injected fault."""
-        runner.clear_faults()
-        return state()
-
-    @app.post("/api/reset", response_model=StateOut, dependencies=guarded)
-    def post_reset() -> StateOut:
-        """Restart the loop: the follower at rest on the leader's current configuration."""
-        runner.reset()
-        return state()
-
-    @app.post("/api/pause", response_model=ConfigOut, dependencies=guarded)
-    def post_pause(body: PauseIn | None = Body(None)) -> ConfigOut:
-        """Pause or resume (``{"paused": true|false}``); without a body, toggle."""
-        want = body.paused if body is not None and body.paused is not None else not runner.paused
-        runner.set_paused(want)
-        return config()
-
-    @app.post("/api/step", response_model=StateOut, dependencies=guarded)
-    def post_step(body: StepIn | None = Body(None)) -> StateOut:
-        """Advance ``n`` control steps at once (meant for a paused simulation)."""
-        runner.step(body.n if body is not None else 1)
-        return state()
-
-    @app.post("/api/record", response_model=RecordingOut, dependencies=guarded)
-    def post_record(body: RecordIn) -> RecordingOut:
-        """Start (``{"on": true}``: the loop restarts at rest, a known start) or stop a
-        recording. Recordings are kept in memory: the last 8, each at most 60 s."""
-        try:
-            return RecordingOut(**runner.record(body.on))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.get("/api/recordings", response_model=list[RecordingOut])
-    def get_recordings() -> list[RecordingOut]:
-        """The recordings in memory, newest first."""
-        return [RecordingOut(**r) for r in runner.list_recordings()]
-
-    @app.post("/api/recordings", response_model=RecordingOut, dependencies=guarded)
-    def post_recording(body: Any = Body(..., description="a JSON download")) -> RecordingOut:
-        """Load a recording's JSON download again, under a new id, to replay it (``POST
-        /api/replay``). Validated completely (at most 60 s of steps); a 422 names the bad
-        field, and the running simulation is not touched."""
-        try:
-            _check_upload_traces(body, trace_root)
-            return RecordingOut(**runner.upload_recording(body))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.get("/api/recordings/{rec_id}", responses={404: {"description": "no such recording"}})
-    def get_recording(rec_id: str, format: Literal["json", "csv"] = "json") -> Response:
-        """A recording: ``json`` (summary, config, events, the drrl eval command, every
-        step's columns) or ``csv`` (t,x,y,z first: a ``csv:`` reference of drrl eval)."""
-        try:
-            out = runner.export_recording(rec_id, format)
-        except RecordingNotFound as e:
-            raise HTTPException(status_code=404, detail=str(e)) from None
-        name = f"{rec_id}.{format}"
-        disposition = {"content-disposition": f'attachment; filename="{name}"'}
-        if format == "csv":
-            return PlainTextResponse(out, media_type="text/csv", headers=disposition)
-        return JSONResponse(out, headers=disposition)
-
-    @app.post("/api/replay", response_model=ReplayOut | None, dependencies=guarded)
-    def post_replay(body: ReplayIn) -> ReplayOut | None:
-        """Replay a recording from its start (``{"id": ID}``; its config, seed and the
-        leader's recorded targets), or stop the replay (``{"id": null}``). Pause with
-        ``/api/pause``, slow down with ``sim_speed``, scrub with ``/api/replay/seek``."""
-        try:
-            out = runner.replay(body.id)
-        except RecordingNotFound as e:
-            raise HTTPException(status_code=404, detail=str(e)) from None
-        except ValueError as e:
-            raise _unprocessable(e) from None
-        return None if out is None else ReplayOut(**out)
-
-    @app.post("/api/replay/seek", response_model=ReplayOut, dependencies=guarded)
-    def post_replay_seek(body: SeekIn) -> ReplayOut:
-        """Scrub the replay to ``t_s`` s from the recording's start."""
-        try:
-            return ReplayOut(**runner.seek(float(body.t_s)))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.get("/api/view", response_model=ViewOut)
-    def get_view() -> ViewOut:
-        """What the 3D view draws beyond the robots (the GUI's "What the agent believes")."""
-        return ViewOut(**runner.view)
-
-    @app.put("/api/view", response_model=ViewOut, dependencies=guarded)
-    def put_view(patch: ViewPatch) -> ViewOut:
-        """Turn the belief arms, the rollout line and the compare arm on or off."""
-        try:
-            return ViewOut(**runner.set_view(patch.as_patch()))
-        except ValueError as e:
-            raise _unprocessable(e) from None
-
-    @app.get("/api/belief", response_model=BeliefOut)
-    def get_belief() -> BeliefOut:
-        """The agent's sample and estimate (joints) and the estimator's rollout (TCPs)."""
-        return BeliefOut(**runner.belief())
-
-    @app.get("/api/network", response_model=NetworkOut)
-    def get_network() -> NetworkOut:
-        """The delay itself: the ages of the samples held over the last 10 s beside the
-        configured delay (a histogram), and the last 2 s of packets (send, arrival, lost)."""
-        return NetworkOut.of(runner.network())
-
-    @app.get("/api/controllers", response_model=list[ControllerOut])
-    def get_controllers() -> list[ControllerOut]:
-        """Every registered controller; ``available`` is false (with the reason) for one that
-        cannot be built here, such as a learned one whose weights file is missing or corrupt."""
-        from drrl_core.controllers import controller_names, get_spec
-
-        runner.refresh_controllers()
-        out = []
-        for n in controller_names():
-            spec = get_spec(n)
-            err = runner.unavailable.get(n)
-            out.append(ControllerOut(name=n, description=spec.description,
-                                     privileged=spec.privileged, available=err is None,
-                                     error=err))  # fmt: skip
-        return out
-
-    @app.get("/api/metrics", response_model=MetricsOut)
-    def get_metrics() -> MetricsOut:
-        """Error statistics over the last 10 s of simulated time, cost and resets."""
-        return MetricsOut(**runner.metrics())
-
-    @app.get("/api/results", response_model=list[ResultsDir])
-    def get_results() -> list[ResultsDir]:
-        """Benchmark result folders under ``/results/``, newest first."""
-        return _list_results(results_dir)
-
-    @app.websocket("/api/stream")
-    async def stream(ws: WebSocket) -> None:
-        """The state (as ``GET /api/state``) at 30 Hz."""
-        await ws.accept()
-        try:
-            # Leave as soon as the server begins to stop, so a connected page never holds
-            # up Ctrl-C until uvicorn's graceful-shutdown timeout.
-            period = 1.0 / STREAM_HZ
-            next_t = time.perf_counter()
-            while not (app.state.shutdown.is_set() or app.state.exiting()):
-                await ws.send_text(state_json())
-                # A fixed schedule, so that the time of sending does not lower the rate; a
-                # client that fell far behind restarts it instead of receiving a burst.
-                next_t += period
-                wait = next_t - time.perf_counter()
-                if wait < -period:
-                    next_t, wait = time.perf_counter(), 0.0
-                await asyncio.sleep(max(wait, 0.0))
-        except (WebSocketDisconnect, RuntimeError):
-            pass  # the client left, or the server is shutting down
-
+    app.add_exception_handler(RequestValidationError, _invalid)
+    app.add_exception_handler(ValueError, _unprocessable)
+    app.add_exception_handler(RecordingNotFound, _not_found)
+    for feature in (state, faults, lessons, run, recordings, view, info):
+        app.include_router(feature.router)
     if viser_port is not None:
         add_view_proxy(app, viser_port, token,
                        lambda: app.state.shutdown.is_set() or app.state.exiting())  # fmt: skip
@@ -464,6 +122,28 @@ def create_app(
         # StaticFiles serves only files inside the folder (it refuses ../ and symlinks out).
         app.mount("/results", StaticFiles(directory=results_dir), name="results")
     return app
+
+
+async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    """One readable message naming each bad field; the offending input is not echoed (it
+    may hold NaN, which JSON cannot carry)."""
+    errors = [
+        {"loc": [str(p) for p in e.get("loc", ()) if p != "body"],
+         "msg": e.get("msg", "").removeprefix("Value error, ")}
+        for e in exc.errors()
+    ]  # fmt: skip
+    text = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" if e["loc"] else e["msg"] for e in errors)
+    return JSONResponse(status_code=422, content={"detail": text, "errors": errors})
+
+
+async def _unprocessable(_request: Request, exc: ValueError) -> JSONResponse:
+    """A change the runner refused (a bad config, target, fault, recording...): 422 with its
+    message; the running simulation is as it was."""
+    return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+
+async def _not_found(_request: Request, exc: RecordingNotFound) -> JSONResponse:
+    return JSONResponse(status_code=404, content={"detail": str(exc)})
 
 
 class _Server(uvicorn.Server):
