@@ -37,7 +37,7 @@ def test_a_recording_starts_at_rest_and_keeps_every_step(runner):
                                            "steps": 300}  # fmt: skip
     out = runner.record(False)
     assert not out["recording"] and out["steps"] == 300
-    rec = runner.recordings.get("rec-0001")
+    rec = runner.recorder.store.get("rec-0001")
     rows = rec.rows
     assert rows.shape == (300, len(COLUMNS))
     assert rows[:, COL["step"]].tolist() == list(range(300))
@@ -45,7 +45,7 @@ def test_a_recording_starts_at_rest_and_keeps_every_step(runner):
     assert np.isnan(rows[:, COL["compare_error_m"]]).all()  # no compare follower
     assert runner.record(False) == {"id": None, "recording": False}  # nothing running
     runner.step(10)
-    assert runner.recordings.get("rec-0001").n == 300  # stopped means stopped
+    assert runner.recorder.store.get("rec-0001").n == 300  # stopped means stopped
 
 
 def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, capsys):
@@ -66,7 +66,7 @@ def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, c
     path.write_text(text)
     header = next(csv.reader(io.StringIO(text)))
     assert header[:4] == ["t", "x", "y", "z"] and header[4:] == list(COLUMNS)
-    args = eval_command(runner.recordings.get(rid), str(path))[1:]
+    args = eval_command(runner.recorder.store.get(rid), str(path))[1:]
     assert args[:2] == ["eval", "--controller"]
     out = tmp_path / "eval"
     assert main([*args, "--out", str(out), "--workers", "1", "--no-plots"]) == 0
@@ -100,7 +100,7 @@ def _record_a_busy_run(runner, steps=(100, 150, 100, 100, 100, 150, 100), reset=
 
 def test_a_replay_repeats_the_recording_exactly_and_scrubs(runner):
     rid = _record_a_busy_run(runner)
-    rec = runner.recordings.get(rid)
+    rec = runner.recorder.store.get(rid)
     kinds = [e["kind"] for e in rec.events]
     assert {"config", "target", "fault", "reset"} <= set(kinds) and not rec.exact_for_eval
     live_cfg = runner.cfg
@@ -111,7 +111,7 @@ def test_a_replay_repeats_the_recording_exactly_and_scrubs(runner):
     for _ in range(rec.n + 20):  # past the end it holds
         runner.step(1)
         replayed.append(runner.snapshot().record.follower_q)
-    st = runner._replay.status(False)
+    st = runner.recorder.replay.status(False)
     assert st["done"] and st["step"] == rec.n and st["desync"] == ""
     assert st["max_deviation_rad"] <= 1e-9  # bit for bit, in fact
     np.testing.assert_allclose(replayed[: rec.n], _follower_q(rec.rows), atol=1e-9, rtol=0)
@@ -215,7 +215,7 @@ def test_bad_recording_requests_name_the_problem(client, runner, method, path, b
     loop = runner.loop
     r = client.request(method.upper(), path, json=body)
     assert r.status_code == status and message in r.json()["detail"]
-    assert runner.loop is loop and runner._recording is None  # nothing started or rebuilt
+    assert runner.loop is loop and runner.recorder.recording is None  # nothing started or rebuilt
 
 
 # -- upload -----------------------------------------------------------------------------------
@@ -228,7 +228,7 @@ def _download(runner, rid: str) -> dict:
 
 def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     rid = _record_a_busy_run(runner)
-    rec = runner.recordings.get(rid)
+    rec = runner.recorder.store.get(rid)
     body = _download(runner, rid)
     assert body["targets"] == len(body["target_calls"]) == len(rec.targets)  # count kept
     assert body["lookahead_steps"] == 13 and body["events"][0]["cfg"]["compare"] == "hold"
@@ -236,7 +236,7 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     assert up["id"] not in (rid, body["id"]) and up["id"] == "rec-0002"  # the server's id
     assert not up["recording"] and up["steps"] == rec.n == 700 and up["events"] == 6
     assert up["mean_error_m"] == rec.summary()["mean_error_m"]
-    loaded = runner.recordings.get(up["id"])
+    loaded = runner.recorder.store.get(up["id"])
     assert loaded.cfg == rec.cfg and loaded.stopped == "uploaded"
     assert [e.get("cfg") for e in loaded.events] == [e.get("cfg") for e in rec.events]
     # Its export is the download again (bar the id, the time and how it ended).
@@ -247,7 +247,7 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     for _ in range(loaded.n):
         runner.step(1)
         replayed.append(runner.snapshot().record.follower_q)
-    st = runner._replay.status(False)
+    st = runner.recorder.replay.status(False)
     assert st["done"] and st["desync"] == "" and st["max_deviation_rad"] == 0.0
     np.testing.assert_allclose(replayed, _follower_q(rec.rows), atol=1e-9, rtol=0)
     assert runner.cfg.loop.delay.text == "paper-high"  # the uploaded change, replayed

@@ -19,7 +19,8 @@ from app.sim import network
 from app.sim.config import LiveCfg
 from app.sim.daemon import DaemonLoop
 from app.sim.history import History, Snapshot, compare_view, rest_record
-from app.sim.recording import COL, Recording, RecordingStore, Replay, row_of
+from app.sim.recorder import Recorder
+from app.sim.recording import Recording, Replay, to_csv, to_json
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
@@ -39,8 +40,6 @@ VIEW_DEFAULTS = {"sample_arm": False, "estimate_arm": False, "rollout": False,
                  "compare_arm": True}  # fmt: skip
 """What the 3D view draws beyond the robots (GUI and ``PUT /api/view``): the belief arms at
 the agent's sample and estimate, the estimator's rollout, the compare follower's arm."""
-TARGET_RING = 256
-"""Steps of IK targets kept (for each step's row of a recording): more than the look-ahead."""
 RTF_MARK_S = 0.5
 RTF_WINDOW_MARKS = 5
 """The real-time factor spans the last 4 marks, 0.5 s apart: about 2 s of wall time."""
@@ -99,11 +98,7 @@ class LiveRunner:
         self.last_compare_divergence: dict | None = None
         self.realtime_factor = 0.0
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
-        self.recordings = RecordingStore()
-        self._recording: Recording | None = None
-        self._replay: Replay | None = None
-        self._live_cfg = self.cfg  # the config to return to after a replay
-        self._targets = np.zeros((TARGET_RING, 3))  # the IK's target of each recent step
+        self.recorder = Recorder(self.period_s)
         self._notify_pending = False
         self.view = dict(VIEW_DEFAULTS)
         self._thread = DaemonLoop(self._run, "drrl-sim")
@@ -167,17 +162,9 @@ class LiveRunner:
         self._at_rest()
 
     def _target_call(self, t_s: float) -> np.ndarray:
-        """The leader's target at loop time ``t_s``: the generator's (drag, autopilot), or in
-        a replay the recorded one; recorded while a recording runs."""
-        x = self._replay.next_target(t_s) if self._replay is not None else self.target(t_s)
-        if self._recording is not None:
-            self._recording.targets.append((float(t_s), x.copy()))
-        k = int(round(t_s / self.period_s))
-        if k == 0:  # a (re)start: the leader rests on it through its look-ahead
-            self._targets[:] = x
-        else:
-            self._targets[k % TARGET_RING] = x
-        return x
+        """The leader's target at loop time ``t_s`` (the generator's: drag, autopilot; the
+        recorded one in a replay)."""
+        return self.recorder.target(t_s, self.target)
 
     def _at_rest(self) -> None:
         """The latest snapshot: the loop before its next step (after a build or reset)."""
@@ -189,7 +176,7 @@ class LiveRunner:
     # -- stepping -------------------------------------------------------------------------
 
     def _step_locked(self) -> None:
-        rp = self._replay
+        rp = self.recorder.replay
         if rp is not None:
             if rp.done:
                 return
@@ -204,13 +191,7 @@ class LiveRunner:
         info = self.loop.controller.info
         est = info.leader.q if info.leader is not None else None
         compare = compare_view(self.loop)
-        if self._recording is not None:
-            target = self._targets[rec.step % TARGET_RING]
-            self._recording.add_row(row_of(rec, target, est, compare, self.t_s, self.period_s))
-            if self._recording.full:
-                self._stop_recording("full")
-        if rp is not None:
-            rp.check(rec.follower_q)
+        self.recorder.after_step(rec, est, compare, self.t_s)
         if rec.diverged or not math.isfinite(rec.error_m):
             self._diverged(self.loop.diverged_reason or "non-finite error")
             return
@@ -238,8 +219,7 @@ class LiveRunner:
             "reason": reason,
             "wall_time": time.time(),
         }
-        if self._recording is not None:
-            self._recording.event("divergence", reason=reason)
+        self.recorder.event("divergence", reason=reason)
         self.loop.reset(self.seed)
         self._at_rest()
 
@@ -254,8 +234,7 @@ class LiveRunner:
             "reason": reason,
             "wall_time": time.time(),
         }
-        if self._recording is not None:
-            self._recording.event("compare_divergence", reason=reason)
+        self.recorder.event("compare_divergence", reason=reason)
         self.loop.compare.reset(self.loop, self.loop.step_index)
         self.loop.compare_record = None
 
@@ -277,7 +256,8 @@ class LiveRunner:
         real time, visible in ``realtime_factor``)."""
         next_t = time.perf_counter()
         while not stop.is_set():
-            if self.paused or (self._replay is not None and self._replay.done):
+            rp = self.recorder.replay
+            if self.paused or (rp is not None and rp.done):
                 self._rtf_marks.clear()
                 time.sleep(0.01)
                 next_t = time.perf_counter()
@@ -339,7 +319,7 @@ class LiveRunner:
             new = self.cfg.patched(patch)
             if new == self.cfg:
                 return new
-            if self._replay is not None:
+            if self.recorder.replay is not None:
                 if set(patch) - {"sim_speed"}:
                     raise ValueError(
                         "a replay is running: only sim_speed (slow motion) may change; stop "
@@ -347,7 +327,8 @@ class LiveRunner:
                     )
                 with self._lock:
                     self.cfg = new
-                    self._live_cfg = replace(self._live_cfg, sim_speed=new.sim_speed)
+                    live = self.recorder.live_cfg
+                    self.recorder.live_cfg = replace(live, sim_speed=new.sim_speed)
                 self._notify(new)
                 return new
             rebuild = new.needs_new_loop(self.cfg)
@@ -366,9 +347,8 @@ class LiveRunner:
                 self.target.mode = new.leader_mode
                 self.target.speed = new.speed
                 self.cfg = new
-                if self._recording is not None:
-                    self._recording.event("config", cfg=new, patch=dict(patch), rebuilt=rebuild,
-                                          compare_changed=compare_changed)  # fmt: skip
+                self.recorder.event("config", cfg=new, patch=dict(patch), rebuilt=rebuild,
+                                    compare_changed=compare_changed)  # fmt: skip
         self._notify(new)
         return new
 
@@ -381,12 +361,11 @@ class LiveRunner:
             self.apply({"leader_mode": "drag"})  # holds the target where it is first
         with self._lock:
             self.target.goal_m = p
-            if self._recording is not None:
-                self._recording.event("target", position_m=p.tolist())
+            self.recorder.event("target", position_m=p.tolist())
         return p
 
     def _refuse_in_replay(self, what: str) -> None:
-        if self._replay is not None:
+        if self.recorder.replay is not None:
             raise ValueError(f"a replay is running: {what} cannot change; stop it first "
                              '(POST /api/replay {"id": null})')  # fmt: skip
 
@@ -409,8 +388,7 @@ class LiveRunner:
             shown = None if window is None else [w + offset for w in window]
             event = {"spec": spec, "kind": fault.kind, "window_s": shown}
             self.injected_faults.append(event)
-            if self._recording is not None:
-                self._recording.event("fault", spec=spec)
+            self.recorder.event("fault", spec=spec)
         return event
 
     def clear_faults(self) -> None:
@@ -422,14 +400,13 @@ class LiveRunner:
         with self._lock:
             self.loop.channel.faults.clear_added()
             self.injected_faults.clear()
-            if self._recording is not None:
-                self._recording.event("clear_faults")
+            self.recorder.event("clear_faults")
 
     def reset(self) -> None:
         """Restart the loop with the current config (the follower at rest on the leader); in a
         replay, restart the replay."""
         with self._apply_lock:
-            if self._replay is not None:
+            if self.recorder.replay is not None:
                 with self._lock:
                     self._replay_restart()
                 return
@@ -437,8 +414,7 @@ class LiveRunner:
             compare = self._make_compare(self.cfg)
             with self._lock:
                 self._build(self.cfg, controller, compare)
-                if self._recording is not None:
-                    self._recording.event("reset")
+                self.recorder.event("reset")
 
     # -- recording and replay -------------------------------------------------------------
 
@@ -448,43 +424,28 @@ class LiveRunner:
         with self._apply_lock:
             if not on:
                 with self._lock:
-                    if self._recording is None:
+                    if self.recorder.recording is None:
                         return {"id": None, "recording": False}
-                    return self._stop_recording("stopped")
-            if self._recording is not None:
-                return self._recording.summary()
+                    return self.recorder.stop("stopped")
+            if self.recorder.recording is not None:
+                return self.recorder.recording.summary()
             self._refuse_in_replay("recording")
             controller, compare = self._make_controller(self.cfg), self._make_compare(self.cfg)
             with self._lock:
-                rec = Recording(self.recordings.new_id(), self.cfg, self.seed, self.period_s,
-                                self.cfg.loop.action_delay_steps, self.t_s)  # fmt: skip
-                self._recording = rec  # before the build: its targets are the first recorded
-                self.recordings.add(rec)
+                rec = self.recorder.start(self.cfg, self.seed, self.t_s)
                 self._build(self.cfg, controller, compare)
                 return rec.summary()
 
-    def _stop_recording(self, why: str) -> dict:
-        rec, self._recording = self._recording, None
-        rec.stopped = why
-        return rec.summary()
-
     def list_recordings(self) -> list[dict]:
         with self._lock:
-            return [r.summary() for r in reversed(self.recordings.list())]
+            return self.recorder.summaries()
 
     def export_recording(self, rec_id: str, fmt: str = "json"):
         """The recording as CSV text or a JSON-ready dict (``RecordingNotFound``)."""
-        from dataclasses import replace as copy_of
-
-        from app.sim.recording import to_csv, to_json
-
         if fmt not in ("csv", "json"):
             raise ValueError(f"format must be csv or json, got {fmt!r}")
         with self._lock:
-            rec = self.recordings.get(rec_id)
-            if rec is self._recording:  # still growing: export what it holds now
-                rec = copy_of(rec, _rows=rec.rows.copy(), events=list(rec.events),
-                              targets=list(rec.targets))  # fmt: skip
+            rec = self.recorder.frozen(rec_id)
         return to_csv(rec) if fmt == "csv" else to_json(rec)
 
     def upload_recording(self, data: dict) -> dict:
@@ -500,9 +461,7 @@ class LiveRunner:
                     raise ValueError(f"recording upload: {where}.{what} {name!r} is unavailable "
                                      f"here ({self.unavailable[name]})")  # fmt: skip
         with self._lock:
-            rec.id = self.recordings.new_id()
-            self.recordings.add(rec, keep=self._recording)  # a running recording stays
-            return rec.summary()
+            return self.recorder.keep(rec)
 
     def replay(self, rec_id: str | None) -> dict | None:
         """Replay a recording from its start (its config, seed and targets), or with None
@@ -510,34 +469,34 @@ class LiveRunner:
         as in a live run; :meth:`seek` scrubs."""
         with self._apply_lock:
             if rec_id is None:
-                if self._replay is None:
+                if self.recorder.replay is None:
                     return None
-                cfg = self._live_cfg
+                cfg = self.recorder.live_cfg
                 controller, compare = self._make_controller(cfg), self._make_compare(cfg)
                 with self._lock:
-                    self._replay = None
+                    self.recorder.replay = None
                     self.cfg = cfg
                     self._build(cfg, controller, compare)
                 self._notify(cfg)
                 return None
-            rec = self.recordings.get(rec_id)
-            if self._recording is not None:
+            rec = self.recorder.store.get(rec_id)
+            if self.recorder.recording is not None:
                 raise ValueError("a recording is running: stop it first (POST /api/record "
                                  '{"on": false})')  # fmt: skip
             if rec.n == 0:
                 raise ValueError(f"recording {rec_id!r} has no steps")
             with self._lock:
-                if self._replay is None:
-                    self._live_cfg = self.cfg
-                self._replay = Replay(rec)
+                if self.recorder.replay is None:
+                    self.recorder.live_cfg = self.cfg
+                self.recorder.replay = Replay(rec)
                 self._replay_restart()
-                status = self._replay.status(self.paused)
+                status = self.recorder.replay.status(self.paused)
         self._notify(self.cfg)
         return status
 
     def _replay_restart(self) -> None:
         """The replay from its first step: the recording's config, rebuilt."""
-        rp = self._replay
+        rp = self.recorder.replay
         rp.rewind()
         cfg = replace(rp.rec.cfg, sim_speed=self.cfg.sim_speed)
         self.cfg = cfg
@@ -566,7 +525,7 @@ class LiveRunner:
         """Scrub a replay to ``t_s`` (s from its start): forward by stepping at once, backward
         by replaying from the start (deterministic, so the same states)."""
         with self._apply_lock:
-            rp = self._replay
+            rp = self.recorder.replay
             if rp is None:
                 raise ValueError('no replay is running: POST /api/replay {"id": ID} first')
             if not (math.isfinite(t_s) and t_s >= 0):
@@ -623,17 +582,14 @@ class LiveRunner:
     def snapshot(self) -> Snapshot:
         with self._lock:
             drag = self.cfg.leader_mode == "drag"
-            rp, rec = self._replay, self._recording
-            if rp is not None:  # the replayed leader's target, not the generator's
-                t0 = COL["target_x"]
-                target = rp.rec.rows[max(rp.i - 1, 0), t0 : t0 + 3].copy()
-            else:
+            target = self.recorder.replayed_target()  # in a replay, not the generator's
+            if target is None:
                 target = self.target.goal_m.copy() if drag else self.target.position_m
+            recording, replay = self.recorder.status(self.paused)
             return self._latest.live(
                 target_m=target,
-                recording=None if rec is None else {"id": rec.id, "t_s": rec.duration_s,
-                                                    "steps": rec.n},
-                replay=None if rp is None else rp.status(self.paused),
+                recording=recording,
+                replay=replay,
                 paused=self.paused,
                 realtime_factor=0.0 if self.paused else float(self.realtime_factor),
                 divergences=self.divergences,
