@@ -65,7 +65,7 @@ def test_view_settings_over_the_api_show_in_the_gui_and_draw_the_arms(runner, tm
             assert r.status_code == 200 and r.json()["rollout"] is True
             assert viewer.sample_arm_box.value and viewer.rollout_box.value  # the GUI follows
             client.post("/api/step", json={"n": 200})
-            viewer._draw()  # a frame: both belief arms posed, the rollout drawn
+            viewer.draw_frame()  # a frame: both belief arms posed, the rollout drawn
             assert viewer._ghost_scales.tolist() == [0.0, 1.0, 1.0]
             assert viewer.rollout_line is not None
             b = client.get("/api/belief").json()
@@ -74,10 +74,10 @@ def test_view_settings_over_the_api_show_in_the_gui_and_draw_the_arms(runner, tm
             viewer.estimate_arm_box.value = False  # the GUI, as a user
             assert client.get("/api/view").json()["estimate_arm"] is False
             viewer.rollout_box.value = False
-            viewer._draw()
+            viewer.draw_frame()
             assert viewer._ghost_scales.tolist() == [0.0, 1.0, 0.0]
             viewer.frames = 3
-            viewer._draw()
+            viewer.draw_frame()
             assert viewer.rollout_line is None
             for bad, msg in (({"halo": True}, "halo"), ({"rollout": 1}, "rollout")):
                 r = client.put("/api/view", json=bad)
@@ -98,10 +98,10 @@ def test_a_frame_with_every_arm_and_the_rollout_stays_cheap(runner):
         runner.apply({"compare": "hold"})
         runner.set_view({"sample_arm": True, "estimate_arm": True, "rollout": True})
         runner.step(100)
-        viewer._draw()
+        viewer.draw_frame()
         t0 = time.perf_counter()
         for _ in range(20):
-            viewer._draw()
+            viewer.draw_frame()
         per_frame_ms = (time.perf_counter() - t0) / 20 * 1000
         assert viewer._ghost_scales.tolist() == [1.0, 1.0, 1.0]
         assert per_frame_ms < 25, per_frame_ms

@@ -299,13 +299,13 @@ def test_gui_and_api_change_the_same_state(client, runner):
         assert client.get("/api/config").json()["paused"] is True
         client.post("/api/step", json={"n": 30})
         for _ in range(4):
-            viewer._draw()  # the view's frame: robots, ghosts, trails, charts, stats
+            viewer.draw_frame()  # the view's frame: robots, ghosts, trails, charts, stats
         assert viewer._error_msg == "" and viewer.frames == 4
         assert viewer.trail_l is not None and viewer.trail_f is not None
         lb, fb = viewer.base_offsets_m()
         assert lb[1] == pytest.approx(0.5) and fb[1] == pytest.approx(-0.5)
         viewer.overlay_box.value = True  # the overlay toggle: both arms on one base
-        viewer._draw()
+        viewer.draw_frame()
         assert all((b == 0).all() for b in viewer.base_offsets_m())
         leader_base = viewer.model.body("leader_base").id
         follower_base = viewer.model.body("follower_base").id
@@ -453,13 +453,13 @@ def test_compare_runs_a_second_follower_on_the_same_stream(client, runner):
         m = client.get("/api/metrics").json()
         assert m["compare"] == "hold" and m["compare_mean_error_m"] > 0
         viewer.compare_arm_box.value = True
-        viewer._draw()  # the compare arm is posed on the follower's base
+        viewer.draw_frame()  # the compare arm is posed on the follower's base
         assert viewer._ghost_scales.tolist() == [1.0, 0.0, 0.0]
         assert viewer.ghost_links[0].visible
         viewer.compare.value = "off"  # as a user picking it in the GUI
         assert client.get("/api/config").json()["compare"] is None
         assert client.get("/api/state").json()["compare"] is None
-        viewer._draw()
+        viewer.draw_frame()
         assert not viewer._ghost_scales.any()
         # Absent and null differ: a patch without compare leaves it as it is.
         client.put("/api/config", json={"compare": "oracle"})

@@ -28,8 +28,11 @@ from app.sim.config import (
     LiveCfg,
 )
 from app.sim.daemon import DaemonLoop
-from app.sim.network import NOW_TOL_S, staircase
 from app.sim.runner import LiveRunner
+from app.view.charts.ab import ABChart
+from app.view.charts.axes import time_range
+from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
+from app.view.charts.time_series import TimeChart
 from app.view.pacer import VIEW_HZ, ViewPacer
 from app.view.scene import (
     COMPARE_RGB,
@@ -60,11 +63,6 @@ CHART_PERIOD_S = 0.2
 """The time charts at 5 Hz (or each frame, when the view runs slower)."""
 NETWORK_PERIOD_S = 0.4
 """The delay charts at 2.5 Hz."""
-FAULT_FILL = "rgba(214, 39, 40, 0.15)"
-FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
-"""The charts' fault marks: a shaded band while an injected or configured fault acts."""
-LOST_ROW_S = 0.15
-"""Lost packets are drawn on a row this far below the timeline's oldest send time."""
 STATS_PERIOD_S = 0.2
 """The readout at 5 Hz: in wall time, so a slower view does not leave it behind the
 header (which polls 4 times a second)."""
@@ -76,8 +74,6 @@ FAULT_BUTTONS = {
     "Delay spike (5 % of packets, +300 ms)": "spike:0.05:300",
 }
 """One click, one fault from now (the specs of ``drrl eval --fault``)."""
-CHART_PX = 150
-"""Each chart's height: the readout and two charts fit a 1280 x 800 window."""
 CHARTS_PANEL_PX = 380
 LEGEND = (
     "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
@@ -86,21 +82,10 @@ LEGEND = (
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
-AB_OFF = "No compare follower: choose one in the Agent tab."
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 COMPARE_OFF = "off"
 """The compare dropdown's entry for no compare follower."""
-AB_EMPTY = (np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
-"""The A/B chart with no compare follower (a zero x span upsets uPlot's scales)."""
-
-
-def time_range(t_s: np.ndarray, step_s: float = 0.5) -> list[float]:
-    """The time charts' x range: the data's span, widened to ``step_s`` steps so it changes
-    (and is sent) at most twice a second."""
-    lo = float(np.floor(t_s[0] / step_s) * step_s)
-    hi = float(np.ceil(t_s[-1] / step_s) * step_s)
-    return [lo, max(hi, lo + step_s)]
 
 
 class Viewer:
@@ -134,7 +119,6 @@ class Viewer:
         self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
         self._error_msg = ""
         self.frames = 0
-        self._ab_drawn = False  # the A/B chart holds lines (cleared once compare is off)
         self._last_s: dict[str, float] = {}  # when each part of the frame was last drawn
         self._thread = DaemonLoop(self._run, "drrl-view")
         self._add_scene_overlays()
@@ -200,7 +184,9 @@ class Viewer:
         except ValueError as e:
             self._error_msg = str(e)
 
-    def _draw(self) -> None:
+    def draw_frame(self) -> None:
+        """One frame of the view, as its thread draws them: the robots, the belief, the
+        trails, and (each at its own rate) the charts, the readout, the controller list."""
         snap = self.runner.snapshot()
         rec = snap.record
         lb, fb = self.base_offsets_m()
@@ -237,32 +223,17 @@ class Viewer:
         now = time.perf_counter()
         if self._due("charts", CHART_PERIOD_S, now):
             t, e, a, ce, fault = self.runner.chart_data()
-            if len(t) >= 2:
-                # A fixed time range, moved in 0.5 s steps: uPlot's automatic one is kept
-                # from when the chart was last shown, so a chart back from a hidden tab would
-                # show a span far from its data (the lecture issue's blank charts).
-                span = time_range(t)
-                for plot in (self.error_plot, self.age_plot, self.ab_plot):
-                    self._set_range(plot, "x", span)
-                # The fault band reaches the top of each chart where a fault acts.
-                self.error_plot.data = (t, e * 1000.0, np.where(fault, e.max() * 1000.0, 0.0))
-                self.age_plot.data = (t, a, np.where(fault, a.max(), 0.0))
-            both = np.isfinite(ce)
-            ab_text = (
-                AB_OFF
-                if snap.compare is None
-                else f"Purple: the compare follower ({snap.compare['controller']})."
-            )
-            if self.ab_text.content != ab_text:
-                self.ab_text.content = ab_text
-            if snap.compare is not None and both.sum() >= 2:
-                # The A/B chart covers the steps both followers ran.
-                self.ab_plot.data = (t[both], e[both] * 1000.0, ce[both] * 1000.0)
-            elif snap.compare is None and self._ab_drawn:
-                self.ab_plot.data = AB_EMPTY  # no stale lines once compare is off
-            self._ab_drawn = snap.compare is not None and both.sum() >= 2
+            # A fixed time range, moved in 0.5 s steps (the lecture issue's blank charts).
+            span = time_range(t) if len(t) >= 2 else None
+            if span is not None:
+                self.error_chart.update(t, e * 1000.0, fault, span)
+                self.age_chart.update(t, a, fault, span)
+            self.ab_chart.update(t, e, ce, snap.compare, span)
         if self._due("network", NETWORK_PERIOD_S, now):
-            self._draw_network()
+            nw = self.runner.network()
+            self.age_histogram.update(nw["histogram"])
+            self.packets.update(nw["packets"])
+            self.network_text.content = delay_text(nw)
         if self._due("stats", STATS_PERIOD_S, now):
             self.stats.content = self._stats_text()
             if self.torque_box.value:
@@ -317,46 +288,6 @@ class Viewer:
                     h.batched_scales = scales
                     h.visible = True
         self._ghost_scales = scales
-
-    def _draw_network(self) -> None:
-        """The delay charts: the held ages against the configured delay, the packets."""
-        nw = self.runner.network()
-        h, pk = nw["histogram"], nw["packets"]
-        x, held, conf = staircase(h["edges_ms"], h["held"], h["configured"])
-        # Fixed x ranges, changed only with the config: viser's client keeps an auto x range
-        # relative to the data, and a chart first drawn in a hidden tab then shows nothing.
-        self._set_range(self.hist_plot, "x", [float(x[0]), float(x[-1])])
-        self.hist_plot.data = (x, held, conf)
-        sent, arrival, lost = pk["sent_s"], pk["arrival_s"], pk["lost"]
-        if len(sent) >= 2:
-            floor = float(np.floor(sent[0] * 4) / 4)  # in steps of 0.25 s: few rescales
-            top = float(np.ceil((max(0.05, float(arrival.max())) + 0.05) * 4) / 4)
-            self._set_range(self.timeline_plot, "x", [floor, 0.0])
-            self._set_range(self.timeline_plot, "y", [floor - LOST_ROW_S - 0.05, top])
-            floor -= LOST_ROW_S
-            nan = np.full(len(sent), np.nan)  # a fixed y range: NaN leaves a point out
-            self.timeline_plot.data = (
-                sent, sent,
-                np.where(~lost & (arrival <= NOW_TOL_S), arrival, nan),
-                np.where(~lost & (arrival > NOW_TOL_S), arrival, nan),
-                np.where(lost, floor, nan),
-            )  # fmt: skip
-        held_ms = h["held_mean_ms"]
-        self.network_text.content = (
-            f"Held sample age, last 10 s: mean {held_ms or 0:.0f} ms; configured per-packet "
-            f"delay {nw['configured']}: mean {h['configured_mean_ms']:.0f} ms "
-            f"({nw['receiver']} receiver, loss {nw['loss']:.0%}).  \n"
-            f"Last {nw['window_s']:g} s: {len(sent)} packets, {int(lost.sum())} lost, "
-            f"{pk['in_flight']} in flight."
-        )
-
-    @staticmethod
-    def _set_range(plot, axis: str, rng: list[float]) -> None:
-        """A fixed range for one axis of a chart, sent only when it changes."""
-        scales = {k: dict(v) for k, v in (plot.scales or {}).items()}
-        if scales.get(axis, {}).get("range") != rng:
-            scales[axis] = {**scales.get(axis, {}), "range": rng}
-            plot.scales = scales
 
     def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
         segs = trail_segments(pts)
@@ -525,62 +456,20 @@ class Viewer:
         """The readout and the charts: a panel docked on the left, in four tabs."""
         gui = self.server.gui
         self.charts = gui.add_panel()
-        empty = (np.array([0.0, 1.0]), np.zeros(2))  # a zero x span upsets uPlot's scales
-        fault = {"label": "fault", "stroke": FAULT_STROKE, "fill": FAULT_FILL, "width": 0}
         with self.charts.add_tab("Tracking"):
             # The readout keeps its number of lines: nothing moves under the pointer.
             self.stats = gui.add_markdown("starting...")
-            self.error_plot = gui.add_uplot(
-                (*empty, np.zeros(2)),
-                ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
-                 fault),
-                title="Tracking error", scales={"x": {"time": False}}, height=CHART_PX,
-            )  # fmt: skip
-            self.age_plot = gui.add_uplot(
-                (*empty, np.zeros(2)),
-                ({"label": "t (s)"},
-                 {"label": "sample age (ms)", "stroke": "#ff9900", "width": 1.5}, fault),
-                title="Age of the agent's sample", scales={"x": {"time": False}},
-                height=CHART_PX,
-            )  # fmt: skip
+            self.error_chart = TimeChart(gui, "Tracking error", "error (mm)", "#d62728")
+            self.age_chart = TimeChart(gui, "Age of the agent's sample", "sample age (ms)",
+                                       "#ff9900")  # fmt: skip
         with self.charts.add_tab("A/B"):
-            self.ab_text = gui.add_markdown(AB_OFF)
-            self.ab_plot = gui.add_uplot(
-                (*empty, np.zeros(2)),
-                ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
-                 {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
-                title="A/B: tracking error of both followers", scales={"x": {"time": False}},
-                height=CHART_PX,
-            )  # fmt: skip
+            self.ab_chart = ABChart(gui)
         with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
             self.torques = gui.add_markdown(TORQUES_OFF)
         with self.charts.add_tab("Delay"):
             self.network_text = gui.add_markdown("")
-            self.hist_plot = gui.add_uplot(
-                (*empty, np.zeros(2)),
-                ({"label": "age (ms)"},
-                 {"label": "held (10 s)", "stroke": "#ff9900", "width": 1,
-                  "fill": "rgba(255, 153, 0, 0.3)"},
-                 {"label": "configured", "stroke": "#444444", "width": 1.5, "dash": [4, 3]}),
-                title="Sample ages held vs the configured delay",
-                scales={"x": {"time": False, "range": [0.0, 250.0]}},
-                height=CHART_PX,
-            )  # fmt: skip
-            dots = {"show": True, "size": 4}
-            self.timeline_plot = gui.add_uplot(
-                (*empty, *(np.zeros(2),) * 3),
-                ({"label": "sent (s)"},
-                 {"label": "no delay", "stroke": "#999999", "width": 1, "dash": [2, 2]},
-                 {"label": "arrived", "stroke": "#1f5eea", "width": 0,
-                  "points": {**dots, "fill": "#1f5eea"}},
-                 {"label": "in flight", "stroke": "#14be5a", "width": 0,
-                  "points": {**dots, "fill": "#14be5a"}},
-                 {"label": "lost (bottom row)", "stroke": "#d62728", "width": 0,
-                  "points": {**dots, "fill": "#d62728"}}),
-                title="Packets, last 2 s: arrival (s) against send", height=CHART_PX,
-                scales={"x": {"time": False, "range": [-2.25, 0.0]},
-                        "y": {"range": [-2.45 - LOST_ROW_S, 0.25]}},
-            )  # fmt: skip
+            self.age_histogram = AgeHistogramChart(gui)
+            self.packets = PacketsChart(gui)
         self.charts.dock_left()
         self.charts.set_width(CHARTS_PANEL_PX)
         # Docked, not floating: the robots stand in the canvas between the two panels.
@@ -684,7 +573,7 @@ class Viewer:
             rtf = 0.0 if self.runner.paused else self.runner.realtime_factor
             period = self.pacer.period_s(rtf, time.perf_counter())
             try:
-                self._draw()
+                self.draw_frame()
             except Exception as e:  # a drawing glitch must not stop the view
                 self._error_msg = f"view: {type(e).__name__}: {e}"
             next_t += period

@@ -1,8 +1,8 @@
-"""The viewer's chart helpers (the GUI itself is driven in tests/test_browser.py)."""
+"""The charts' axes (the charts themselves are drawn in tests/test_browser.py)."""
 
 import numpy as np
 
-from app.view.viewer import time_range
+from app.view.charts.axes import time_range
 
 
 def test_the_time_range_covers_the_data_in_half_second_steps():
