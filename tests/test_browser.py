@@ -28,7 +28,7 @@ from app.devtools.browser import (
     scene_region,
     wait_for_robots,
 )
-from app.view.viewer import FAULT_BUTTONS
+from app.view.controls import FAULT_BUTTONS
 from app.web.server import Playground, ServeCfg
 
 pytestmark = [

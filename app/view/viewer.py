@@ -18,13 +18,8 @@ import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 
-from app.sim import lessons
 from app.sim.config import (
-    DELAY_PRESETS,
     MAX_DELAY_MS,
-    PLANT_PRESETS,
-    SIM_SPEED_RANGE,
-    SPEED_RANGE,
     LiveCfg,
 )
 from app.sim.daemon import DaemonLoop
@@ -33,6 +28,7 @@ from app.view.charts.ab import ABChart
 from app.view.charts.axes import time_range
 from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
 from app.view.charts.time_series import TimeChart
+from app.view.controls import COMPARE_OFF, TABS
 from app.view.pacer import VIEW_HZ, ViewPacer
 from app.view.scene import (
     COMPARE_RGB,
@@ -47,15 +43,13 @@ from app.view.scene import (
     ScenePose,
     base_offsets_m,
     ghost_meshes,
-    preset_hint,
     slider_range,
     stats_text,
     torque_text,
     trail_segments,
 )
 from app.web.proxy import VISER_HOST
-from drrl_core.channel import RECEIVERS
-from drrl_core.operator import LEADER_MODES, clamp_target
+from drrl_core.operator import clamp_target
 from drrl_core.panda import TORQUE_LIMIT_NM
 
 TRAIL_S = 4.0
@@ -68,12 +62,6 @@ STATS_PERIOD_S = 0.2
 header (which polls 4 times a second)."""
 CONTROLLERS_PERIOD_S = 2.0
 """How often the controller list is refreshed (one registered later shows up)."""
-FAULT_BUTTONS = {
-    "Outage 2 s": "outage:0:2",
-    "Loss burst 2 s (50 %)": "burst:0:2:0.5",
-    "Delay spike (5 % of packets, +300 ms)": "spike:0.05:300",
-}
-"""One click, one fault from now (the specs of ``drrl eval --fault``)."""
 CHARTS_PANEL_PX = 380
 LEGEND = (
     "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
@@ -84,8 +72,6 @@ LEGEND = (
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
-COMPARE_OFF = "off"
-"""The compare dropdown's entry for no compare follower."""
 
 
 class Viewer:
@@ -302,155 +288,33 @@ class Viewer:
 
     def _add_gui(self) -> None:
         gui = self.server.gui
-        cfg = self.runner.cfg
         gui.add_markdown(LEGEND)
         # The controls in tabs and the readout and charts in a panel of their own, docked on
         # the left: at 1280 x 800 every control of a tab, the readout and both charts show
         # without scrolling (tests/test_browser.py checks it at 1280 x 800 and 1920 x 1080).
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Agent"):
-            self.controller = gui.add_dropdown(
-                "Controller", tuple(self.runner.available), initial_value=cfg.controller
-            )
-            self.compare = gui.add_dropdown(
-                "Compare with", (COMPARE_OFF, *self.runner.available),
-                initial_value=cfg.compare or COMPARE_OFF,
-                hint="A/B: a second follower (purple) driven by this controller on the same "
-                "leader and the same delayed samples",
-            )  # fmt: skip
-            self.receiver = gui.add_dropdown("Receiver", RECEIVERS, initial_value=cfg.loop.receiver)
-            self.plant = gui.add_dropdown(
-                "Follower plant", (*PLANT_PRESETS, "custom"), initial_value=cfg.plant_preset,
-                hint="the simulated follower; the agent's model stays the nominal one",
-            )  # fmt: skip
-        with tabs.add_tab("Network"):
-            self.delay_preset = gui.add_dropdown(
-                "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset,
-                hint=preset_hint(),
-            )  # fmt: skip
-            top = int(MAX_DELAY_MS)
-            self.delay_range = gui.add_multi_slider(
-                "State delay (ms)", 0, top, 5, self._slider_range(cfg), min_range=0,
-                marks=tuple((v, f"{v}") for v in range(0, top + 1, top // 4)),
-                hint="a uniform per-packet delay U(min, max) ms; the readout shows the values",
-            )  # fmt: skip
-            self.obs_delay = gui.add_slider(
-                "Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.obs_delay_ms
-            )
-            self.action_delay = gui.add_slider(
-                "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.action_delay_ms
-            )
-            self.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loop.loss)
-        with tabs.add_tab("Leader"):
-            self.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
-            self.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
-            self.overlay_box = gui.add_checkbox("Overlay the robots", False)
-        with tabs.add_tab("View"):
-            self.sample_arm_box = gui.add_checkbox(
-                "Arm at its sample", False, hint="a translucent orange Panda at the delayed "
-                "sample the agent holds, on the leader's base",
-            )  # fmt: skip
-            self.estimate_arm_box = gui.add_checkbox(
-                "Arm at its estimate", False, hint="a translucent green Panda at the "
-                "estimator's prediction for the time the torque acts",
-            )  # fmt: skip
-            self.rollout_box = gui.add_checkbox(
-                "Estimator's rollout", False, hint="a green line of the tool positions the "
-                "estimator predicts, from its anchor sample to the time the torque acts",
-            )  # fmt: skip
-            self.compare_arm_box = gui.add_checkbox(
-                "Compare arm", True, hint="the compare follower (purple) when one runs"
-            )
-            self.torque_box = gui.add_checkbox(
-                "Show torques", False, hint="per-joint bars of the command's parts (the "
-                "charts' Torques tab), and PMDC's gains"
-            )  # fmt: skip
-        self._view_boxes = {
-            "sample_arm": self.sample_arm_box,
-            "estimate_arm": self.estimate_arm_box,
-            "rollout": self.rollout_box,
-            "compare_arm": self.compare_arm_box,
-        }
-        with tabs.add_tab("Run"):
-            self.sim_speed = gui.add_slider(
-                "Slow motion", SIM_SPEED_RANGE[0], SIM_SPEED_RANGE[1], 0.05, cfg.sim_speed,
-                hint="the whole simulation at this fraction of real time",
-            )  # fmt: skip
-            self.paused_box = gui.add_checkbox("Paused", self.runner.paused)
-            self.step_button = gui.add_button(f"Step ({self.runner.period_s * 1000:g} ms)")
-            self.reset_button = gui.add_button("Reset")
-            self.fault_buttons = {
-                label: gui.add_button(label, hint=f"the channel fault {spec}; shaded on the charts")
-                for label, spec in FAULT_BUTTONS.items()
-            }
-            self.clear_faults_button = gui.add_button("Clear faults")
-        with tabs.add_tab("Lessons"):
-            self.lesson = gui.add_dropdown(
-                "Lesson", tuple(les.title for les in lessons.LESSONS),
-                hint="a one-click scene: show A, then B, and watch the difference",
-            )  # fmt: skip
-            self.lesson_caption = gui.add_markdown(self._caption(lessons.LESSONS[0]))
-            self.lesson_buttons = {v: gui.add_button(f"Show {v}") for v in lessons.VARIANTS}
+        for name, add_tab in TABS.items():
+            with tabs.add_tab(name):
+                add_tab(self, gui, self.runner.cfg)
         self._add_charts()
 
-        def on(handle, make_patch):
-            @handle.on_update
-            def _(_event) -> None:
-                if self._syncing:
-                    return
-                self._apply(make_patch(handle.value))
+    def _attempt(self, change, *args) -> None:
+        """A change from a control; a refusal is shown in the readout."""
+        try:
+            change(*args)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
 
-        on(self.controller, lambda v: {"controller": v})
-        on(self.compare, lambda v: {"compare": None if v == COMPARE_OFF else v})
-        on(self.delay_preset, self._preset_patch)
-        on(self.delay_range, lambda v: {"state_delay_ms": [float(v[0]), float(v[1])]})
-        on(self.obs_delay, lambda v: {"obs_delay_ms": float(v)})
-        on(self.action_delay, lambda v: {"action_delay_ms": float(v)})
-        on(self.loss, lambda v: {"loss": float(v)})
-        on(self.receiver, lambda v: {"receiver": v})
-        on(self.plant, lambda v: {} if v == "custom" else {"plant": v})
-        on(self.leader_mode, lambda v: {"leader_mode": v})
-        on(self.speed, lambda v: {"speed": float(v)})
-        on(self.sim_speed, lambda v: {"sim_speed": float(v)})
+    def clear_trails(self) -> None:
+        for trail in (self._trail_l, self._trail_f, self._trail_c):
+            trail.clear()
 
-        for key, box in self._view_boxes.items():
-            box.on_update(lambda _e, k=key, b=box: self._set_view(k, b))
-
-        @self.overlay_box.on_update
-        def _(_event) -> None:
-            self.overlay = bool(self.overlay_box.value)
-            self._trail_l.clear()
-            self._trail_f.clear()
-            self._trail_c.clear()
-
-        @self.paused_box.on_update
-        def _(_event) -> None:
-            if not self._syncing:
-                self.runner.set_paused(bool(self.paused_box.value))
-
-        @self.step_button.on_click
-        def _(_event) -> None:
-            self.runner.step(1)
-
-        for label, button in self.fault_buttons.items():
-            button.on_click(lambda _e, spec=FAULT_BUTTONS[label]: self._fault(spec))
-
-        @self.clear_faults_button.on_click
-        def _(_event) -> None:
-            self.runner.clear_faults()
-
-        @self.lesson.on_update
-        def _(_event) -> None:
-            self.lesson_caption.content = self._caption(self._chosen_lesson())
-
-        for variant, button in self.lesson_buttons.items():
-            button.on_click(lambda _e, v=variant: self._show_lesson(v))
-
-        @self.reset_button.on_click
-        def _(_event) -> None:
-            self.runner.reset()
-            self._trail_l.clear()
-            self._trail_f.clear()
+    def reset(self) -> None:
+        """The Run tab's reset: the loop restarts, the robots' trails with it."""
+        self.runner.reset()
+        self._trail_l.clear()
+        self._trail_f.clear()
 
     def _add_charts(self) -> None:
         """The readout and the charts: a panel docked on the left, in four tabs."""
@@ -502,27 +366,6 @@ class Viewer:
         self.rollout_line = self.server.scene.add_line_segments(
             "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
         )
-
-    @staticmethod
-    def _caption(les: lessons.Lesson) -> str:
-        return f"{les.caption[0]}  \n{les.caption[1]}  \nA: {les.a.label}; B: {les.b.label}"
-
-    def _chosen_lesson(self) -> lessons.Lesson:
-        return next(les for les in lessons.LESSONS if les.title == self.lesson.value)
-
-    def _show_lesson(self, variant: str) -> None:
-        try:
-            lessons.start(self.runner, self._chosen_lesson().name, variant)
-            self._error_msg = ""
-        except ValueError as e:
-            self._error_msg = str(e)
-
-    def _fault(self, spec: str) -> None:
-        try:
-            self.runner.inject_fault(spec)
-            self._error_msg = ""
-        except ValueError as e:
-            self._error_msg = str(e)
 
     def _apply(self, patch: dict) -> None:
         cur = self.runner.cfg
