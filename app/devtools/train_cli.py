@@ -1,0 +1,233 @@
+"""The training commands of ``drrl`` (train-estimator, train-residual, train-pmdc) and the
+flags they share with ``drrl eval``: where the pieces run (local processes or Ray), the run's
+folder, seed and wall stop. Each turns its flags into the typed configs of
+``drrl_core.training``."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+PLANT_HELP = ("the simulated follower (the agent's model stays nominal): nominal, sim2real, "
+              "payload:KG, mass:SCALE, friction:SCALE, damping:SCALE, torque-noise:NM, "
+              "sensor-noise:RAD, torque-lag:MS, random:KIND:LO:HI, joined by +")  # fmt: skip
+
+
+def add_scale_flags(p, what: str) -> None:
+    """Where the independent pieces of a command run: local processes or a Ray cluster."""
+    from drrl_core.parallel import default_workers
+
+    p.add_argument("--workers", type=int, default=default_workers(), metavar="N",
+                   help=f"local processes for the {what} (default: the cores here; 1: "
+                   "one after another in this process)")  # fmt: skip
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help=f"run the {what} as Ray tasks: on a local Ray instance, or on the "
+                   "cluster at ADDRESS (ray://HOST:PORT or auto); needs the ray extra")  # fmt: skip
+
+
+def check_scale(args, parser) -> None:
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.ray is not None:
+        import importlib.util
+
+        from drrl_core.parallel import RAY_INSTALL_HINT
+
+        if importlib.util.find_spec("ray") is None:
+            parser.error(f"--ray needs Ray, which is not installed. {RAY_INSTALL_HINT}")
+
+
+def add_run_flags(p, what: str, out: str, seed: int | None, checkpoint: str) -> None:
+    """The flags every training command shares: its folder, seed, wall stop, resume, ship."""
+    p.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+    p.add_argument("--seed", type=int, default=seed, help="seed of the whole run")
+    p.add_argument("--max-wall-min", type=float, default=None, metavar="MIN",
+                   help=f"stop early (keeping the best {what}) after MIN minutes")  # fmt: skip
+    p.add_argument("--resume", action="store_true", help=f"continue from DIR/{checkpoint}")
+    p.add_argument("--ship", action="store_true",
+                   help=f"copy the best {what} to drrl_core/weights/ when done")  # fmt: skip
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="a sweep: one run per seed in DIR/seedS, in parallel (--workers, "
+                   "--ray); --ship ships the seed with the best validation")  # fmt: skip
+    add_scale_flags(p, "seeds")
+
+
+def add_device_flag(p) -> None:
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="where torch trains: auto picks a GPU when torch sees one, else "
+                   "the CPU (default auto)")  # fmt: skip
+
+
+def train_estimator_parser(sub) -> None:
+    p = sub.add_parser("train-estimator", help="train the LSTM leader-state estimator")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                   help="cpu: fits an hour on 2 cores (default); paper: Table 1 sizes")  # fmt: skip
+    p.add_argument("--updates", type=int, default=None, help="override the preset's updates")
+    add_device_flag(p)
+    add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
+    p.set_defaults(func=cmd_train_estimator)
+
+
+def train_residual_parser(sub) -> None:
+    p = sub.add_parser("train-residual", help="train DR-RL's residual SAC policy (Sec. 3.2)")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                   help="cpu: fits the CPU budget here (default); paper: Table 1")  # fmt: skip
+    p.add_argument("--steps", type=int, default=None, help="override the preset's budget")
+    p.add_argument("--design", choices=["mismatch", "paper"], default="mismatch",
+                   help="mismatch: observes the predictor's innovation, shifted and "
+                   "normalised reward, randomised plants (default); paper: Sec. 3.2 as "
+                   "first shipped")  # fmt: skip
+    p.add_argument("--stage", choices=["bc", "sac"], default=None,
+                   help="bc: a student regresses the privileged teacher, DAgger rounds "
+                   "(the mismatch design's default); sac: SAC from a zero correction (the "
+                   "paper design's)")  # fmt: skip
+    p.add_argument(
+        "--rounds", type=int, default=None, metavar="N", help="bc: DAgger rounds (default 8)"
+    )
+    p.add_argument("--init", type=Path, default=None, metavar="POLICY",
+                   help="sac: fine-tune from this policy file (a bc stage's student): "
+                   "critic burn-in, fixed exploration, a trust region toward it")  # fmt: skip
+    p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
+                   help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
+    p.add_argument("--plant", default=None, metavar="SPEC",
+                   help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
+    add_device_flag(p)
+    add_run_flags(p, "policy", "runs/residual", 0, "checkpoint.zip")
+    p.set_defaults(func=cmd_train_residual)
+
+
+def train_pmdc_parser(sub) -> None:
+    p = sub.add_parser("train-pmdc", help="train the PMDC baseline: SBSP predictor, then SAC gains")
+    p.add_argument("--steps", type=int, default=None, help="SAC environment steps (budget)")
+    p.add_argument("--sbsp-updates", type=int, default=None, help="predictor fit updates")
+    p.add_argument("--plant", default=None, metavar="SPEC", help=PLANT_HELP + " (per episode)")
+    add_run_flags(p, "predictor and policy", "runs/pmdc", 10, "checkpoint.zip")
+    p.set_defaults(func=cmd_train_pmdc)
+
+
+def training(args, parser, module, cfg, train_one) -> int:
+    """One run (``train_one()``) or, with ``--seeds``, a sweep of ``module.TRAINER`` over
+    them; prints the summary and, with ``--ship``, copies the (best seed's) result into the
+    package. A bad setting or a missing file exits with status 2 and the message."""
+    from drrl_core.training import sweep
+
+    run_dir = args.out
+    try:
+        if args.seeds:
+            if args.resume:
+                raise ValueError("--resume takes one run: --out DIR/seedS --seed S --resume")
+            check_scale(args, parser)
+            summary = sweep.train_seeds(module.TRAINER, cfg, args.seeds, args.out,
+                                        args.workers, args.ray)  # fmt: skip
+            if summary["best_seed"] is None:
+                raise ValueError(f"every seed failed: {json.dumps(summary['seeds'])}")
+            run_dir = args.out / f"seed{summary['best_seed']}"
+        else:
+            summary = train_one()
+    except (ValueError, FileNotFoundError) as e:
+        parser.error(str(e))
+    print(json.dumps(summary, indent=1))
+    if args.ship:
+        shipped = module.ship(run_dir)
+        for path in shipped if isinstance(shipped, list) else [shipped]:
+            print(f"shipped {path}", file=sys.stderr)
+    return 0
+
+
+def cmd_train_estimator(args, parser) -> int:
+    from tqdm import tqdm
+
+    from drrl_core.training import estimator, run
+
+    over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
+                              ("device", args.device),
+                              ("max_wall_min", args.max_wall_min)) if v is not None}  # fmt: skip
+    try:
+        cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
+    except ValueError as e:
+        parser.error(str(e))
+
+    def train():
+        bar = tqdm(total=cfg.updates, desc="train-estimator", unit="upd", file=sys.stderr)
+        if args.resume and (args.out / "last.pt").is_file():
+            import torch
+
+            bar.update(torch.load(args.out / "last.pt", weights_only=False)["update"])
+        try:
+            return estimator.train(cfg, args.out, resume=args.resume, log=bar.write, bar=bar)
+        finally:
+            bar.close()
+
+    return training(args, parser, estimator, cfg, train)
+
+
+def hidden_sizes(policy_file: Path) -> tuple[int, ...]:
+    """The hidden layer sizes of a policy file (from the ``layers`` of its ``.json``)."""
+    meta_file = policy_file.with_suffix(".json")
+    try:
+        layers = json.loads(meta_file.read_text())["layers"]
+        return tuple(int(rows) for rows, _ in layers[:-1])
+    except (OSError, KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"--init: {meta_file} does not name the policy's layers ({e})") from None
+
+
+def cmd_train_residual(args, parser) -> int:
+    from dataclasses import replace
+
+    from drrl_core.training import residual
+
+    try:
+        init = None
+        if args.init is not None:
+            if not args.init.is_file():
+                raise ValueError(f"--init: no policy file at {args.init}")
+            init = str(args.init)
+        cfg = residual.ResidualTrainCfg.from_preset(
+            args.preset, seed=args.seed, design=args.design, stage=args.stage, init_policy=init
+        )
+        sup = replace(cfg.supervised, device=args.device)
+        if args.rounds is not None:
+            sup = replace(sup, rounds=args.rounds)
+        if args.max_wall_min is not None:
+            sup = replace(sup, max_wall_s=60.0 * args.max_wall_min)
+        cfg = replace(cfg, supervised=sup)
+        sac = replace(cfg.sac, device=args.device)
+        if init is not None:
+            sac = replace(sac, net_arch=hidden_sizes(args.init))  # the actor is the student
+        if args.steps is not None:
+            sac = replace(sac, total_steps=args.steps)
+        if args.max_wall_min is not None:
+            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+        cfg = replace(cfg, sac=sac)
+        if args.bound_nm is not None:
+            cfg = replace(cfg, residual=replace(cfg.residual, bound_nm=(args.bound_nm,) * 6))
+        if args.plant is not None:
+            cfg = replace(cfg, episode=replace(cfg.episode, plant=args.plant))
+    except ValueError as e:
+        parser.error(str(e))
+    return training(args, parser, residual, cfg,
+                     lambda: residual.train(cfg, args.out, resume=args.resume))  # fmt: skip
+
+
+def cmd_train_pmdc(args, parser) -> int:
+    from dataclasses import replace
+
+    from drrl_core.training import pmdc
+
+    try:
+        sac = pmdc.PRESETS["cpu"]
+        if args.steps is not None:
+            sac = replace(sac, total_steps=args.steps)
+        if args.max_wall_min is not None:
+            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+        sbsp = pmdc.SBSPTrainCfg(
+            **({} if args.sbsp_updates is None else {"updates": args.sbsp_updates})
+        )
+        cfg = pmdc.PMDCTrainCfg.make(seed=args.seed, sac=sac, sbsp=sbsp)
+        if args.plant is not None:
+            cfg = replace(cfg, episode=replace(cfg.episode, plant=args.plant))
+    except ValueError as e:
+        parser.error(str(e))
+    return training(args, parser, pmdc, cfg,
+                     lambda: pmdc.train_pmdc(cfg, args.out, resume=args.resume))  # fmt: skip
