@@ -83,16 +83,16 @@ def test_a_diverging_compare_follower_resets_alone_and_is_counted_apart():
     try:
         r.apply({"compare": "pd"})  # pd has no follower-side predictor: it diverges
         r.step(2500)
-        assert r.compare_divergences >= 1 and r.run_compare_divergences >= 1
+        assert r.compare_resets.total >= 1 and r.compare_resets.run >= 1
         assert r.divergences == 0  # the main follower (extrapolate) was never reset
-        assert r.last_compare_divergence["controller"] == "pd"
+        assert r.compare_resets.last["controller"] == "pd"
         m = r.metrics()
-        assert m["compare_divergences"] == r.compare_divergences and m["divergences"] == 0
-        assert r.snapshot().compare["divergences"] == r.run_compare_divergences
+        assert m["compare_divergences"] == r.compare_resets.total and m["divergences"] == 0
+        assert r.snapshot().compare["divergences"] == r.compare_resets.run
         # Its own failure too: a controller that raises is a divergence of that follower.
         r.loop.compare.data.qvel[:] = np.nan
-        n = r.compare_divergences
+        n = r.compare_resets.total
         r.step(2)
-        assert r.compare_divergences == n + 1 and r.divergences == 0
+        assert r.compare_resets.total == n + 1 and r.divergences == 0
     finally:
         r.stop()

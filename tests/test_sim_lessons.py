@@ -41,7 +41,7 @@ def test_no_prediction_diverges_and_the_predictor_does_not():
     for v in VARIANTS:
         runner = LiveRunner(LiveCfg().patched(les.patch(v)))
         runner.step(750)  # 3 s
-        resets[v] = runner.run_divergences
+        resets[v] = runner.resets.run
     assert resets["A"] >= 1 and resets["B"] == 0
 
 

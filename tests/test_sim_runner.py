@@ -70,7 +70,7 @@ def test_non_finite_state_resets_and_is_reported(runner):
     runner.loop.data.qvel[:] = np.nan
     runner.step(1)
     assert runner.divergences == 1
-    assert "non-finite" in runner.last_divergence["reason"]
+    assert "non-finite" in runner.resets.last["reason"]
     runner.step(20)
     s = runner.snapshot()
     assert np.all(np.isfinite(s.record.follower_q)) and runner.divergences == 1
@@ -79,10 +79,10 @@ def test_non_finite_state_resets_and_is_reported(runner):
 def test_pd_diverges_and_keeps_running(runner):
     runner.apply({"controller": "pd"})
     runner.step(2500)  # pd has no follower-side predictor: docs/benchmark.md says it diverges
-    assert runner.divergences >= 1 and runner.last_divergence["controller"] == "pd"
+    assert runner.divergences >= 1 and runner.resets.last["controller"] == "pd"
     assert np.all(np.isfinite(runner.snapshot().record.follower_q))
     n = runner.divergences
-    assert runner.run_divergences == n == runner.metrics()["divergences_by_controller"]["pd"]
+    assert runner.resets.run == n == runner.metrics()["divergences_by_controller"]["pd"]
     # Counted per run: a controller change clears the run's count, not the server's total.
     runner.apply({"controller": "oracle-ahead"})
     runner.step(500)

@@ -18,6 +18,7 @@ import numpy as np
 from app.sim import network
 from app.sim.config import LiveCfg
 from app.sim.daemon import DaemonLoop
+from app.sim.divergences import DivergenceLog
 from app.sim.history import History, Snapshot, compare_view, rest_record
 from app.sim.recorder import Recorder
 from app.sim.recording import Recording, Replay, to_csv, to_json
@@ -89,13 +90,8 @@ class LiveRunner:
         self.startup_note = ""
         self.paused = False
         self.total_steps = 0
-        self.divergences = 0  # since the server started (monotonic: monitors count on it)
-        self.last_divergence: dict | None = None
-        self.run_divergences = 0  # since the loop was last built (a change or a reset)
-        self.divergences_by_controller: dict[str, int] = {}
-        self.compare_divergences = 0  # the compare follower's, counted apart (A/B)
-        self.run_compare_divergences = 0
-        self.last_compare_divergence: dict | None = None
+        self.resets = DivergenceLog()  # the follower's
+        self.compare_resets = DivergenceLog()  # the compare follower's, counted apart (A/B)
         self.realtime_factor = 0.0
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
         self.recorder = Recorder(self.period_s)
@@ -154,8 +150,8 @@ class LiveRunner:
                                   cfg.loop.action_delay_steps)  # fmt: skip
         self.loop = TeleopLoop(cfg.loop, controller, leader)
         self.loop.attach_compare(compare)
-        self.run_divergences = 0
-        self.run_compare_divergences = 0
+        self.resets.run = 0
+        self.compare_resets.run = 0
         self.injected_faults: list[dict] = []  # a new channel holds none
         self.history.clear()
         self._rtf_marks.clear()
@@ -209,16 +205,7 @@ class LiveRunner:
 
     def _diverged(self, reason: str) -> None:
         """Reset the loop (not the config) and report the event."""
-        self.divergences += 1
-        self.run_divergences += 1
-        name = self.cfg.controller
-        self.divergences_by_controller[name] = self.divergences_by_controller.get(name, 0) + 1
-        self.last_divergence = {
-            "t": self.t_s,
-            "controller": self.cfg.controller,
-            "reason": reason,
-            "wall_time": time.time(),
-        }
+        self.resets.count(self.t_s, self.cfg.controller, reason)
         self.recorder.event("divergence", reason=reason)
         self.loop.reset(self.seed)
         self._at_rest()
@@ -226,17 +213,15 @@ class LiveRunner:
     def _compare_diverged(self, reason: str) -> None:
         """Reset the compare follower alone (at rest on the leader) and count it apart: the
         main follower runs on untouched."""
-        self.compare_divergences += 1
-        self.run_compare_divergences += 1
-        self.last_compare_divergence = {
-            "t": self.t_s,
-            "controller": self.cfg.compare or "",
-            "reason": reason,
-            "wall_time": time.time(),
-        }
+        self.compare_resets.count(self.t_s, self.cfg.compare or "", reason)
         self.recorder.event("compare_divergence", reason=reason)
         self.loop.compare.reset(self.loop, self.loop.step_index)
         self.loop.compare_record = None
+
+    @property
+    def divergences(self) -> int:
+        """The follower's divergences since the server started."""
+        return self.resets.total
 
     @property
     def t_s(self) -> float:
@@ -342,7 +327,7 @@ class LiveRunner:
                     # The compare follower starts at rest on the leader from the next step;
                     # the main one is not touched.
                     self.loop.attach_compare(compare)
-                    self.run_compare_divergences = 0
+                    self.compare_resets.run = 0
                     self._latest = replace(self._latest, compare=compare_view(self.loop))
                 self.target.mode = new.leader_mode
                 self.target.speed = new.speed
@@ -511,7 +496,7 @@ class LiveRunner:
                 self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
             elif e["compare_changed"]:
                 self.loop.attach_compare(self._make_compare(cfg))
-                self.run_compare_divergences = 0
+                self.compare_resets.run = 0
             self.cfg = cfg
             self._notify_pending = True
         elif kind == "reset":
@@ -592,11 +577,11 @@ class LiveRunner:
                 replay=replay,
                 paused=self.paused,
                 realtime_factor=0.0 if self.paused else float(self.realtime_factor),
-                divergences=self.divergences,
-                last_divergence=self.last_divergence,
-                run_divergences=self.run_divergences,
+                divergences=self.resets.total,
+                last_divergence=self.resets.last,
+                run_divergences=self.resets.run,
                 compare=None if self._latest.compare is None else {
-                    **self._latest.compare, "divergences": self.run_compare_divergences},
+                    **self._latest.compare, "divergences": self.compare_resets.run},
             )  # fmt: skip
 
     def chart_data(self, max_points: int = 500):
@@ -629,13 +614,13 @@ class LiveRunner:
                 "paused": self.paused,
                 "steps": self.total_steps,
                 "t": self.t_s,
-                "divergences": self.divergences,
-                "last_divergence": self.last_divergence,
-                "run_divergences": self.run_divergences,
-                "divergences_by_controller": dict(self.divergences_by_controller),
+                "divergences": self.resets.total,
+                "last_divergence": self.resets.last,
+                "run_divergences": self.resets.run,
+                "divergences_by_controller": dict(self.resets.by_controller),
                 "injected_faults": [dict(f) for f in self.injected_faults],
                 "compare": self.cfg.compare,
-                "compare_divergences": self.compare_divergences,
-                "run_compare_divergences": self.run_compare_divergences,
-                "last_compare_divergence": self.last_compare_divergence,
+                "compare_divergences": self.compare_resets.total,
+                "run_compare_divergences": self.compare_resets.run,
+                "last_compare_divergence": self.compare_resets.last,
             }
