@@ -1,10 +1,9 @@
-"""The controls panel of the 3D view, a function per tab: each adds its widgets to the
-:class:`~app.view.viewer.Viewer` (which syncs them from the config in ``_sync_gui``) with
-their handlers beside them. Every control changes the same config as ``PUT /api/config``."""
+"""The controls panel of the 3D view, a function per tab: each adds its widgets to the viewer
+``v`` (a :class:`~app.view.viewer.Viewer`, which syncs them from the config in ``_sync_gui``;
+not imported here, so the viewer alone imports this module) with their handlers beside them.
+Every control changes the same config as ``PUT /api/config``."""
 
 from __future__ import annotations
-
-from typing import TYPE_CHECKING
 
 from app.sim import lessons
 from app.sim.config import (
@@ -19,9 +18,6 @@ from app.view.scene import preset_hint
 from drrl_core.channel import RECEIVERS
 from drrl_core.operator import LEADER_MODES
 
-if TYPE_CHECKING:
-    from app.view.viewer import Viewer
-
 COMPARE_OFF = "off"
 """The compare dropdown's entry for no compare follower."""
 FAULT_BUTTONS = {
@@ -32,7 +28,7 @@ FAULT_BUTTONS = {
 """One click, one fault from now (the specs of ``drrl eval --fault``)."""
 
 
-def _on(v: Viewer, handle, make_patch) -> None:
+def _on(v, handle, make_patch) -> None:
     """A control whose every change (not the config's echo) applies ``make_patch(value)``."""
 
     @handle.on_update
@@ -41,7 +37,7 @@ def _on(v: Viewer, handle, make_patch) -> None:
             v._apply(make_patch(handle.value))
 
 
-def add_agent_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_agent_tab(v, gui, cfg: LiveCfg) -> None:
     v.controller = gui.add_dropdown(
         "Controller", tuple(v.runner.available), initial_value=cfg.controller
     )
@@ -62,7 +58,7 @@ def add_agent_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
     _on(v, v.plant, lambda x: {} if x == "custom" else {"plant": x})
 
 
-def add_network_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_network_tab(v, gui, cfg: LiveCfg) -> None:
     v.delay_preset = gui.add_dropdown(
         "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset,
         hint=preset_hint(),
@@ -85,7 +81,7 @@ def add_network_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
     _on(v, v.loss, lambda x: {"loss": float(x)})
 
 
-def add_leader_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_leader_tab(v, gui, cfg: LiveCfg) -> None:
     v.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
     v.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
     v.overlay_box = gui.add_checkbox("Overlay the robots", False)
@@ -98,7 +94,7 @@ def add_leader_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
         v.clear_trails()
 
 
-def add_view_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_view_tab(v, gui, cfg: LiveCfg) -> None:
     v.sample_arm_box = gui.add_checkbox(
         "Arm at its sample", False, hint="a translucent orange Panda at the delayed "
         "sample the agent holds, on the leader's base",
@@ -128,7 +124,7 @@ def add_view_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
         box.on_update(lambda _e, k=key, b=box: v._set_view(k, b))
 
 
-def add_run_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_run_tab(v, gui, cfg: LiveCfg) -> None:
     v.sim_speed = gui.add_slider(
         "Slow motion", SIM_SPEED_RANGE[0], SIM_SPEED_RANGE[1], 0.05, cfg.sim_speed,
         hint="the whole simulation at this fraction of real time",
@@ -160,7 +156,7 @@ def _caption(les: lessons.Lesson) -> str:
     return f"{les.caption[0]}  \n{les.caption[1]}  \nA: {les.a.label}; B: {les.b.label}"
 
 
-def add_lessons_tab(v: Viewer, gui, cfg: LiveCfg) -> None:
+def add_lessons_tab(v, gui, cfg: LiveCfg) -> None:
     v.lesson = gui.add_dropdown(
         "Lesson", tuple(les.title for les in lessons.LESSONS),
         hint="a one-click scene: show A, then B, and watch the difference",
