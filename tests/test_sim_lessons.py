@@ -92,3 +92,27 @@ def test_the_loss_lesson_shows_what_its_caption_says():
         lost[v] = float(runner.network()["packets"]["lost"].mean())
     assert 1.0 < ages["B"] - ages["A"] < 6.0, ages
     assert lost["A"] == 0.0 and 0.2 < lost["B"] < 0.4, lost
+
+
+def _torque_parts(les_name: str) -> tuple[float, float]:
+    """Mean |learned| and |cancel| (Nm, joints 1-6) of a lesson's B side, 2 s to 4 s."""
+    import numpy as np
+
+    runner = LiveRunner(LiveCfg().patched(lesson(les_name).patch("B")))
+    runner.step(500)
+    learned, cancel = [], []
+    for _ in range(20):
+        runner.step(25)
+        torque = runner.snapshot().torque_nm
+        learned.append(np.abs(torque["learned"][:6]).mean())
+        cancel.append(np.abs(torque["cancel"][:6]).mean())
+    return float(np.mean(learned)), float(np.mean(cancel))
+
+
+def test_the_residual_lessons_show_the_torques_their_captions_name():
+    """Payload: the cancel carries it and the learned part stays near zero; friction: the
+    learned part carries most of the correction."""
+    learned, cancel = _torque_parts("payload")
+    assert cancel > 1.0 and learned < 0.05 * cancel, (learned, cancel)
+    learned, cancel = _torque_parts("friction")
+    assert learned > cancel > 0.0, (learned, cancel)

@@ -131,8 +131,8 @@ LESSONS: tuple[Lesson, ...] = (
         (
             "1 kg at the tool that the agent's model lacks. A: the hand-written cancel pushes back "
             "on what the predictor got wrong, about 100 ms late, so the follower lags and sags;",
-            "B: drrl adds its learned correction on top. Show torques: 'learned' is the "
-            "policy's own part, 'cancel' the hand-written one; purple is the other side.",
+            "B: drrl reads the payload's size and feeds its torque forward where the arm will be. "
+            "Show torques: 'cancel' carries it, 'learned' stays near zero (a payload reads true).",
         ),
         _s(
             "drrl-nominal-dob (hand-written cancel)",
@@ -142,11 +142,35 @@ LESSONS: tuple[Lesson, ...] = (
             compare="drrl",
         ),  # fmt: skip
         _s(
-            "drrl (learned residual)",
+            "drrl (adaptive cancel + learned residual)",
             controller="drrl",
             delay="paper-var",
             plant="payload:1",
             compare="drrl-nominal-dob",
+        ),  # fmt: skip
+    ),
+    Lesson(
+        "friction",
+        "Friction the model does not know",
+        (
+            "Twice the joint friction of the agent's model. A: the adaptive cancel alone reads the "
+            "friction at about a third of its size, so the follower lags at every reversal;",
+            "B: drrl's learned correction adds the rest, a multiple of that reading. Show "
+            "torques: 'learned' carries most of the friction correction, 'cancel' the rest.",
+        ),
+        _s(
+            "drrl-nominal-adapt (adaptive cancel alone)",
+            controller="drrl-nominal-adapt",
+            delay="paper-var",
+            plant="friction:2",
+            compare="drrl",
+        ),  # fmt: skip
+        _s(
+            "drrl (adaptive cancel + learned residual)",
+            controller="drrl",
+            delay="paper-var",
+            plant="friction:2",
+            compare="drrl-nominal-adapt",
         ),  # fmt: skip
     ),
 )
