@@ -1,0 +1,434 @@
+"""The 3D view and its GUI: viser + mjviser over a :class:`LiveRunner`.
+
+Leader (reddish) and follower (bluish) Pandas side by side or overlaid, a gizmo on the
+leader's target, ghost markers of what the agent believes (the delayed sample it holds and
+the estimator's prediction, as spheres and, on request, as translucent arms, with the
+estimator's rollout as a line), the compare follower of an A/B run (a translucent purple arm
+over the follower), end-effector trails (leader red, follower blue, as the paper's Fig. 3;
+compare purple), and controls that change the same config as ``PUT /api/config``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+import viser
+from mjviser import ViserMujocoScene
+
+from app.sim.config import (
+    MAX_DELAY_MS,
+    LiveCfg,
+)
+from app.sim.daemon import DaemonLoop
+from app.sim.runner import LiveRunner
+from app.view.charts.ab import ABChart
+from app.view.charts.axes import time_range
+from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
+from app.view.charts.time_series import TimeChart
+from app.view.controls import COMPARE_OFF, TABS
+from app.view.pacer import VIEW_HZ, ViewPacer
+from app.view.scene import (
+    COMPARE_RGB,
+    ESTIMATE_RGB,
+    FOLLOWER_TRAIL_RGB,
+    GHOST_OPACITY,
+    GHOST_RGB,
+    GHOSTS,
+    LEADER_TRAIL_RGB,
+    SAMPLE_RGB,
+    GhostPoser,
+    ScenePose,
+    base_offsets_m,
+    ghost_meshes,
+    slider_range,
+    stats_text,
+    torque_text,
+    trail_segments,
+)
+from app.web.proxy import VISER_HOST
+from drrl_core.operator import clamp_target
+from drrl_core.panda import TORQUE_LIMIT_NM
+
+TRAIL_S = 4.0
+CHART_PERIOD_S = 0.2
+"""The time charts at 5 Hz (or each frame, when the view runs slower)."""
+NETWORK_PERIOD_S = 0.4
+"""The delay charts at 2.5 Hz."""
+STATS_PERIOD_S = 0.2
+"""The readout at 5 Hz: in wall time, so a slower view does not leave it behind the
+header (which polls 4 times a second)."""
+CONTROLLERS_PERIOD_S = 2.0
+"""How often the controller list is refreshed (one registered later shows up)."""
+CHARTS_PANEL_PX = 380
+LEGEND = (
+    "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
+    "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
+    "(spheres, or translucent arms; green line: the estimator's rollout)."
+)
+"""The view's legend: every colour drawn in the scene (the charts have their own)."""
+TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
+MARKER_RADIUS_M = 0.012
+"""The belief spheres: small enough to leave the gizmo's handles visible."""
+
+
+class Viewer:
+    """A viser server drawing the runner's state at 30 Hz, with the playground's GUI."""
+
+    def __init__(self, runner: LiveRunner, port: int = 8080):
+        self.runner = runner
+        # Loopback only, always: beyond this machine the view is reached through the API's
+        # port (``app.web.proxy``), where the server's token guards it.
+        self.server = viser.ViserServer(
+            host=VISER_HOST, port=port, label="drrl playground", verbose=False
+        )
+        self.port = int(self.server.get_port())
+        self.pose = ScenePose()
+        self.model, self.data = self.pose.model, self.pose.data
+        self.scene = ViserMujocoScene(self.server, self.model, num_envs=1)
+        # World coordinates stay put: the gizmo, ghosts and trails are drawn in them.
+        self.scene.camera_tracking_enabled = False
+        self.server.initial_camera.position = (1.55, -0.75, 0.95)
+        self.server.initial_camera.look_at = (0.15, 0.0, 0.3)
+        self.overlay = False
+        self._dragging = False
+        self._syncing = False
+        self.pacer = ViewPacer()
+        self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self._trail_c: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
+        self.trail_c = None
+        self.rollout_line = None
+        self._ghost_poser = GhostPoser()
+        self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
+        self._error_msg = ""
+        self.frames = 0
+        self._last_s: dict[str, float] = {}  # when each part of the frame was last drawn
+        self._thread = DaemonLoop(self._run, "drrl-view")
+        self._add_scene_overlays()
+        self._add_gui()
+        runner.add_listener(self._sync_gui)
+
+    # -- frames ---------------------------------------------------------------------------
+
+    def base_offsets_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of the leader's and follower's bases."""
+        return base_offsets_m(self.overlay)
+
+    # -- scene ----------------------------------------------------------------------------
+
+    def _add_scene_overlays(self) -> None:
+        s = self.server.scene
+        lb, _ = self.base_offsets_m()
+        self.gizmo = s.add_transform_controls(
+            "/target",
+            scale=0.18,
+            disable_rotations=True,
+            position=tuple(self.runner.target.position_m + lb),
+        )
+        self.gizmo.on_update(self._on_gizmo)
+        self.sample_marker = s.add_icosphere(
+            "/agent/sample",
+            radius=MARKER_RADIUS_M,
+            color=SAMPLE_RGB,
+            opacity=0.45,
+            cast_shadow=False,
+        )
+        self.estimate_marker = s.add_icosphere(
+            "/agent/estimate",
+            radius=MARKER_RADIUS_M,
+            color=ESTIMATE_RGB,
+            opacity=0.45,
+            cast_shadow=False,
+        )
+        self.trail_l = None
+        self.trail_f = None
+        # The translucent arms: one batched mesh per link, one instance per ghost (GHOSTS),
+        # hidden by a zero scale, so that all of them cost one update per link and frame.
+        n = len(GHOSTS)
+        colours = np.array([GHOST_RGB[g] for g in GHOSTS], np.uint8)
+        self.ghost_links = [
+            s.add_batched_meshes_simple(
+                f"/ghosts/{name}", verts, faces,
+                batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                batched_positions=np.zeros((n, 3)), batched_scales=np.zeros(n),
+                batched_colors=colours, opacity=GHOST_OPACITY, cast_shadow=False,
+                receive_shadow=False, lod="off", visible=False,
+            )
+            for name, verts, faces in ghost_meshes(self.model)
+        ]  # fmt: skip
+
+    def _on_gizmo(self, event) -> None:
+        phase = getattr(event, "phase", "update")
+        self._dragging = phase != "end"
+        lb, _ = self.base_offsets_m()
+        p = clamp_target(np.asarray(self.gizmo.position) - lb)
+        try:
+            self.runner.set_target(p)
+        except ValueError as e:
+            self._error_msg = str(e)
+
+    def draw_frame(self) -> None:
+        """One frame of the view, as its thread draws them: the robots, the belief, the
+        trails, and (each at its own rate) the charts, the readout, the controller list."""
+        snap = self.runner.snapshot()
+        rec = snap.record
+        lb, fb = self.base_offsets_m()
+        self.pose.pose(rec.leader_q, rec.follower_q, self.overlay)
+        self.scene.update_from_mjdata(self.data)
+        self.sample_marker.position = tuple(snap.sample_tcp_m + lb)
+        if snap.estimate_tcp_m is not None:
+            self.estimate_marker.position = tuple(snap.estimate_tcp_m + lb)
+        self.estimate_marker.visible = snap.estimate_tcp_m is not None
+        want = snap.target_m + lb
+        if not self._dragging and np.linalg.norm(np.asarray(self.gizmo.position) - want) > 1e-3:
+            self.gizmo.position = tuple(want)
+        self._draw_ghosts(snap, lb, fb)
+        self._trail_l.append(rec.leader_x_m + lb)
+        self._trail_f.append(rec.follower_x_m + fb)
+        if snap.compare is not None:
+            self._trail_c.append(np.asarray(snap.compare["x_m"]) + fb)
+        elif self._trail_c:
+            self._trail_c.clear()
+            if self.trail_c is not None:
+                self.trail_c.remove()
+                self.trail_c = None
+        keep = max(3, int(TRAIL_S * self.pacer.hz))  # a trail spans TRAIL_S at any rate
+        for trail in (self._trail_l, self._trail_f, self._trail_c):
+            while len(trail) > keep:
+                trail.popleft()
+        if self.frames % 3 == 0:
+            self._draw_rollout(lb)
+        if self.frames % 3 == 0 and len(self._trail_l) > 2:
+            self.trail_l = self._trail("/trails/leader", self._trail_l, LEADER_TRAIL_RGB)
+            self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
+            if len(self._trail_c) > 2:
+                self.trail_c = self._trail("/trails/compare", self._trail_c, COMPARE_RGB)
+        now = time.perf_counter()
+        if self._due("charts", CHART_PERIOD_S, now):
+            t, e, a, ce, fault = self.runner.chart_data()
+            # A fixed time range, moved in 0.5 s steps (the lecture issue's blank charts).
+            span = time_range(t) if len(t) >= 2 else None
+            if span is not None:
+                self.error_chart.update(t, e * 1000.0, fault, span)
+                self.age_chart.update(t, a, fault, span)
+            self.ab_chart.update(t, e, ce, snap.compare, span)
+        if self._due("network", NETWORK_PERIOD_S, now):
+            nw = self.runner.network()
+            self.age_histogram.update(nw["histogram"])
+            self.packets.update(nw["packets"])
+            self.network_text.content = delay_text(nw)
+        if self._due("stats", STATS_PERIOD_S, now):
+            self.stats.content = self._stats_text()
+            if self.torque_box.value:
+                self.torques.content = torque_text(snap.torque_nm, snap.gains, TORQUE_LIMIT_NM)
+            elif self.torques.content != TORQUES_OFF:
+                self.torques.content = TORQUES_OFF
+        if self._due("controllers", CONTROLLERS_PERIOD_S, now):
+            # Controllers registered later show up; ones that cannot be built do not.
+            names = tuple(self.runner.refresh_controllers())
+            if tuple(self.controller.options) != names:
+                self.controller.options = names
+                self.compare.options = (COMPARE_OFF, *names)
+        self.frames += 1
+
+    def _due(self, part: str, period_s: float, now_s: float) -> bool:
+        """Whether ``part`` of the frame is due (wall time: the view's rate varies)."""
+        if now_s - self._last_s.get(part, -np.inf) < period_s:
+            return False
+        self._last_s[part] = now_s
+        return True
+
+    def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
+        """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
+        rec = snap.record
+        view = self.runner.view
+        shown = {
+            "compare": (None if snap.compare is None or not view["compare_arm"]
+                        else (snap.compare["q"], fb)),
+            "sample": (rec.sample.q, lb) if view["sample_arm"] else None,
+            "estimate": (None if snap.estimate_q is None or not view["estimate_arm"]
+                         else (snap.estimate_q, lb)),
+        }  # fmt: skip
+        scales = np.array([0.0 if shown[g] is None else 1.0 for g in GHOSTS], np.float32)
+        if not scales.any():
+            if self._ghost_scales.any():
+                for h in self.ghost_links:
+                    h.visible = False
+                self._ghost_scales = scales
+            return
+        nl = len(self.ghost_links)
+        pos = np.zeros((len(GHOSTS), nl, 3))
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(GHOSTS), nl, 1))
+        for i, g in enumerate(GHOSTS):
+            if shown[g] is not None:
+                pos[i], quat[i] = self._ghost_poser.poses(*shown[g])
+        changed = not np.array_equal(scales, self._ghost_scales)
+        with self.server.atomic():
+            for j, h in enumerate(self.ghost_links):
+                h.batched_positions = pos[:, j]
+                h.batched_wxyzs = quat[:, j]
+                if changed:
+                    h.batched_scales = scales
+                    h.visible = True
+        self._ghost_scales = scales
+
+    def _trail(self, name: str, pts: deque, rgb) -> viser.LineSegmentsHandle:
+        segs = trail_segments(pts)
+        return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
+
+    def _stats_text(self) -> str:
+        s = self.runner.snapshot()
+        return stats_text(self.runner.metrics(), s.record.error_m, s.sample_age_ms,
+                          self._error_msg)  # fmt: skip
+
+    # -- GUI ------------------------------------------------------------------------------
+
+    def _add_gui(self) -> None:
+        gui = self.server.gui
+        gui.add_markdown(LEGEND)
+        # The controls in tabs and the readout and charts in a panel of their own, docked on
+        # the left: at 1280 x 800 every control of a tab, the readout and both charts show
+        # without scrolling (tests/test_browser.py checks it at 1280 x 800 and 1920 x 1080).
+        tabs = gui.add_tab_group()
+        for name, add_tab in TABS.items():
+            with tabs.add_tab(name):
+                add_tab(self, gui, self.runner.cfg)
+        self._add_charts()
+
+    def _attempt(self, change, *args) -> None:
+        """A change from a control; a refusal is shown in the readout."""
+        try:
+            change(*args)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
+
+    def clear_trails(self) -> None:
+        for trail in (self._trail_l, self._trail_f, self._trail_c):
+            trail.clear()
+
+    def reset(self) -> None:
+        """The Run tab's reset: the loop restarts, the robots' trails with it."""
+        self.runner.reset()
+        self._trail_l.clear()
+        self._trail_f.clear()
+
+    def _add_charts(self) -> None:
+        """The readout and the charts: a panel docked on the left, in four tabs."""
+        gui = self.server.gui
+        self.charts = gui.add_panel()
+        with self.charts.add_tab("Tracking"):
+            # The readout keeps its number of lines: nothing moves under the pointer.
+            self.stats = gui.add_markdown("starting...")
+            self.error_chart = TimeChart(gui, "Tracking error", "error (mm)", "#d62728")
+            self.age_chart = TimeChart(gui, "Age of the agent's sample", "sample age (ms)",
+                                       "#ff9900")  # fmt: skip
+        with self.charts.add_tab("A/B"):
+            self.ab_chart = ABChart(gui)
+        with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
+            self.torques = gui.add_markdown(TORQUES_OFF)
+        with self.charts.add_tab("Delay"):
+            self.network_text = gui.add_markdown("")
+            self.age_histogram = AgeHistogramChart(gui)
+            self.packets = PacketsChart(gui)
+        self.charts.dock_left()
+        self.charts.set_width(CHARTS_PANEL_PX)
+        # Docked, not floating: the robots stand in the canvas between the two panels.
+        gui.main_panel.dock_right()
+
+    @staticmethod
+    def _slider_range(cfg: LiveCfg) -> tuple[int, int]:
+        return slider_range(cfg.state_delay_ms, MAX_DELAY_MS)
+
+    def _preset_patch(self, preset: str) -> dict:
+        if preset == "custom":
+            lo, hi = self.delay_range.value
+            return {"state_delay_ms": [float(lo), float(hi)]}
+        return {"delay": preset}
+
+    def _set_view(self, key: str, box) -> None:
+        if not self._syncing and bool(box.value) != self.runner.view[key]:
+            self.runner.set_view({key: bool(box.value)})
+
+    def _draw_rollout(self, lb: np.ndarray) -> None:
+        """The estimator's rollout as a polyline (redrawn every few frames: it re-anchors)."""
+        b = self.runner.belief() if self.runner.view["rollout"] else None
+        pts = None if b is None else b["rollout_ee_m"]
+        if pts is None or len(pts) < 2:
+            if self.rollout_line is not None:
+                self.rollout_line.remove()
+                self.rollout_line = None
+            return
+        segs = trail_segments(np.asarray(pts) + lb)
+        self.rollout_line = self.server.scene.add_line_segments(
+            "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
+        )
+
+    def _apply(self, patch: dict) -> None:
+        cur = self.runner.cfg
+        if "state_delay_ms" in patch and cur.state_delay_ms is not None:
+            if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
+                return  # the slider echoing the config, not a change
+        try:
+            self.runner.apply(patch)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
+            self._sync_gui(self.runner.cfg)  # put the refused control back
+
+    def _sync_gui(self, cfg: LiveCfg) -> None:
+        """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
+        self._syncing = True
+        try:
+            if cfg.controller not in self.controller.options:
+                self.controller.options = tuple(self.runner.refresh_controllers())
+            self.controller.value = cfg.controller
+            if cfg.compare is not None and cfg.compare not in self.compare.options:
+                self.compare.options = (COMPARE_OFF, *self.controller.options)
+            self.compare.value = cfg.compare or COMPARE_OFF
+            self.delay_preset.value = cfg.delay_preset
+            if cfg.state_delay_ms is not None:
+                self.delay_range.value = self._slider_range(cfg)
+            self.obs_delay.value = cfg.loop.obs_delay_ms
+            self.action_delay.value = cfg.loop.action_delay_ms
+            self.loss.value = cfg.loop.loss
+            self.receiver.value = cfg.loop.receiver
+            self.plant.value = cfg.plant_preset
+            self.leader_mode.value = cfg.leader_mode
+            self.speed.value = cfg.speed
+            self.sim_speed.value = cfg.sim_speed
+            self.paused_box.value = self.runner.paused
+            for key, box in self._view_boxes.items():
+                box.value = self.runner.view[key]
+        finally:
+            self._syncing = False
+
+    # -- thread ---------------------------------------------------------------------------
+
+    def _run(self, stop: threading.Event) -> None:
+        next_t = time.perf_counter()
+        while not stop.is_set():
+            # The simulation first: the view's rate follows the loop's real time (see
+            # app.view.pacer); motion matters more than frame rate.
+            rtf = 0.0 if self.runner.paused else self.runner.realtime_factor
+            period = self.pacer.period_s(rtf, time.perf_counter())
+            try:
+                self.draw_frame()
+            except Exception as e:  # a drawing glitch must not stop the view
+                self._error_msg = f"view: {type(e).__name__}: {e}"
+            next_t += period
+            delay = next_t - time.perf_counter()
+            if delay > 0:
+                stop.wait(delay)
+            else:
+                next_t = time.perf_counter()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._thread.stop()
+        self.server.stop()

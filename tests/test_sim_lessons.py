@@ -1,0 +1,118 @@
+"""The playground's lessons: every setting is a valid config, and the scenes show what their
+captions say."""
+
+import pytest
+
+from app.sim.config import LiveCfg
+from app.sim.lessons import LESSONS, VARIANTS, lesson, start
+from app.sim.runner import LiveRunner
+from drrl_core.faults import parse_fault
+
+
+@pytest.mark.parametrize("les", LESSONS, ids=lambda x: x.name)
+def test_every_setting_is_a_valid_config_and_fault(les):
+    assert len(les.caption) == 2 and all(les.caption)
+    for v in VARIANTS:
+        cfg = LiveCfg().patched(les.patch(v))
+        assert cfg.controller == les.setting(v).patch["controller"]
+        if les.setting(v).fault:
+            parse_fault(les.setting(v).fault)
+    d = les.to_dict()
+    assert d["A"]["label"] != d["B"]["label"]
+
+
+def test_a_lesson_names_its_whole_scene():
+    """Whatever ran before, a lesson's setting looks the same."""
+    busy = LiveCfg().patched({"loss": 0.5, "plant": "payload:1", "leader_mode": "figure8"})
+    les = lesson("variance")
+    assert busy.patched(les.patch("A")) == LiveCfg().patched(les.patch("A"))
+
+
+def test_unknown_lesson_or_variant_is_refused():
+    with pytest.raises(ValueError, match="unknown lesson 'nope'"):
+        lesson("nope")
+    with pytest.raises(ValueError, match="variant"):
+        lesson("loss").setting("C")
+
+
+def test_no_prediction_diverges_and_the_predictor_does_not():
+    les = lesson("no-prediction")
+    resets = {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(les.patch(v)))
+        runner.step(750)  # 3 s
+        resets[v] = runner.resets.run
+    assert resets["A"] >= 1 and resets["B"] == 0
+
+
+def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from app.web.server import create_app
+
+    runner = LiveRunner()
+    try:
+        with TestClient(create_app(runner, viser_port=18081, results_dir=tmp_path)) as c:
+            listed = c.get("/api/lessons").json()
+            assert [x["name"] for x in listed] == [les.name for les in LESSONS]
+            r = c.post("/api/lesson", json={"name": "outage", "variant": "B"})
+            assert r.status_code == 200, r.text
+            body = r.json()
+            assert body["label"] == "drrl-nominal" and body["fault"]["kind"] == "outage"
+            cfg = c.get("/api/config").json()
+            assert cfg["controller"] == "drrl-nominal" and cfg["delay"] == "paper-low"
+            assert len(runner.injected_faults) == 1
+            before = c.get("/api/config").json()
+            bad = c.post("/api/lesson", json={"name": "nope"})
+            assert bad.status_code == 422 and "unknown lesson 'nope'" in bad.text
+            assert c.post("/api/lesson", json={"name": "loss", "variant": "C"}).status_code == 422
+            assert c.get("/api/config").json() == before  # untouched
+    finally:
+        runner.stop()
+
+
+def test_a_lesson_turns_on_the_views_its_caption_names():
+    """The green arm is the estimate arm: a caption that names it shows it."""
+    for les in LESSONS:
+        runner = LiveRunner(LiveCfg())
+        runner.set_view({"estimate_arm": True})  # a view left on by what ran before
+        start(runner, les.name, "A")
+        names_green = "green arm" in " ".join(les.caption)
+        assert runner.view["estimate_arm"] is names_green, les.name
+
+
+def test_the_loss_lesson_shows_what_its_caption_says():
+    """About 3 ms more sample age at 30 % loss, and the lost packets in the timeline."""
+    les = lesson("loss")
+    ages, lost = {}, {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(les.patch(v)))
+        runner.step(1000)  # 4 s
+        ages[v] = runner.metrics()["mean_sample_age_ms"]
+        lost[v] = float(runner.network()["packets"]["lost"].mean())
+    assert 1.0 < ages["B"] - ages["A"] < 6.0, ages
+    assert lost["A"] == 0.0 and 0.2 < lost["B"] < 0.4, lost
+
+
+def _torque_parts(les_name: str) -> tuple[float, float]:
+    """Mean |learned| and |cancel| (Nm, joints 1-6) of a lesson's B side, 2 s to 4 s."""
+    import numpy as np
+
+    runner = LiveRunner(LiveCfg().patched(lesson(les_name).patch("B")))
+    runner.step(500)
+    learned, cancel = [], []
+    for _ in range(20):
+        runner.step(25)
+        torque = runner.snapshot().torque_nm
+        learned.append(np.abs(torque["learned"][:6]).mean())
+        cancel.append(np.abs(torque["cancel"][:6]).mean())
+    return float(np.mean(learned)), float(np.mean(cancel))
+
+
+def test_the_residual_lessons_show_the_torques_their_captions_name():
+    """Payload: the cancel carries it and the learned part stays near zero; friction: the
+    learned part carries most of the correction."""
+    learned, cancel = _torque_parts("payload")
+    assert cancel > 1.0 and learned < 0.05 * cancel, (learned, cancel)
+    learned, cancel = _torque_parts("friction")
+    assert learned > cancel > 0.0, (learned, cancel)
