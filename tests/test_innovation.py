@@ -119,6 +119,37 @@ def test_the_adaptive_cancel_reads_a_payload_and_a_heavier_arm_by_their_size():
     assert heavy.adaptive.theta[0] < 0.1
 
 
+def _moving(plant: str, steps: int = 1500):
+    """The adaptive cancel of ``drrl-nominal-adapt``'s design (extrapolate-based, zero
+    policy) after ``steps`` on a 0.5 Hz circle: motion that excites friction and lag."""
+    from drrl_core.controllers.residual import LEARNED_RESIDUAL
+
+    cfg = LoopCfg(delay=parse_delay("constant:40"), plant=parse_plant(plant))
+    ctx = AgentContext.for_loop(cfg)
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, LEARNED_RESIDUAL), LEARNED_RESIDUAL)  # fmt: skip
+    path = ev.PathCache().get("circle:0.15:0.5", 0, steps + 50, cfg.period_s)[0]
+    loop = TeleopLoop(cfg, agent, PathLeader(path))
+    loop.reset(0)
+    for _ in range(steps):
+        loop.step()
+    return agent.adaptive
+
+
+def test_the_adaptive_cancel_reads_an_actuator_lag_as_a_lag_not_as_friction():
+    """Known answers: a 5 ms lag reads as about 5 ms and leaves the friction reading at the
+    model's; doubled friction reads as friction and no lag. (Without the lag's column a 5 ms
+    lag read as -0.09 of the model's friction.)"""
+    lag = _moving("torque-lag:5")
+    assert 0.3 < lag.lag < 0.8  # units of 10 ms (the prior shrinks it a little)
+    assert abs(lag.theta[2]) < 0.03
+    rough = _moving("friction:2")
+    assert rough.theta[2] > 0.2
+    assert rough.lag < 0.1
+    nominal = _moving("nominal")
+    assert abs(nominal.theta[2]) < 0.03 and nominal.lag < 0.2
+
+
 def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():
     from dataclasses import replace
 

@@ -86,3 +86,16 @@ def test_history_keeps_the_window_oldest_first_and_its_stats_match_numpy():
     assert len(tc) == 5 and tc == pytest.approx(t[::2]) and ec == pytest.approx(e[::2])
     h.clear()
     assert h.stats()["samples"] == 0 and len(h.chart()[0]) == 0
+
+
+def test_the_newest_received_age_keeps_the_freshest_sample_and_restarts_with_the_loop():
+    """Held samples sent at steps -7, 1, 3, 1, -4: the newest received is the one sent at 3
+    from step 4 on, however old the held one; a rebuilt loop (its steps restart) forgets
+    it."""
+    fk = _FakeFk()
+    h = History(DT, window_s=1.0)
+    for k, age in ((3, 10), (3, 2), (4, 1), (5, 4), (6, 10), (0, 5)):
+        h.push(Snapshot.of_step(_record(k, 0.0, age), None, fk, DT, t_s=k * DT, step=k), 0.1)
+    got = h.newest_age_ms[:6] / (DT * 1e3)
+    np.testing.assert_allclose(got, [10, 2, 1, 2, 3, 5])
+    np.testing.assert_allclose(h.stats()["mean_newest_age_ms"], np.mean(got) * DT * 1e3)

@@ -36,13 +36,34 @@ def test_unknown_lesson_or_variant_is_refused():
 
 
 def test_no_prediction_diverges_and_the_predictor_does_not():
+    """The caption: pd diverges and is reset, hold never; hold's mean error is the higher
+    (pd's resets restart it on the leader); the sample is 200-240 ms old."""
     les = lesson("no-prediction")
-    resets = {}
+    resets, err, age = {}, {}, {}
     for v in VARIANTS:
         runner = LiveRunner(LiveCfg().patched(les.patch(v)))
-        runner.step(750)  # 3 s
+        runner.step(1500)  # 6 s
         resets[v] = runner.resets.run
-    assert resets["A"] >= 1 and resets["B"] == 0
+        m = runner.metrics()
+        err[v], age[v] = m["mean_error_m"], m["mean_sample_age_ms"]
+    assert resets["A"] >= 2 and resets["B"] == 0
+    assert err["B"] > err["A"], err
+    assert 200.0 <= age["B"] <= 244.0, age
+
+
+def test_the_variance_lesson_shows_the_newest_sample_is_younger_not_the_held_one():
+    """The caption's numbers: the held sample is about 140 ms old in both; the newest
+    received about 139 against 75 ms; the error less than half."""
+    les = lesson("variance")
+    m = {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(les.patch(v)))
+        runner.step(1500)  # 6 s
+        m[v] = runner.metrics()
+    assert abs(m["A"]["mean_sample_age_ms"] - m["B"]["mean_sample_age_ms"]) < 6.0, m
+    assert 130.0 < m["A"]["mean_newest_age_ms"] < 145.0, m["A"]
+    assert 60.0 < m["B"]["mean_newest_age_ms"] < 90.0, m["B"]
+    assert m["B"]["mean_error_m"] < 0.5 * m["A"]["mean_error_m"], m
 
 
 def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):

@@ -140,6 +140,7 @@ class History:
         self.t_s = np.zeros(self.n)
         self.error_m = np.zeros(self.n)
         self.age_ms = np.zeros(self.n)
+        self.newest_age_ms = np.zeros(self.n)
         self.cost_ms = np.zeros(self.n)
         self.compare_m = np.full(self.n, np.nan)
         self.fault = np.zeros(self.n, bool)
@@ -147,9 +148,22 @@ class History:
         self.arrival_off = np.zeros(self.n, np.int64)
         self.lost = np.zeros(self.n, bool)
         self.count = 0
+        self._newest_sent = None  # (loop step, newest send step received by then)
 
     def clear(self) -> None:
         self.count = 0
+        self._newest_sent = None
+
+    def _newest_received_age_steps(self, rec) -> int:
+        """The age of the newest sample received so far (by send time; a rebuilt loop
+        restarts its steps and its memory): under ``resample`` the receiver hands over
+        samples of every age, but a predictor can keep the newest it has seen."""
+        k, sent = rec.step, rec.sample.sent_step
+        last = self._newest_sent
+        if last is not None and k >= last[0]:
+            sent = max(sent, last[1])
+        self._newest_sent = (k, sent)
+        return k - sent
 
     def push(self, snap: Snapshot, cost_ms: float, packet: Packet | None = None,
              fault: bool = False) -> None:  # fmt: skip
@@ -157,6 +171,7 @@ class History:
         self.t_s[i] = snap.t_s
         self.error_m[i] = snap.record.error_m
         self.age_ms[i] = snap.sample_age_ms
+        self.newest_age_ms[i] = self._newest_received_age_steps(snap.record) * self.period_s * 1e3
         self.cost_ms[i] = cost_ms
         self.compare_m[i] = np.nan if snap.compare is None else snap.compare["error_m"]
         self.fault[i] = fault
@@ -204,12 +219,14 @@ class History:
         return np.rint(self.age_ms[self._index()] / (self.period_s * 1000.0)).astype(np.int64)
 
     def stats(self) -> dict:
-        """Mean / P95 / max error, mean sample age and step cost over the window, and the
+        """Mean / P95 / max error, mean sample age (held, and of the newest sample received
+        so far) and step cost over the window, and the
         compare follower's mean / P95 error over the steps it ran (None without one)."""
         t, e, a, c, ce = self.ordered()
         if len(e) == 0:
             return {"window_s": 0.0, "samples": 0, "mean_error_m": None, "p95_error_m": None,
                     "max_error_m": None, "mean_sample_age_ms": None,
+                    "mean_newest_age_ms": None,
                     "step_cost_median_ms": None, "step_cost_p99_ms": None,
                     "compare_mean_error_m": None, "compare_p95_error_m": None}  # fmt: skip
         ce = ce[np.isfinite(ce)]
@@ -222,6 +239,7 @@ class History:
             "p95_error_m": float(np.percentile(e, 95)),
             "max_error_m": float(np.max(e)),
             "mean_sample_age_ms": float(np.mean(a)),
+            "mean_newest_age_ms": float(np.mean(self.newest_age_ms[self._index()])),
             "step_cost_median_ms": float(np.median(c)),
             "step_cost_p99_ms": float(np.percentile(c, 99)),
         }

@@ -71,9 +71,10 @@ LESSONS: tuple[Lesson, ...] = (
         "no-prediction",
         "No prediction: the delayed loop is unstable",
         (
-            "pd sees the follower 52 ms late and acts 52 ms later: without predicting either,",
-            "it diverges within about a second (the readout counts the resets); hold only adds "
-            "the follower-side predictor.",
+            "pd sees the leader 200-240 ms late and the follower 52 ms late, and its torque "
+            "acts 52 ms later: it diverges within about a second (the readout counts the resets);",
+            "hold adds the follower-side predictor and never diverges, but lags by the whole "
+            "delay: its mean error is above pd's only as each reset restarts pd on the leader.",
         ),  # fmt: skip
         _s("pd (no predictor)", controller="pd", delay="paper-high"),
         _s("hold (follower-side predictor)", controller="hold", delay="paper-high"),
@@ -93,8 +94,10 @@ LESSONS: tuple[Lesson, ...] = (
         "variance",
         "Same mean delay, different variance",
         (
-            "Both delays average 140 ms. With a spread of 130-150 ms every sample is about as old;",
-            "with 40-240 ms the receiver keeps switching between fresh and stale samples.",
+            "Both hand over samples 140 ms old on average ('sample age'). With 130-150 ms the "
+            "newest sample received is as old; with 40-240 ms some arrive within 40-80 ms,",
+            "and the Kalman filter extrapolates from the newest it has: 'newest received' "
+            "averages about 75 ms against 139, and the error is less than half.",
         ),
         _s("U(130, 150) ms", controller="extrapolate", delay="uniform:130:150"),
         _s("U(40, 240) ms", controller="extrapolate", delay="paper-var"),

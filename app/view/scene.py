@@ -155,8 +155,10 @@ def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str
             f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "
             f"P95 {m['p95_error_m'] * 1000:.1f} mm · now {error_m * 1000:.1f} mm"
         )
-        lines.append(f"sample age: now {sample_age_ms:.0f} ms, "
-                     f"mean {m['mean_sample_age_ms']:.0f} ms")  # fmt: skip
+        newest = m.get("mean_newest_age_ms")
+        lines.append(f"sample age: now {sample_age_ms:.0f} ms, mean {m['mean_sample_age_ms']:.0f}"
+                     + ("" if newest is None else f" · newest received: mean {newest:.0f}")
+                     + " ms")  # fmt: skip
     else:
         lines += ["error (last 10 s): -", "sample age: -"]
     d = m["last_divergence"]

@@ -293,7 +293,10 @@ class MetricsOut(BaseModel):
     mean_error_m: float | None
     p95_error_m: float | None
     max_error_m: float | None
-    mean_sample_age_ms: float | None
+    mean_sample_age_ms: float | None = Field(description="age of the sample the agent held")
+    mean_newest_age_ms: float | None = Field(
+        None, description="age of the newest sample received so far (by send time)"
+    )
     step_cost_median_ms: float | None = Field(description="agent step + leader IK, wall ms")
     step_cost_p99_ms: float | None
     realtime_factor: float

@@ -236,7 +236,14 @@ class AdaptiveCancel:
     (d_hat ~= -Y_filt theta, seven equations a step, the last ``MEMORY_STEPS`` weighted),
     then Y_now theta, the torque that plant asks for where the arm will be when the torque
     acts. One step's equations alone confuse friction with a payload (both can look like a
-    steady torque: `friction:2` read as 0.44 kg); a second of motion tells them apart."""
+    steady torque: `friction:2` read as 0.44 kg); a second of motion tells them apart.
+
+    The least squares also reads an actuator lag, so that it is not read as friction: a
+    first-order lag of time constant T applies tau - T dtau/dt, so its column is the rate
+    of the commanded torque (per ``LAG_UNIT_S`` of T), filtered as the basis is. Without it
+    a 5 ms lag read as -0.09 of the model's friction, and a student that scales the reading
+    scaled that too. The lag is read, not cancelled: a lead of T dtau/dt on a torque that
+    steps at every re-anchor would amplify the steps."""
 
     RIDGE = 1e-2
     """Keeps theta at zero along a basis the motion does not excite (a friction term at
@@ -244,28 +251,67 @@ class AdaptiveCancel:
     MEMORY_STEPS = 250.0
     """The forgetting's time constant (1 s): long enough to span a velocity reversal,
     short enough to follow a payload picked up."""
+    LAG_UNIT_S = 0.01
+    """The lag's unit: 10 ms (the plants allow up to 50)."""
+    LAG_RANGE = (0.0, 5.0)
+    """The lag reading is kept physical: none to 50 ms."""
+    LAG_RIDGE = 20.0
+    """A prior toward no lag, worth about 0.15 s of `lissajous`'s torque rates (whose lag
+    equations weigh about 150 over the memory): the start's transient (the law's feedback
+    against the sag, whose rate correlates with the disturbance it answers) must not read
+    as a lag; it weighs about 20 at rest (`mass:1.2` read 0.23 of link mass without it)."""
 
-    def __init__(self, basis: MismatchBasis):
+    def __init__(self, basis: MismatchBasis, period_s: float):
         self.basis = basis
+        self.period_s = period_s
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
 
     def reset(self, n: int) -> None:
         self.basis.reset(n)
         self.theta = np.zeros(N_BASIS)
-        self._gram = np.zeros((N_BASIS, N_BASIS))
-        self._rhs = np.zeros(N_BASIS)
+        self.lag = 0.0
+        """The actuator lag read (units of ``LAG_UNIT_S``)."""
+        k = N_BASIS + 1
+        self._gram = np.zeros((k, k))
+        self._rhs = np.zeros(k)
+        h = self.basis.horizon_steps
+        # The torques commanded, newest last: d_hat of step j sees those of j-2h+1 .. j-h
+        # (the basis's window), whose mean rate is (tau[j-h] - tau[j-2h]) / h.
+        self._sent: deque[np.ndarray] = deque(maxlen=2 * h + 1)
+        self._lag_filtered = np.zeros(n)
 
-    def update(self, law_state, d_hat_nm: np.ndarray) -> None:
+    def _lag_column(self, tau_prev_nm: np.ndarray) -> np.ndarray:
+        self._sent.append(np.asarray(tau_prev_nm, dtype=np.float64))
+        h = self.basis.horizon_steps
+        if len(self._sent) == 2 * h + 1:
+            # (the deque holds tau[j-2h-1] .. tau[j-1] at step j)
+            rate = (self._sent[h + 1] - self._sent[1]) / (h * self.period_s)
+            decay = self.basis._decay
+            self._lag_filtered = decay * self._lag_filtered + (1.0 - decay) * rate
+        return self.LAG_UNIT_S * self._lag_filtered
+
+    def update(self, law_state, d_hat_nm: np.ndarray, tau_prev_nm: np.ndarray) -> None:
+        """This step's acting state, its disturbance estimate and the previous step's
+        commanded torque less this cancel's own part: the cancel's ramp toward a payload
+        would otherwise correlate with the disturbance it chases and read as a lag (a
+        closed-loop bias; at rest, `mass:1.2` read as 0.24 of link mass)."""
         self.basis.step(*law_state)
-        a = self.basis.filtered.T
+        lag_col = self._lag_column(tau_prev_nm)
+        a = np.column_stack([self.basis.filtered.T, lag_col])
         gram = self._forget * self._gram + a.T @ a
         rhs = self._forget * self._rhs - a.T @ d_hat_nm
         if not (np.all(np.isfinite(gram)) and np.all(np.isfinite(rhs))):
             return  # a non-finite estimate (a diverging arm) must not stick in the memory
         self._gram, self._rhs = gram, rhs
-        theta = np.linalg.solve(gram + self.RIDGE * np.eye(N_BASIS), rhs)
-        if np.all(np.isfinite(theta)):
+        ridge = np.diag([self.RIDGE] * N_BASIS + [self.LAG_RIDGE])
+        lag = float(np.clip(np.linalg.solve(gram + ridge, rhs)[N_BASIS], *self.LAG_RANGE))
+        # The plant's sizes given the lag held in its range (the joint solution when it is):
+        # a lag that would read negative must not pull friction with it.
+        b = slice(0, N_BASIS)
+        theta = np.linalg.solve(gram[b, b] + ridge[b, b], rhs[b] - gram[b, N_BASIS] * lag)
+        if np.all(np.isfinite(theta)) and np.isfinite(lag):
             self.theta = np.clip(theta, THETA_RANGE[:, 0], THETA_RANGE[:, 1])
+            self.lag = lag
 
     def torque_nm(self) -> np.ndarray:
         return self.basis.now.T @ self.theta
@@ -304,7 +350,7 @@ class ResidualAgent(NominalAgent):
         self.adaptive = None
         if uses_basis:
             basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps)
-            self.adaptive = AdaptiveCancel(basis)
+            self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s)
 
     def reset(self, q0: np.ndarray) -> np.ndarray:
         tau0 = super().reset(q0)
@@ -327,6 +373,7 @@ class ResidualAgent(NominalAgent):
             self.innovation.reset(q0)
         if self.adaptive is not None:
             self.adaptive.reset(len(q0))
+        self._uncancelled_nm = np.asarray(tau0, dtype=np.float64)
         return tau0
 
     def prepare(self, obs) -> None:
@@ -340,7 +387,7 @@ class ResidualAgent(NominalAgent):
             tr.predicted(info.follower_q, info.follower_qd, unreplayed)
             self._age_steps = obs.sample.age_steps
             if self.adaptive is not None:
-                self.adaptive.update(self.law_state(), tr.d_hat_nm)
+                self.adaptive.update(self.law_state(), tr.d_hat_nm, self._uncancelled_nm)
 
     def policy_observation(self) -> np.ndarray:
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
@@ -399,6 +446,7 @@ class ResidualAgent(NominalAgent):
             learned = res = np.zeros(N)
             action = np.zeros(self.rcfg.act_dim)
         tau = self.command(residual=res)
+        self._uncancelled_nm = tau - (res - learned)
         info.torque_nm["bound"] = self._bound_nm
         # The residual's two parts apart (the playground's torque bars and charts).
         info.torque_nm["learned"] = learned
