@@ -65,6 +65,7 @@ class MismatchBasis:
         # what acted over the innovation's window, the torques commanded at steps
         # j - 2h + 1 .. j - h: the older half of these 2h.
         self._sent: deque[np.ndarray] = deque(maxlen=2 * self.horizon_steps)
+        self._window_sum = np.zeros((N_BASIS, n))  # of the older half (a running sum)
 
     def at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Y at (q, qd, qdd): one row per unit plant (Nm)."""
@@ -77,8 +78,18 @@ class MismatchBasis:
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         """This step's acting state (the law's q_f, qd_f, qdd_ref)."""
         self.now = self.at(q, qd, qdd)
-        self._sent.append(self.now)
-        h = self.horizon_steps
-        if len(self._sent) == 2 * h:
-            window = np.mean(np.stack(list(itertools.islice(self._sent, h))), axis=0)
+        sent, h = self._sent, self.horizon_steps
+        if len(sent) == 2 * h:
+            self._window_sum -= sent[0]  # leaves the older half as the new one arrives
+            sent.append(self.now)
+            self._window_sum += sent[h - 1]  # (the newest of the older half)
+        else:
+            sent.append(self.now)
+            if len(sent) <= h:
+                self._window_sum += self.now
+        if len(sent) == 2 * h:
+            if not np.isfinite(self._window_sum).all():
+                # a non-finite row must leave the sum with its row
+                self._window_sum = np.sum(np.stack(list(itertools.islice(sent, h))), axis=0)
+            window = self._window_sum / h
             self.filtered = self._decay * self.filtered + (1.0 - self._decay) * window

@@ -265,6 +265,7 @@ class AdaptiveCancel:
         self.basis = basis
         self.period_s = period_s
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
+        self._ridge = np.diag([self.RIDGE] * N_BASIS + [self.LAG_RIDGE])
 
     def reset(self, n: int) -> None:
         self.basis.reset(n)
@@ -300,16 +301,19 @@ class AdaptiveCancel:
         a = np.column_stack([self.basis.filtered.T, lag_col])
         gram = self._forget * self._gram + a.T @ a
         rhs = self._forget * self._rhs - a.T @ d_hat_nm
-        if not (np.all(np.isfinite(gram)) and np.all(np.isfinite(rhs))):
+        if not math.isfinite(gram.sum() + rhs.sum()):
             return  # a non-finite estimate (a diverging arm) must not stick in the memory
         self._gram, self._rhs = gram, rhs
-        ridge = np.diag([self.RIDGE] * N_BASIS + [self.LAG_RIDGE])
-        lag = float(np.clip(np.linalg.solve(gram + ridge, rhs)[N_BASIS], *self.LAG_RANGE))
-        # The plant's sizes given the lag held in its range (the joint solution when it is):
-        # a lag that would read negative must not pull friction with it.
-        b = slice(0, N_BASIS)
-        theta = np.linalg.solve(gram[b, b] + ridge[b, b], rhs[b] - gram[b, N_BASIS] * lag)
-        if np.all(np.isfinite(theta)) and np.isfinite(lag):
+        sol = np.linalg.solve(gram + self._ridge, rhs)
+        lag = min(max(float(sol[N_BASIS]), self.LAG_RANGE[0]), self.LAG_RANGE[1])
+        theta = sol[:N_BASIS]
+        if lag != sol[N_BASIS]:
+            # The plant's sizes given the lag held in its range: a lag that would read
+            # negative must not pull friction with it.
+            b = slice(0, N_BASIS)
+            theta = np.linalg.solve(gram[b, b] + self._ridge[b, b],
+                                    rhs[b] - gram[b, N_BASIS] * lag)  # fmt: skip
+        if math.isfinite(theta.sum() + lag):
             self.theta = np.clip(theta, THETA_RANGE[:, 0], THETA_RANGE[:, 1])
             self.lag = lag
 
