@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.sim.recording import COL, COLUMNS, MAX_RECORDING_S, RECORDINGS_KEPT, eval_command
+from app.sim.recording import COL, COLUMNS, MAX_RECORDING_S, RECORDINGS_KEPT
+from app.sim.recording_export import eval_command
 from app.sim.runner import LiveRunner
 from app.web.server import create_app
 from drrl_core.panda import NUM_JOINTS

@@ -54,7 +54,7 @@ class Snapshot:
     recording: dict | None = None
     """The recording running (``id``, ``t_s``, ``steps``), if any."""
     replay: dict | None = None
-    """The replay running (:meth:`app.sim.recording.Replay.status`), if any."""
+    """The replay running (:meth:`app.sim.replay.Replay.status`), if any."""
 
     @classmethod
     def of_step(

@@ -16,7 +16,8 @@ from dataclasses import replace
 import numpy as np
 
 from app.sim.config import LiveCfg
-from app.sim.recording import COL, Recording, RecordingStore, Replay, row_of
+from app.sim.recording import COL, Recording, RecordingStore, row_of
+from app.sim.replay import Replay
 from drrl_core.loop import StepRecord
 
 TARGET_RING = 256

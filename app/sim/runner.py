@@ -21,7 +21,9 @@ from app.sim.daemon import DaemonLoop
 from app.sim.divergences import DivergenceLog
 from app.sim.history import History, Snapshot, compare_view, rest_record
 from app.sim.recorder import Recorder
-from app.sim.recording import Recording, Replay, to_csv, to_json
+from app.sim.recording import Recording
+from app.sim.recording_export import to_csv, to_json
+from app.sim.replay import Replay
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
