@@ -8,72 +8,46 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
-from app.sim import network
 from app.sim.config import LiveCfg
 from app.sim.daemon import DaemonLoop
 from app.sim.divergences import DivergenceLog
 from app.sim.history import History, Snapshot, compare_view, rest_record
+from app.sim.injection import FaultInjection
+from app.sim.leader import PlaygroundLeader
+from app.sim.readouts import Readouts
+from app.sim.realtime import RTF_WINDOW_MARKS, RealTime
 from app.sim.recorder import Recorder
-from app.sim.recording import Recording
-from app.sim.recording_export import to_csv, to_json
-from app.sim.replay import Replay
+from app.sim.replaying import ReplayControl
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
-from drrl_core.faults import parse_fault
 from drrl_core.kinematics import TcpKinematics
-from drrl_core.leader import LiveLeader
 from drrl_core.loop import TeleopLoop
 from drrl_core.operator import START_TARGET_M, TargetGenerator, check_target
 
 FALLBACK_CONTROLLERS = ("extrapolate", "hold", "pd")
 """Hand-written controllers (no weights files) to start on when the configured one fails."""
-CATCH_UP_S = 0.5
-"""Up to this far behind the wall clock, missed steps are made up at once (a busy machine
-deschedules the thread for a few ms now and then); further behind, the schedule restarts
-from now and the loss shows as a real-time factor below 1."""
 VIEW_DEFAULTS = {"sample_arm": False, "estimate_arm": False, "rollout": False,
                  "compare_arm": True}  # fmt: skip
 """What the 3D view draws beyond the robots (GUI and ``PUT /api/view``): the belief arms at
 the agent's sample and estimate, the estimator's rollout, the compare follower's arm."""
-RTF_MARK_S = 0.5
-RTF_WINDOW_MARKS = 5
-"""The real-time factor spans the last 4 marks, 0.5 s apart: about 2 s of wall time."""
 
 
-class PlaygroundLeader(LiveLeader):
-    """:class:`LiveLeader` with the derivatives of ``drrl eval``'s leader: velocity and
-    acceleration as central differences over the solved joints (``ik.solve_path``'s), one
-    step more of look-ahead solved for them. A recorded run exported as a ``csv:``
-    reference then gives ``drrl eval`` the very leader the playground had, and the same mean
-    error to the digit; the backward differences of LiveLeader lag the velocity by half a
-    step (0.1 to 1.5 mm of mean error on a 4 s recording)."""
-
-    def advance(self, step: int) -> None:
-        super().advance(step + 1)
-
-    def state(self, step: int):
-        k = self._known(step)
-        if k + 1 > self._solved:  # not after advance(); kept for a caller that looks further
-            return super().state(step)
-        n, dt = self.n, self.period_s
-        q, qn = self._q[k % n], self._q[(k + 1) % n]
-        qp = q if k == 0 else self._q[(k - 1) % n]  # at rest before step 0, as solve_path
-        return q.copy(), (qn - qp) / (2 * dt), (qn - 2 * q + qp) / dt**2
-
-
-class LiveRunner:
+class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     """Owns the loop, its config and the real-time thread.
 
     Every change is validated completely before the running loop is touched, then swapped in
-    under ``_lock`` between two steps; a rejected change leaves everything as it was.
+    under ``_lock`` between two steps; a rejected change leaves everything as it was. The
+    real-time thread (:mod:`app.sim.realtime`), the recordings and the replay
+    (:mod:`app.sim.replaying`), the injected faults (:mod:`app.sim.injection`) and the
+    readings (:mod:`app.sim.readouts`) are mixins of their own modules, over the same state
+    and locks.
     """
 
     def __init__(self, cfg: LiveCfg | None = None, seed: int = 0):
@@ -237,49 +211,6 @@ class LiveRunner:
                 self._step_locked()
         self._flush_notify()
 
-    def _run(self, stop: threading.Event) -> None:
-        """Step at the control rate against the wall clock. Late steps are caught up with at
-        once; more than ``CATCH_UP_S`` behind, the schedule restarts from now (slower than
-        real time, visible in ``realtime_factor``)."""
-        next_t = time.perf_counter()
-        while not stop.is_set():
-            rp = self.recorder.replay
-            if self.paused or (rp is not None and rp.done):
-                self._rtf_marks.clear()
-                time.sleep(0.01)
-                next_t = time.perf_counter()
-                continue
-            with self._lock:
-                self._step_locked()
-                self._update_rtf()
-            self._flush_notify()
-            next_t += self.period_s / self.cfg.sim_speed  # slow motion stretches the schedule
-            now = time.perf_counter()
-            if next_t > now:
-                time.sleep(next_t - now)
-            elif now - next_t > CATCH_UP_S:
-                next_t = now
-
-    def _update_rtf(self) -> None:
-        """Simulated over wall time across the last ~2 s (marks every 0.5 s)."""
-        now = time.perf_counter()
-        marks = self._rtf_marks
-        if not marks or now - marks[-1][0] >= RTF_MARK_S:
-            marks.append((now, self.total_steps))
-            t0, k0 = marks[0]
-            if now > t0:
-                self.realtime_factor = (self.total_steps - k0) * self.period_s / (now - t0)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._thread.stop()
-
-    @property
-    def running(self) -> bool:
-        return self._thread.running
-
     # -- changes --------------------------------------------------------------------------
 
     def add_listener(self, fn: Callable[[LiveCfg], None]) -> None:
@@ -351,44 +282,6 @@ class LiveRunner:
             self.recorder.event("target", position_m=p.tolist())
         return p
 
-    def _refuse_in_replay(self, what: str) -> None:
-        if self.recorder.replay is not None:
-            raise ValueError(f"a replay is running: {what} cannot change; stop it first "
-                             '(POST /api/replay {"id": null})')  # fmt: skip
-
-    def inject_fault(self, spec: str) -> dict:
-        """A network fault now: ``outage:T:D`` and ``burst:T:D:P`` start T s from now, a
-        ``spike:P:MS`` holds until cleared (the specs of ``drrl eval --fault``). It lasts
-        until the loop is rebuilt (a config change or a reset). Raises ``ValueError``."""
-        self._refuse_in_replay("faults")
-        return self._inject(spec)
-
-    def _inject(self, spec: str) -> dict:
-        fault = parse_fault(spec)
-        with self._lock:
-            loop_now_s = self.loop.step_index * self.period_s
-            if fault.kind != "spike":
-                fault = replace(fault, start_s=loop_now_s + fault.start_s)
-            self.loop.channel.faults.add(fault)
-            offset = self.t_s - loop_now_s  # loop time -> the playground's clock
-            window = fault.window_s
-            shown = None if window is None else [w + offset for w in window]
-            event = {"spec": spec, "kind": fault.kind, "window_s": shown}
-            self.injected_faults.append(event)
-            self.recorder.event("fault", spec=spec)
-        return event
-
-    def clear_faults(self) -> None:
-        """Drop every injected fault (a configured one stays)."""
-        self._refuse_in_replay("faults")
-        self._clear_faults()
-
-    def _clear_faults(self) -> None:
-        with self._lock:
-            self.loop.channel.faults.clear_added()
-            self.injected_faults.clear()
-            self.recorder.event("clear_faults")
-
     def reset(self) -> None:
         """Restart the loop with the current config (the follower at rest on the leader); in a
         replay, restart the replay."""
@@ -403,132 +296,6 @@ class LiveRunner:
                 self._build(self.cfg, controller, compare)
                 self.recorder.event("reset")
 
-    # -- recording and replay -------------------------------------------------------------
-
-    def record(self, on: bool) -> dict:
-        """Start (the loop rebuilt from the current config: a known start) or stop a
-        recording; returns its summary. Starting while one runs returns that one."""
-        with self._apply_lock:
-            if not on:
-                with self._lock:
-                    if self.recorder.recording is None:
-                        return {"id": None, "recording": False}
-                    return self.recorder.stop("stopped")
-            if self.recorder.recording is not None:
-                return self.recorder.recording.summary()
-            self._refuse_in_replay("recording")
-            controller, compare = self._make_controller(self.cfg), self._make_compare(self.cfg)
-            with self._lock:
-                rec = self.recorder.start(self.cfg, self.seed, self.t_s)
-                self._build(self.cfg, controller, compare)
-                return rec.summary()
-
-    def list_recordings(self) -> list[dict]:
-        with self._lock:
-            return self.recorder.summaries()
-
-    def export_recording(self, rec_id: str, fmt: str = "json"):
-        """The recording as CSV text or a JSON-ready dict (``RecordingNotFound``)."""
-        if fmt not in ("csv", "json"):
-            raise ValueError(f"format must be csv or json, got {fmt!r}")
-        with self._lock:
-            rec = self.recorder.frozen(rec_id)
-        return to_csv(rec) if fmt == "csv" else to_json(rec)
-
-    def upload_recording(self, data: dict) -> dict:
-        """Store a recording's JSON export (a download, loaded again) under a new id, to
-        replay it; returns its summary. Validated completely first (``ValueError`` names the
-        field) and outside the step's lock: the running loop is never touched."""
-        rec = Recording.from_json(data, "", self.period_s, self.seed)
-        cfgs = [("config", rec.cfg)]
-        cfgs += [(f"events[{i}].cfg", e["cfg"]) for i, e in enumerate(rec.events) if "cfg" in e]
-        for where, cfg in cfgs:
-            for what, name in (("controller", cfg.controller), ("compare", cfg.compare)):
-                if name in self.unavailable:
-                    raise ValueError(f"recording upload: {where}.{what} {name!r} is unavailable "
-                                     f"here ({self.unavailable[name]})")  # fmt: skip
-        with self._lock:
-            return self.recorder.keep(rec)
-
-    def replay(self, rec_id: str | None) -> dict | None:
-        """Replay a recording from its start (its config, seed and targets), or with None
-        stop the replay and return to the live config. The pause and the slow motion apply
-        as in a live run; :meth:`seek` scrubs."""
-        with self._apply_lock:
-            if rec_id is None:
-                if self.recorder.replay is None:
-                    return None
-                cfg = self.recorder.live_cfg
-                controller, compare = self._make_controller(cfg), self._make_compare(cfg)
-                with self._lock:
-                    self.recorder.replay = None
-                    self.cfg = cfg
-                    self._build(cfg, controller, compare)
-                self._notify(cfg)
-                return None
-            rec = self.recorder.store.get(rec_id)
-            if self.recorder.recording is not None:
-                raise ValueError("a recording is running: stop it first (POST /api/record "
-                                 '{"on": false})')  # fmt: skip
-            if rec.n == 0:
-                raise ValueError(f"recording {rec_id!r} has no steps")
-            with self._lock:
-                if self.recorder.replay is None:
-                    self.recorder.live_cfg = self.cfg
-                self.recorder.replay = Replay(rec)
-                self._replay_restart()
-                status = self.recorder.replay.status(self.paused)
-        self._notify(self.cfg)
-        return status
-
-    def _replay_restart(self) -> None:
-        """The replay from its first step: the recording's config, rebuilt."""
-        rp = self.recorder.replay
-        rp.rewind()
-        cfg = replace(rp.rec.cfg, sim_speed=self.cfg.sim_speed)
-        self.cfg = cfg
-        self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
-
-    def _replay_event(self, e: dict) -> None:
-        """Apply a recorded event at its step (under the lock)."""
-        kind = e["kind"]
-        if kind == "config":
-            cfg = replace(e["cfg"], sim_speed=self.cfg.sim_speed)
-            if e["rebuilt"]:
-                self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
-            elif e["compare_changed"]:
-                self.loop.attach_compare(self._make_compare(cfg))
-                self.compare_resets.run = 0
-            self.cfg = cfg
-            self._notify_pending = True
-        elif kind == "reset":
-            self._build(self.cfg, self._make_controller(self.cfg), self._make_compare(self.cfg))
-        elif kind == "fault":
-            self._inject(e["spec"])
-        elif kind == "clear_faults":
-            self._clear_faults()
-
-    def seek(self, t_s: float) -> dict:
-        """Scrub a replay to ``t_s`` (s from its start): forward by stepping at once, backward
-        by replaying from the start (deterministic, so the same states)."""
-        with self._apply_lock:
-            rp = self.recorder.replay
-            if rp is None:
-                raise ValueError('no replay is running: POST /api/replay {"id": ID} first')
-            if not (math.isfinite(t_s) and t_s >= 0):
-                raise ValueError(f"t_s must be a finite time >= 0 s, got {t_s}")
-            n = min(int(round(t_s / self.period_s)), rp.rec.n)
-            with self._lock:
-                if n < rp.i:
-                    self._replay_restart()
-                for _ in range(2 * rp.rec.n + 10):  # a step that raises does not advance
-                    if rp.i >= n or rp.done:
-                        break
-                    self._step_locked()
-                status = rp.status(self.paused)
-        self._flush_notify()
-        return status
-
     def set_view(self, patch: dict) -> dict:
         """Change what the view draws (:data:`VIEW_DEFAULTS`); ``ValueError`` names a bad
         field. The listeners hear it, as a config change."""
@@ -542,87 +309,6 @@ class LiveRunner:
         self._notify(self.cfg)
         return dict(self.view)
 
-    def belief(self) -> dict:
-        """What the agent believes now: the joints of its sample and estimate and the
-        estimator's rollout (:mod:`app.sim.belief`), computed here, on demand (the view's rate)."""
-        from app.sim.belief import rollout_tcp
-
-        with self._lock:
-            snap = self._latest
-            sample = snap.record.sample
-            r = rollout_tcp(self.loop.controller, sample, self.period_s, self.fk)
-        return {
-            "sample_q": np.asarray(sample.q).tolist(),
-            "estimate_q": None if snap.estimate_q is None else snap.estimate_q.tolist(),
-            "rollout_ee_m": None if r is None else r["tcp_m"].tolist(),
-            "rollout_kind": None if r is None else r["kind"],
-            "anchor_step": None if r is None else r["anchor_step"],
-            "target_step": None if r is None else r["target_step"],
-        }
-
     def set_paused(self, paused: bool) -> None:
         self.paused = bool(paused)
         self._notify(self.cfg)
-
-    # -- reading --------------------------------------------------------------------------
-
-    def snapshot(self) -> Snapshot:
-        with self._lock:
-            drag = self.cfg.leader_mode == "drag"
-            target = self.recorder.replayed_target()  # in a replay, not the generator's
-            if target is None:
-                target = self.target.goal_m.copy() if drag else self.target.position_m
-            recording, replay = self.recorder.status(self.paused)
-            return self._latest.live(
-                target_m=target,
-                recording=recording,
-                replay=replay,
-                paused=self.paused,
-                realtime_factor=0.0 if self.paused else float(self.realtime_factor),
-                divergences=self.resets.total,
-                last_divergence=self.resets.last,
-                run_divergences=self.resets.run,
-                compare=None if self._latest.compare is None else {
-                    **self._latest.compare, "divergences": self.compare_resets.run},
-            )  # fmt: skip
-
-    def chart_data(self, max_points: int = 500):
-        """(t s, error m, sample age ms, compare error m, fault) over the stats window,
-        thinned to ``max_points`` (:meth:`History.chart`)."""
-        with self._lock:
-            return self.history.chart(max_points)
-
-    def network(self) -> dict:
-        """The delay itself (:mod:`app.sim.network`): the held samples' ages over the stats
-        window beside the configured delay, and the last 2 s of packets."""
-        with self._lock:
-            spec, period = self.cfg.loop.delay, self.period_s
-            hist = network.age_histogram(self.history.ages_steps(), spec, period)
-            packets = network.timeline(*self.history.packets(network.TIMELINE_S),
-                                       now_s=self._latest.t_s, period_s=period)  # fmt: skip
-            receiver, loss = self.cfg.loop.receiver, self.cfg.loop.loss
-        return {"delay": spec.text, "configured": network.spec_text(spec), "receiver": receiver,
-                "loss": loss, "window_s": network.TIMELINE_S, "histogram": hist,
-                "packets": packets}  # fmt: skip
-
-    def metrics(self) -> dict:
-        """Mean / P95 / max error and sample age over the last 10 s, step cost, resets."""
-        with self._lock:
-            stats = self.history.stats()
-            return {
-                **stats,
-                "realtime_factor": 0.0 if self.paused else float(self.realtime_factor),
-                "sim_speed": self.cfg.sim_speed,
-                "paused": self.paused,
-                "steps": self.total_steps,
-                "t": self.t_s,
-                "divergences": self.resets.total,
-                "last_divergence": self.resets.last,
-                "run_divergences": self.resets.run,
-                "divergences_by_controller": dict(self.resets.by_controller),
-                "injected_faults": [dict(f) for f in self.injected_faults],
-                "compare": self.cfg.compare,
-                "compare_divergences": self.compare_resets.total,
-                "run_compare_divergences": self.compare_resets.run,
-                "last_compare_divergence": self.compare_resets.last,
-            }
