@@ -15,7 +15,8 @@ from pathlib import Path
 from fastapi import Depends, Header, HTTPException, Request
 
 from app.sim.protocol import Runner
-from app.web.schemas import ConfigOut, StateOut
+from app.web.schemas.config import ConfigOut
+from app.web.schemas.state import StateOut
 
 
 @dataclass(frozen=True)

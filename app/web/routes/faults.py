@@ -6,7 +6,8 @@ from fastapi import APIRouter, Depends
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, runner_of, state_out
-from app.web.schemas import FaultIn, FaultOut, StateOut
+from app.web.schemas.faults import FaultIn, FaultOut
+from app.web.schemas.state import StateOut
 
 router = APIRouter()
 

@@ -8,7 +8,8 @@ from fastapi import APIRouter, Depends
 
 from app.sim.protocol import Runner
 from app.web.deps import ApiCfg, cfg_of, runner_of
-from app.web.schemas import ControllerOut, MetricsOut, ResultsDir
+from app.web.schemas.info import ControllerOut, ResultsDir
+from app.web.schemas.metrics import MetricsOut
 from drrl_core.controllers import controller_names, get_spec
 
 RESULT_SUFFIXES = (".md", ".json", ".png", ".csv")

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends
 from app.sim import lessons
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, runner_of
-from app.web.schemas import LessonIn, LessonOut
+from app.web.schemas.lessons import LessonIn, LessonOut
 
 router = APIRouter()
 

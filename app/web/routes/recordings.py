@@ -9,7 +9,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, ApiCfg, cfg_of, check_trace_path, runner_of
-from app.web.schemas import RecordIn, RecordingOut, ReplayIn, ReplayOut, SeekIn
+from app.web.schemas.recordings import RecordIn, RecordingOut, ReplayIn, ReplayOut, SeekIn
 
 router = APIRouter()
 

@@ -6,7 +6,9 @@ from fastapi import APIRouter, Body, Depends
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, config_out, runner_of, state_out
-from app.web.schemas import ConfigOut, PauseIn, StateOut, StepIn
+from app.web.schemas.config import ConfigOut
+from app.web.schemas.run import PauseIn, StepIn
+from app.web.schemas.state import StateOut
 
 router = APIRouter()
 

@@ -11,7 +11,10 @@ from fastapi.responses import FileResponse, Response
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, ApiCfg, cfg_of, check_trace_path, config_out, runner_of, state_out
-from app.web.schemas import ConfigOut, ConfigPatch, HealthOut, StateOut, TargetIn
+from app.web.schemas.config import ConfigOut, ConfigPatch
+from app.web.schemas.info import HealthOut
+from app.web.schemas.run import TargetIn
+from app.web.schemas.state import StateOut
 
 STREAM_HZ = 30.0
 

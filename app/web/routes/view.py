@@ -6,7 +6,7 @@ from fastapi import APIRouter, Depends
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, runner_of
-from app.web.schemas import BeliefOut, NetworkOut, ViewOut, ViewPatch
+from app.web.schemas.view import BeliefOut, NetworkOut, ViewOut, ViewPatch
 
 router = APIRouter()
 

@@ -1,0 +1,58 @@
+"""Recordings and their replay: the one running, the stored ones, the controls."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+
+from app.web.schemas.base import _Strict
+
+
+class RecordingNow(BaseModel):
+    id: str
+    t_s: float = Field(description="recorded so far, s")
+    steps: int
+
+
+class ReplayOut(BaseModel):
+    id: str
+    t_s: float = Field(description="replayed so far, s from the recording's start")
+    duration_s: float
+    step: int
+    steps: int
+    done: bool = Field(description="at its end (it holds there until stopped or scrubbed)")
+    paused: bool
+    max_deviation_rad: float = Field(
+        description="largest |replayed - recorded| follower joint angle so far (0: exact)"
+    )
+    desync: str = Field(description="why the replay left the recording, if it did")
+
+
+class RecordIn(_Strict):
+    on: StrictBool = Field(description="true starts a recording (the loop restarts at rest: "
+                           "a known start), false stops it")  # fmt: skip
+
+
+class RecordingOut(BaseModel):
+    id: str | None = Field(description="server-made (rec-0001, ...); null: none was running")
+    created: float | None = None
+    controller: str | None = None
+    compare: str | None = None
+    delay: str | None = None
+    seed: int | None = None
+    steps: int = 0
+    duration_s: float = 0.0
+    mean_error_m: float | None = Field(None, description="over every recorded step")
+    events: int = 0
+    recording: bool = Field(description="still recording")
+    exact_for_eval: bool = Field(
+        False, description="drrl eval on its CSV reruns it: no change, reset, fault or "
+        "divergence after its start",
+    )  # fmt: skip
+
+
+class ReplayIn(_Strict):
+    id: StrictStr | None = Field(description="a recording's id; null stops the replay")
+
+
+class SeekIn(_Strict):
+    t_s: StrictFloat | StrictInt = Field(ge=0, description="s from the recording's start")
