@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.view import viewer
+from app.view import gui
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = (
@@ -39,7 +39,7 @@ painted animation frames (:func:`page_frames`)."""
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
-CHARTS_PANEL_PX = viewer.CHARTS_PANEL_PX + 20
+CHARTS_PANEL_PX = gui.CHARTS_PANEL_PX + 20
 """The readout and charts panel, docked on the left (with a margin)."""
 
 

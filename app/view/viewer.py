@@ -18,17 +18,9 @@ import numpy as np
 import viser
 from mjviser import ViserMujocoScene
 
-from app.sim.config import (
-    MAX_DELAY_MS,
-    LiveCfg,
-)
 from app.sim.daemon import DaemonLoop
 from app.sim.runner import LiveRunner
-from app.view.charts.ab import ABChart
-from app.view.charts.axes import time_range
-from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
-from app.view.charts.time_series import TimeChart
-from app.view.controls import COMPARE_OFF, TABS
+from app.view.gui import ViewerGui
 from app.view.pacer import VIEW_HZ, ViewPacer
 from app.view.scene import (
     COMPARE_RGB,
@@ -43,39 +35,19 @@ from app.view.scene import (
     ScenePose,
     base_offsets_m,
     ghost_meshes,
-    slider_range,
-    stats_text,
-    torque_text,
     trail_segments,
 )
 from app.web.proxy import VISER_HOST
 from drrl_core.operator import clamp_target
-from drrl_core.panda import TORQUE_LIMIT_NM
 
 TRAIL_S = 4.0
-CHART_PERIOD_S = 0.2
-"""The time charts at 5 Hz (or each frame, when the view runs slower)."""
-NETWORK_PERIOD_S = 0.4
-"""The delay charts at 2.5 Hz."""
-STATS_PERIOD_S = 0.2
-"""The readout at 5 Hz: in wall time, so a slower view does not leave it behind the
-header (which polls 4 times a second)."""
-CONTROLLERS_PERIOD_S = 2.0
-"""How often the controller list is refreshed (one registered later shows up)."""
-CHARTS_PANEL_PX = 380
-LEGEND = (
-    "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
-    "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
-    "(spheres, or translucent arms; green line: the estimator's rollout)."
-)
-"""The view's legend: every colour drawn in the scene (the charts have their own)."""
-TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 
 
-class Viewer:
-    """A viser server drawing the runner's state at 30 Hz, with the playground's GUI."""
+class Viewer(ViewerGui):
+    """A viser server drawing the runner's state at 30 Hz, with the playground's GUI (the
+    controls and panels: :mod:`app.view.gui`)."""
 
     def __init__(self, runner: LiveRunner, port: int = 8080):
         self.runner = runner
@@ -206,40 +178,8 @@ class Viewer:
             self.trail_f = self._trail("/trails/follower", self._trail_f, FOLLOWER_TRAIL_RGB)
             if len(self._trail_c) > 2:
                 self.trail_c = self._trail("/trails/compare", self._trail_c, COMPARE_RGB)
-        now = time.perf_counter()
-        if self._due("charts", CHART_PERIOD_S, now):
-            t, e, a, ce, fault = self.runner.chart_data()
-            # A fixed time range, moved in 0.5 s steps (the lecture issue's blank charts).
-            span = time_range(t) if len(t) >= 2 else None
-            if span is not None:
-                self.error_chart.update(t, e * 1000.0, fault, span)
-                self.age_chart.update(t, a, fault, span)
-            self.ab_chart.update(t, e, ce, snap.compare, span)
-        if self._due("network", NETWORK_PERIOD_S, now):
-            nw = self.runner.network()
-            self.age_histogram.update(nw["histogram"])
-            self.packets.update(nw["packets"])
-            self.network_text.content = delay_text(nw)
-        if self._due("stats", STATS_PERIOD_S, now):
-            self.stats.content = self._stats_text()
-            if self.torque_box.value:
-                self.torques.content = torque_text(snap.torque_nm, snap.gains, TORQUE_LIMIT_NM)
-            elif self.torques.content != TORQUES_OFF:
-                self.torques.content = TORQUES_OFF
-        if self._due("controllers", CONTROLLERS_PERIOD_S, now):
-            # Controllers registered later show up; ones that cannot be built do not.
-            names = tuple(self.runner.refresh_controllers())
-            if tuple(self.controller.options) != names:
-                self.controller.options = names
-                self.compare.options = (COMPARE_OFF, *names)
+        self._draw_panels(snap)
         self.frames += 1
-
-    def _due(self, part: str, period_s: float, now_s: float) -> bool:
-        """Whether ``part`` of the frame is due (wall time: the view's rate varies)."""
-        if now_s - self._last_s.get(part, -np.inf) < period_s:
-            return False
-        self._last_s[part] = now_s
-        return True
 
     def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
         """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
@@ -279,32 +219,7 @@ class Viewer:
         segs = trail_segments(pts)
         return self.server.scene.add_line_segments(name, segs, rgb, thickness=0.006)
 
-    def _stats_text(self) -> str:
-        s = self.runner.snapshot()
-        return stats_text(self.runner.metrics(), s.record.error_m, s.sample_age_ms,
-                          self._error_msg)  # fmt: skip
-
-    # -- GUI ------------------------------------------------------------------------------
-
-    def _add_gui(self) -> None:
-        gui = self.server.gui
-        gui.add_markdown(LEGEND)
-        # The controls in tabs and the readout and charts in a panel of their own, docked on
-        # the left: at 1280 x 800 every control of a tab, the readout and both charts show
-        # without scrolling (tests/test_browser.py checks it at 1280 x 800 and 1920 x 1080).
-        tabs = gui.add_tab_group()
-        for name, add_tab in TABS.items():
-            with tabs.add_tab(name):
-                add_tab(self, gui, self.runner.cfg)
-        self._add_charts()
-
-    def _attempt(self, change, *args) -> None:
-        """A change from a control; a refusal is shown in the readout."""
-        try:
-            change(*args)
-            self._error_msg = ""
-        except ValueError as e:
-            self._error_msg = str(e)
+    # -- trails and rollout ---------------------------------------------------------------
 
     def clear_trails(self) -> None:
         for trail in (self._trail_l, self._trail_f, self._trail_c):
@@ -315,43 +230,6 @@ class Viewer:
         self.runner.reset()
         self._trail_l.clear()
         self._trail_f.clear()
-
-    def _add_charts(self) -> None:
-        """The readout and the charts: a panel docked on the left, in four tabs."""
-        gui = self.server.gui
-        self.charts = gui.add_panel()
-        with self.charts.add_tab("Tracking"):
-            # The readout keeps its number of lines: nothing moves under the pointer.
-            self.stats = gui.add_markdown("starting...")
-            self.error_chart = TimeChart(gui, "Tracking error", "error (mm)", "#d62728")
-            self.age_chart = TimeChart(gui, "Age of the agent's sample", "sample age (ms)",
-                                       "#ff9900")  # fmt: skip
-        with self.charts.add_tab("A/B"):
-            self.ab_chart = ABChart(gui)
-        with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
-            self.torques = gui.add_markdown(TORQUES_OFF)
-        with self.charts.add_tab("Delay"):
-            self.network_text = gui.add_markdown("")
-            self.age_histogram = AgeHistogramChart(gui)
-            self.packets = PacketsChart(gui)
-        self.charts.dock_left()
-        self.charts.set_width(CHARTS_PANEL_PX)
-        # Docked, not floating: the robots stand in the canvas between the two panels.
-        gui.main_panel.dock_right()
-
-    @staticmethod
-    def _slider_range(cfg: LiveCfg) -> tuple[int, int]:
-        return slider_range(cfg.state_delay_ms, MAX_DELAY_MS)
-
-    def _preset_patch(self, preset: str) -> dict:
-        if preset == "custom":
-            lo, hi = self.delay_range.value
-            return {"state_delay_ms": [float(lo), float(hi)]}
-        return {"delay": preset}
-
-    def _set_view(self, key: str, box) -> None:
-        if not self._syncing and bool(box.value) != self.runner.view[key]:
-            self.runner.set_view({key: bool(box.value)})
 
     def _draw_rollout(self, lb: np.ndarray) -> None:
         """The estimator's rollout as a polyline (redrawn every few frames: it re-anchors)."""
@@ -366,45 +244,6 @@ class Viewer:
         self.rollout_line = self.server.scene.add_line_segments(
             "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
         )
-
-    def _apply(self, patch: dict) -> None:
-        cur = self.runner.cfg
-        if "state_delay_ms" in patch and cur.state_delay_ms is not None:
-            if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
-                return  # the slider echoing the config, not a change
-        try:
-            self.runner.apply(patch)
-            self._error_msg = ""
-        except ValueError as e:
-            self._error_msg = str(e)
-            self._sync_gui(self.runner.cfg)  # put the refused control back
-
-    def _sync_gui(self, cfg: LiveCfg) -> None:
-        """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
-        self._syncing = True
-        try:
-            if cfg.controller not in self.controller.options:
-                self.controller.options = tuple(self.runner.refresh_controllers())
-            self.controller.value = cfg.controller
-            if cfg.compare is not None and cfg.compare not in self.compare.options:
-                self.compare.options = (COMPARE_OFF, *self.controller.options)
-            self.compare.value = cfg.compare or COMPARE_OFF
-            self.delay_preset.value = cfg.delay_preset
-            if cfg.state_delay_ms is not None:
-                self.delay_range.value = self._slider_range(cfg)
-            self.obs_delay.value = cfg.loop.obs_delay_ms
-            self.action_delay.value = cfg.loop.action_delay_ms
-            self.loss.value = cfg.loop.loss
-            self.receiver.value = cfg.loop.receiver
-            self.plant.value = cfg.plant_preset
-            self.leader_mode.value = cfg.leader_mode
-            self.speed.value = cfg.speed
-            self.sim_speed.value = cfg.sim_speed
-            self.paused_box.value = self.runner.paused
-            for key, box in self._view_boxes.items():
-                box.value = self.runner.view[key]
-        finally:
-            self._syncing = False
 
     # -- thread ---------------------------------------------------------------------------
 
