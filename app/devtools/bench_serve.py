@@ -67,36 +67,8 @@ def run_serve_bench(
                 wait_for_robots(page)
                 time.sleep(2.0)  # the client's first frames after the scene appears are slow
             for name in names:
-                try:
-                    pg.runner.apply({"controller": name})
-                except ValueError as e:  # e.g. a learned controller without its weights
-                    results[name] = {"error": str(e)}
-                    continue
-                time.sleep(settle_s)
-                k0, w0 = _fresh_steps(pg)
-                d0 = pg.runner.divergences
-                v0, b0 = pg.runner.view_frames, page_frames(page)
-                windows = _windows(pg, duration_s, window_s)
-                # A run too short to see a published step (a busy machine, a controller
-                # still building) is extended until one shows, up to 5 s more.
-                while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
-                    time.sleep(0.02)
-                k1, w1 = _fresh_steps(pg)
-                d1 = pg.runner.divergences
-                m = pg.runner.metrics()
-                results[name] = {
-                    "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
-                    "min_window_realtime_factor": min(windows) if windows else None,
-                    "window_realtime_factors": windows,
-                    "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
-                    "browser_fps": None if page is None else (page_frames(page) - b0) / (w1 - w0),
-                    "steps": k1 - k0,
-                    "divergences": d1 - d0,
-                    "step_cost_median_ms": m["step_cost_median_ms"],
-                    "step_cost_p99_ms": m["step_cost_p99_ms"],
-                }
-                if compare is not None:
-                    results[name]["compare_divergences"] = m["run_compare_divergences"]
+                results[name] = _measure(pg, name, page, duration_s, window_s, settle_s,
+                                         compare is not None)  # fmt: skip
     finally:
         with redirect_stdout(sys.stderr):
             pg.stop()
@@ -110,6 +82,41 @@ def run_serve_bench(
         "wall_s": time.perf_counter() - t_start,
         "controllers": results,
     }
+
+
+def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float,
+             settle_s: float, with_compare: bool) -> dict:  # fmt: skip
+    """One controller's row of the table: switch to it, let it settle, run ``duration_s``."""
+    try:
+        pg.runner.apply({"controller": name})
+    except ValueError as e:  # e.g. a learned controller without its weights
+        return {"error": str(e)}
+    time.sleep(settle_s)
+    k0, w0 = _fresh_steps(pg)
+    d0 = pg.runner.divergences
+    v0, b0 = pg.runner.view_frames, page_frames(page)
+    windows = _windows(pg, duration_s, window_s)
+    # A run too short to see a published step (a busy machine, a controller still building)
+    # is extended until one shows, up to 5 s more.
+    while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
+        time.sleep(0.02)
+    k1, w1 = _fresh_steps(pg)
+    d1 = pg.runner.divergences
+    m = pg.runner.metrics()
+    row = {
+        "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
+        "min_window_realtime_factor": min(windows) if windows else None,
+        "window_realtime_factors": windows,
+        "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
+        "browser_fps": None if page is None else (page_frames(page) - b0) / (w1 - w0),
+        "steps": k1 - k0,
+        "divergences": d1 - d0,
+        "step_cost_median_ms": m["step_cost_median_ms"],
+        "step_cost_p99_ms": m["step_cost_p99_ms"],
+    }
+    if with_compare:
+        row["compare_divergences"] = m["run_compare_divergences"]
+    return row
 
 
 def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:

@@ -82,127 +82,146 @@ def growth_after_mb(samples: list[dict], after_s: float = 60.0) -> float:
     return float(max(late) - late[0]) if late else 0.0
 
 
+class _Soak:
+    """One soak's clients over one ``httpx`` client, and what they count; every loop runs
+    until ``end`` (the clients share the counters: one asyncio thread, no lock)."""
+
+    def __init__(self, cfg: SoakCfg, base: str, pid: int, client):
+        self.cfg, self.base, self.pid, self.client = cfg, base, pid, client
+        self.rng = np.random.default_rng(cfg.seed)
+        self.end = time.perf_counter() + 60.0 * cfg.minutes
+        self.status: dict[str, int] = {}
+        self.errors: list[str] = []
+        self.samples: list[dict] = []
+        self.resets: dict[str, int] = {}
+        self.events: list[dict] = []
+        self.config: dict = {}
+        self.ws_msgs = 0
+        self.controller = "extrapolate"
+
+    def running(self) -> bool:
+        return time.perf_counter() < self.end
+
+    async def call(self, method: str, path: str, **kw):
+        import httpx
+
+        try:
+            r = await self.client.request(method, self.base + path, **kw)
+        except httpx.HTTPError as e:
+            self.errors.append(f"{method} {path}: {type(e).__name__}")
+            return None
+        key = f"{r.status_code // 100}xx"
+        self.status[key] = self.status.get(key, 0) + 1
+        return r
+
+    async def poller(self) -> None:
+        while self.running():
+            await self.call("GET", "/api/state")
+            await asyncio.sleep(0.05)
+
+    async def streamer(self) -> None:
+        import websockets
+
+        ws_url = self.base.replace("http://", "ws://") + "/api/stream"
+        timeout = self.cfg.request_timeout_s
+        while self.running():
+            try:
+                async with websockets.connect(ws_url, open_timeout=timeout) as ws:
+                    while self.running():
+                        await asyncio.wait_for(ws.recv(), timeout=timeout)
+                        self.ws_msgs += 1
+            except (OSError, asyncio.TimeoutError, websockets.WebSocketException) as e:
+                self.errors.append(f"stream: {type(e).__name__}")
+
+    async def churn(self) -> None:
+        i = 0
+        while self.running():
+            if i % 3 == 2:
+                self.controller = CONTROLLERS[(i // 3) % len(CONTROLLERS)]
+                patch = {"controller": self.controller}
+            else:
+                patch = CONFIG_CYCLE[i % len(CONFIG_CYCLE)]
+            r = await self.call("PUT", "/api/config", json=patch)
+            if r is not None and r.status_code == 200:
+                self.config = r.json()
+            i += 1
+            await asyncio.sleep(self.cfg.config_period_s)
+
+    async def dragger(self) -> None:
+        lo, hi = np.array(DRAG_BOX_M).T
+        goal = 0.5 * (lo + hi)
+        i = 0
+        while self.running():
+            i += 1
+            if i % self.cfg.jump_every == 0:
+                goal = self.rng.uniform(lo, hi)
+            else:
+                step = self.rng.uniform(-1, 1, 3) * DRAG_STEP_M / np.sqrt(3)
+                goal = np.clip(goal + step, lo, hi)
+            await self.call("POST", "/api/target", json={"position": goal.tolist()})
+            await asyncio.sleep(self.cfg.drag_period_s)
+
+    async def sampler(self) -> None:
+        t0 = time.perf_counter()
+        last = None
+        prev_div = 0
+        while self.running():
+            r = await self.call("GET", "/api/metrics")
+            if r is not None and r.status_code == 200:
+                m = r.json()
+                self._count_resets(m, m["divergences"] - prev_div, t0)
+                prev_div = m["divergences"]
+                now = time.perf_counter()
+                rtf = None
+                if last is not None and now > last[0]:
+                    rtf = (m["t"] - last[1]) / (now - last[0])
+                last = (now, m["t"])
+                self.samples.append({"t_s": round(now - t0, 1),
+                                     "rss_mb": round(tree_rss_mb(self.pid), 1),
+                                     "rtf": None if rtf is None else round(rtf, 3),
+                                     "divergences": m["divergences"]})  # fmt: skip
+            await asyncio.sleep(self.cfg.sample_s)
+
+    def _count_resets(self, m: dict, new: int, t0: float) -> None:
+        """Resets since the last sample, on the controller of the latest divergence."""
+        if new <= 0:
+            return
+        div = m.get("last_divergence") or {}
+        who = div.get("controller", self.controller)
+        self.resets[who] = self.resets.get(who, 0) + new
+        if len(self.events) < 50:
+            self.events.append({"t_s": round(time.perf_counter() - t0, 1), "controller": who,
+                                "reason": div.get("reason"), "config": self.config})  # fmt: skip
+
+    def report(self) -> dict:
+        samples = self.samples
+        rtfs = [s["rtf"] for s in samples if s["rtf"] is not None]
+        return {
+            "samples": samples,
+            "rss_first_mb": samples[0]["rss_mb"] if samples else None,
+            "rss_growth_after_1min_mb": growth_after_mb(samples),
+            "rtf_min": min(rtfs) if rtfs else None,
+            "rtf_mean": float(np.mean(rtfs)) if rtfs else None,
+            "resets": self.resets,
+            "reset_events": self.events,
+            "status": self.status,
+            "stream_messages": self.ws_msgs,
+            "client_errors": self.errors[:20],
+            "client_error_count": len(self.errors),
+        }
+
+
 async def _soak(cfg: SoakCfg, base: str, pid: int) -> dict:
     import httpx
-    import websockets
-
-    rng = np.random.default_rng(cfg.seed)
-    end = time.perf_counter() + 60.0 * cfg.minutes
-    status: dict[str, int] = {}
-    errors: list[str] = []
-    samples: list[dict] = []
-    resets: dict[str, int] = {}
-    events: list[dict] = []
-    config = [{}]
-    ws_msgs = [0]
-    controller = ["extrapolate"]
-
-    def count(code: int) -> None:
-        key = f"{code // 100}xx"
-        status[key] = status.get(key, 0) + 1
 
     limits = httpx.Limits(max_connections=cfg.clients + 10)
     async with httpx.AsyncClient(timeout=cfg.request_timeout_s, limits=limits) as client:
-
-        async def call(method: str, path: str, **kw):
-            try:
-                r = await client.request(method, base + path, **kw)
-                count(r.status_code)
-                return r
-            except httpx.HTTPError as e:
-                errors.append(f"{method} {path}: {type(e).__name__}")
-                return None
-
-        await call("PUT", "/api/config", json={"controller": controller[0]})
-
-        async def poller():
-            while time.perf_counter() < end:
-                await call("GET", "/api/state")
-                await asyncio.sleep(0.05)
-
-        async def streamer():
-            ws_url = base.replace("http://", "ws://") + "/api/stream"
-            while time.perf_counter() < end:
-                try:
-                    async with websockets.connect(ws_url, open_timeout=cfg.request_timeout_s) as ws:
-                        while time.perf_counter() < end:
-                            await asyncio.wait_for(ws.recv(), timeout=cfg.request_timeout_s)
-                            ws_msgs[0] += 1
-                except (OSError, asyncio.TimeoutError, websockets.WebSocketException) as e:
-                    errors.append(f"stream: {type(e).__name__}")
-
-        async def churn():
-            i = 0
-            while time.perf_counter() < end:
-                if i % 3 == 2:
-                    controller[0] = CONTROLLERS[(i // 3) % len(CONTROLLERS)]
-                    patch = {"controller": controller[0]}
-                else:
-                    patch = CONFIG_CYCLE[i % len(CONFIG_CYCLE)]
-                r = await call("PUT", "/api/config", json=patch)
-                if r is not None and r.status_code == 200:
-                    config[0] = r.json()
-                i += 1
-                await asyncio.sleep(cfg.config_period_s)
-
-        async def dragger():
-            lo, hi = np.array(DRAG_BOX_M).T
-            goal = 0.5 * (lo + hi)
-            i = 0
-            while time.perf_counter() < end:
-                i += 1
-                if i % cfg.jump_every == 0:
-                    goal = rng.uniform(lo, hi)
-                else:
-                    step = rng.uniform(-1, 1, 3) * DRAG_STEP_M / np.sqrt(3)
-                    goal = np.clip(goal + step, lo, hi)
-                await call("POST", "/api/target", json={"position": goal.tolist()})
-                await asyncio.sleep(cfg.drag_period_s)
-
-        async def sampler():
-            t0 = time.perf_counter()
-            last = None
-            prev_div = 0
-            while time.perf_counter() < end:
-                r = await call("GET", "/api/metrics")
-                if r is not None and r.status_code == 200:
-                    m = r.json()
-                    new = m["divergences"] - prev_div
-                    if new > 0:
-                        div = m.get("last_divergence") or {}
-                        who = div.get("controller", controller[0])
-                        resets[who] = resets.get(who, 0) + new
-                        if len(events) < 50:
-                            events.append({"t_s": round(time.perf_counter() - t0, 1),
-                                           "controller": who, "reason": div.get("reason"),
-                                           "config": config[0]})  # fmt: skip
-                    prev_div = m["divergences"]
-                    now = time.perf_counter()
-                    rtf = None
-                    if last is not None and now > last[0]:
-                        rtf = (m["t"] - last[1]) / (now - last[0])
-                    last = (now, m["t"])
-                    samples.append({"t_s": round(now - t0, 1), "rss_mb": round(tree_rss_mb(pid), 1),
-                                    "rtf": None if rtf is None else round(rtf, 3),
-                                    "divergences": m["divergences"]})  # fmt: skip
-                await asyncio.sleep(cfg.sample_s)
-
-        await asyncio.gather(sampler(), churn(), dragger(), *[poller() for _ in range(cfg.clients)],
-                             *[streamer() for _ in range(cfg.streams)])  # fmt: skip
-    rtfs = [s["rtf"] for s in samples if s["rtf"] is not None]
-    return {
-        "samples": samples,
-        "rss_first_mb": samples[0]["rss_mb"] if samples else None,
-        "rss_growth_after_1min_mb": growth_after_mb(samples),
-        "rtf_min": min(rtfs) if rtfs else None,
-        "rtf_mean": float(np.mean(rtfs)) if rtfs else None,
-        "resets": resets,
-        "reset_events": events,
-        "status": status,
-        "stream_messages": ws_msgs[0],
-        "client_errors": errors[:20],
-        "client_error_count": len(errors),
-    }
+        soak = _Soak(cfg, base, pid, client)
+        await soak.call("PUT", "/api/config", json={"controller": soak.controller})
+        await asyncio.gather(soak.sampler(), soak.churn(), soak.dragger(),
+                             *[soak.poller() for _ in range(cfg.clients)],
+                             *[soak.streamer() for _ in range(cfg.streams)])  # fmt: skip
+    return soak.report()
 
 
 def run_soak(cfg: SoakCfg) -> dict:
