@@ -18,10 +18,11 @@ from drrl_core.loop import LoopCfg, TeleopLoop
 from drrl_core.plants import parse_plant
 
 
-def _run(plant: str, steps: int = 400, cancel: bool = False, rcfg=MISMATCH_RESIDUAL):
-    """An extrapolate-based residual agent at rest on ``plant`` with a zero policy (with
-    ``cancel``, its residual is minus the disturbance estimate); returns it and the loop
-    after ``steps``."""
+def _run(plant: str, steps: int = 400, cancel: bool = False, rcfg=MISMATCH_RESIDUAL,
+         path_spec: str = "circle:0.001:0.02"):  # fmt: skip
+    """An extrapolate-based residual agent on ``plant`` with a zero policy (with ``cancel``,
+    its residual is minus the disturbance estimate), at rest unless ``path_spec`` moves it;
+    returns it and the loop after ``steps``."""
     from dataclasses import replace
 
     if not cancel:
@@ -30,7 +31,7 @@ def _run(plant: str, steps: int = 400, cancel: bool = False, rcfg=MISMATCH_RESID
     ctx = AgentContext.for_loop(cfg)
     agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
                           agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
-    path = ev.PathCache().get("circle:0.001:0.02", 0, steps + 50, cfg.period_s)[0]
+    path = ev.PathCache().get(path_spec, 0, steps + 50, cfg.period_s)[0]
     loop = TeleopLoop(cfg, agent, PathLeader(path))
     loop.reset(0)
     for _ in range(steps):
@@ -119,20 +120,12 @@ def test_the_adaptive_cancel_reads_a_payload_and_a_heavier_arm_by_their_size():
     assert heavy.adaptive.theta[0] < 0.1
 
 
-def _moving(plant: str, steps: int = 1500):
-    """The adaptive cancel of ``drrl-nominal-adapt``'s design (extrapolate-based, zero
-    policy) after ``steps`` on a 0.5 Hz circle: motion that excites friction and lag."""
+def _moving(plant: str):
+    """The adaptive cancel of ``drrl-nominal-adapt``'s design after 6 s of a 0.5 Hz circle:
+    motion that excites friction and lag."""
     from drrl_core.controllers.residual import LEARNED_RESIDUAL
 
-    cfg = LoopCfg(delay=parse_delay("constant:40"), plant=parse_plant(plant))
-    ctx = AgentContext.for_loop(cfg)
-    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
-                          agent_dynamics(ctx, LEARNED_RESIDUAL), LEARNED_RESIDUAL)  # fmt: skip
-    path = ev.PathCache().get("circle:0.15:0.5", 0, steps + 50, cfg.period_s)[0]
-    loop = TeleopLoop(cfg, agent, PathLeader(path))
-    loop.reset(0)
-    for _ in range(steps):
-        loop.step()
+    agent, _ = _run(plant, 1500, cancel=True, rcfg=LEARNED_RESIDUAL, path_spec="circle:0.15:0.5")
     return agent.adaptive
 
 
