@@ -91,5 +91,9 @@ class MismatchBasis:
             if not np.isfinite(self._window_sum).all():
                 # a non-finite row must leave the sum with its row
                 self._window_sum = np.sum(np.stack(list(itertools.islice(sent, h))), axis=0)
-            window = self._window_sum / h
-            self.filtered = self._decay * self.filtered + (1.0 - self._decay) * window
+            self.filtered = self.low_pass(self.filtered, self._window_sum / h)
+
+    def low_pass(self, filtered: np.ndarray, window: np.ndarray) -> np.ndarray:
+        """One step of the filter d_hat has (:mod:`drrl_core.controllers.innovation`), for a
+        row of the basis or anything regressed beside it (the adaptive cancel's lag)."""
+        return self._decay * filtered + (1.0 - self._decay) * window

@@ -287,8 +287,7 @@ class AdaptiveCancel:
         if len(self._sent) == 2 * h + 1:
             # (the deque holds tau[j-2h-1] .. tau[j-1] at step j)
             rate = (self._sent[h + 1] - self._sent[1]) / (h * self.period_s)
-            decay = self.basis._decay
-            self._lag_filtered = decay * self._lag_filtered + (1.0 - decay) * rate
+            self._lag_filtered = self.basis.low_pass(self._lag_filtered, rate)
         return self.LAG_UNIT_S * self._lag_filtered
 
     def update(self, law_state, d_hat_nm: np.ndarray, tau_prev_nm: np.ndarray) -> None:
