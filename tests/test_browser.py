@@ -269,15 +269,20 @@ def test_a_fault_button_reaches_the_simulation(page, playground):
     _tab(page, "Tracking")
     button = page.frame_locator("#view").get_by_role("button", name="Outage 2 s")
     button.click(timeout=90_000)
-    # During the 2 s outage nothing gets through and the held sample only ages: watch the
-    # age from the click on (a busy machine may answer late, never early).
+
+    def specs() -> list[str]:
+        return [f["spec"] for f in _api(playground, "GET", "/api/metrics")["injected_faults"]]
+
+    # The click travels through viser's socket to the simulation process: on a busy machine
+    # it lands seconds later (CI once took more than 8 s), so the watch starts when it has.
+    _wait_for(lambda: specs() == ["outage:0:2"], timeout_s=60)
+    # During the 2 s outage nothing gets through and the held sample only ages.
     oldest = 0.0
     deadline = time.monotonic() + 8.0
     while time.monotonic() < deadline and oldest < 1000:
         oldest = max(oldest, _api(playground, "GET", "/api/state")["sample_age_ms"])
         time.sleep(0.05)
-    specs = [f["spec"] for f in _api(playground, "GET", "/api/metrics")["injected_faults"]]
-    assert specs == ["outage:0:2"]
+    assert specs() == ["outage:0:2"]
     assert oldest >= 1000  # the paper delays alone never hold a sample past 244 ms
 
     def marked(title: str) -> int:  # points of the chart's fault band above zero
