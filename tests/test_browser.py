@@ -181,7 +181,14 @@ def test_the_page_shows_both_robots(page, playground):
     assert "drrl playground" in page.title()
     assert page.locator("a[href='/docs']").count() == 1
     # The view comes through the API's port (the proxy), not viser's own.
-    assert page.locator("#view").get_attribute("src") == "/viser/"
+    # Chromium here renders WebGL in software (SwiftShader): the view at half the pixel ratio.
+    assert page.locator("#view").get_attribute("src") == "/viser/?fixedDpr=0.5"
+    other = page.context.browser.new_page(viewport=VIEWPORT)
+    try:
+        other.goto(playground.url + "?view_dpr=1", timeout=60_000)  # the ratio asked for
+        assert other.locator("#view").get_attribute("src") == "/viser/?fixedDpr=1"
+    finally:
+        other.close()
     # (viser's client adds ?websocket=... to its own URL once connected.)
     assert any(f.url.startswith(playground.url + "viser/") for f in page.frames)
     full = wait_for_robots(page)
@@ -260,6 +267,33 @@ def test_an_api_plant_change_shows_in_the_browser_gui(page, playground):
     box.press("Enter")
     _wait_for(lambda: _api(playground, "GET", "/api/config")["plant"] == "sim2real", 20)
     _api(playground, "PUT", "/api/config", json={"plant": "nominal"})
+
+
+HEADER_AND_READOUT_JS = """() => {
+  const view = document.getElementById('view').contentDocument;
+  const readout = Array.from(view.querySelectorAll('p'))
+    .map(e => e.textContent).find(t => /^t [0-9.]+ s /.test(t));
+  return [document.getElementById('status').textContent, readout ?? ''];
+}"""
+
+
+def test_the_header_keeps_up_with_the_views_readout(page, playground):
+    """The header's time against the readout's, read in one go: within 0.5 s (it ran 1.3 s
+    behind, up to 2.7 s, while each poll waited behind a software-rendered frame)."""
+    import re
+
+    wait_for_robots(page)
+    behind = []
+    for _ in range(40):
+        header, readout = page.evaluate(HEADER_AND_READOUT_JS)
+        h, r = re.search(r"^t ([0-9.]+) s", header), re.search(r"^t ([0-9.]+) s", readout)
+        if h and r:
+            behind.append(float(r.group(1)) - float(h.group(1)))
+        time.sleep(0.25)
+    assert len(behind) >= 30, (len(behind), header, readout)
+    behind.sort()
+    assert abs(behind[len(behind) // 2]) <= 0.5, behind  # the median
+    assert max(abs(behind[0]), abs(behind[int(0.9 * len(behind))])) <= 1.0, behind
 
 
 def test_a_fault_button_reaches_the_simulation(page, playground):

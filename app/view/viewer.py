@@ -62,6 +62,10 @@ class Viewer(ViewerGui):
         self.scene = ViserMujocoScene(self.server, self.model, num_envs=1)
         # World coordinates stay put: the gizmo, ghosts and trails are drawn in them.
         self.scene.camera_tracking_enabled = False
+        # No shadow maps: their passes cost a software renderer (no GPU: a lecture laptop,
+        # CI) about half of each frame (headless Chromium on 2 cores: 7 -> 17 frames/s at
+        # 800 x 560), for a cue the floor grid gives too.
+        self.server.scene.configure_default_lights(cast_shadow=False)
         self.server.initial_camera.position = (1.55, -0.75, 0.95)
         self.server.initial_camera.look_at = (0.15, 0.0, 0.3)
         self.overlay = False
