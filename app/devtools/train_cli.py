@@ -195,11 +195,7 @@ def cmd_train_residual(args, parser) -> int:
         sac = replace(cfg.sac, device=args.device)
         if init is not None:
             sac = replace(sac, net_arch=hidden_sizes(args.init))  # the actor is the student
-        if args.steps is not None:
-            sac = replace(sac, total_steps=args.steps)
-        if args.max_wall_min is not None:
-            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
-        cfg = replace(cfg, sac=sac)
+        cfg = replace(cfg, sac=_sac_budget(sac, args))
         if args.bound_nm is not None:
             cfg = replace(cfg, residual=replace(cfg.residual, bound_nm=(args.bound_nm,) * 6))
         if args.plant is not None:
@@ -210,17 +206,24 @@ def cmd_train_residual(args, parser) -> int:
                      lambda: residual.train(cfg, args.out, resume=args.resume))  # fmt: skip
 
 
+def _sac_budget(sac, args):
+    """A SAC config with the budget flags (``--steps``, ``--max-wall-min``) applied."""
+    from dataclasses import replace
+
+    if args.steps is not None:
+        sac = replace(sac, total_steps=args.steps)
+    if args.max_wall_min is not None:
+        sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+    return sac
+
+
 def cmd_train_pmdc(args, parser) -> int:
     from dataclasses import replace
 
     from drrl_core.training import pmdc
 
     try:
-        sac = pmdc.PRESETS["cpu"]
-        if args.steps is not None:
-            sac = replace(sac, total_steps=args.steps)
-        if args.max_wall_min is not None:
-            sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
+        sac = _sac_budget(pmdc.PRESETS["cpu"], args)
         sbsp = pmdc.SBSPTrainCfg(
             **({} if args.sbsp_updates is None else {"updates": args.sbsp_updates})
         )
