@@ -443,6 +443,41 @@ def test_record_download_replay_pause_and_scrub_from_the_page(page, playground):
     _wait_for(lambda: "Stop recording" not in record.inner_text())
 
 
+def test_the_header_shows_recording_lengths_as_the_server_has_them(page, playground):
+    """The button's and the list's length of a recording in progress follow the server's
+    (the list showed 7.8 s of a 24.5 s recording, the button 2.9 s at 10 s), and the list's
+    final length is the server's."""
+    import re
+
+    wait_for_robots(page)
+    _api(playground, "POST", "/api/record", json={"on": True})
+    _wait_for(lambda: _api(playground, "GET", "/api/state")["recording"]["t_s"] > 3.0, 30)
+    page.locator("#rec-live").wait_for(timeout=20_000)
+    js = "() => [document.getElementById('record').textContent, " \
+         "document.getElementById('rec-live').textContent]"  # fmt: skip
+    stale = []
+    for _ in range(12):
+        # The page is read at some instant between the two server readings.
+        before = _api(playground, "GET", "/api/state")["recording"]["t_s"]
+        button, live = page.evaluate(js)
+        after = _api(playground, "GET", "/api/state")["recording"]["t_s"]
+        shown = float(re.search(r"\(([0-9.]+) s\)", button).group(1))
+        for x in (shown, float(live)):
+            assert x <= after + 0.05, (x, before, after)  # never ahead of the server
+            stale.append(before - x)  # how much older than the server's when asked
+        time.sleep(0.3)
+    # The page polls 4 times a second and rounds to 0.1 s: about 0.5 s old at the median
+    # (the list's entry stood still at its length when listed, the button 7 s behind).
+    stale.sort()
+    assert stale[len(stale) // 2] <= 1.0 and stale[-1] <= 2.0, stale
+    _api(playground, "POST", "/api/record", json={"on": False})
+    rec = _api(playground, "GET", "/api/recordings")[0]
+    entry = page.locator(f"#recordings .rec[data-id='{rec['id']}']")
+    want = f"{rec['duration_s']:.1f} s"
+    _wait_for(lambda: entry.count() == 1 and want in entry.inner_text(), 20)
+    assert "recording" not in entry.inner_text()
+
+
 def _orange_pixels(page) -> int:
     """Pixels of the translucent orange sample arm (orange over the floor or the leader)."""
     from app.devtools.browser import view_pixels
