@@ -50,7 +50,9 @@ def test_health_index_docs(client):
     page = client.get("/")
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
     assert "<iframe" in page.text and "/docs" in page.text and "/results/" in page.text
-    assert 'src="/viser/"' in page.text  # the 3D view through this port, not viser's own
+    # The 3D view through this port, not viser's own (the script sets the frame's address:
+    # at half the pixel ratio under software WebGL).
+    assert '.src = dpr === null ? "/viser/" : `/viser/?fixedDpr=${dpr}`' in page.text
     docs = client.get("/docs")
     assert docs.status_code == 200
     # Swagger UI from the installed package, not a CDN: every asset the page names is ours.
