@@ -187,6 +187,9 @@ def test_the_page_shows_both_robots(page, playground):
     try:
         other.goto(playground.url + "?view_dpr=1", timeout=60_000)  # the ratio asked for
         assert other.locator("#view").get_attribute("src") == "/viser/?fixedDpr=1"
+        other.goto(playground.url + "?view_dpr=abc", timeout=60_000)  # refused, said so
+        assert other.locator("#view").get_attribute("src") == "/viser/?fixedDpr=0.5"
+        assert "view_dpr must be a number" in other.locator("#refused").inner_text()
     finally:
         other.close()
     # (viser's client adds ?websocket=... to its own URL once connected.)
