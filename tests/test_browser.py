@@ -728,6 +728,7 @@ def test_a_downloaded_recording_uploads_from_the_page_and_replays(page, playgrou
     assert new["id"] not in before and new["steps"] == download["steps"] and not new["recording"]
     entry = page.locator(f"#recordings .rec[data-id='{new['id']}']")
     _wait_for(lambda: entry.count() == 1 and entry.locator("button.replay").count() == 1)
+    assert "uploaded" in entry.inner_text() and new["uploaded"]  # marked as the copy it is
     assert page.locator("#refused").inner_text() == ""
     entry.locator("button.replay").click()
     _wait_for(lambda: (_api(playground, "GET", "/api/state")["replay"] or {}).get("done"), 30)

@@ -119,3 +119,17 @@ def test_a_child_that_cannot_start_names_the_reason(monkeypatch):
     object.__setattr__(bad, "controller", "no-such-controller")
     with pytest.raises(SimProcessError, match="could not start"):
         SimClient(bad, viser_port=None, start_timeout_s=60)
+
+
+def test_a_state_published_before_a_change_never_undoes_its_answer():
+    """The publisher may read the state just before a command changes it and deliver it
+    after the command's answer: the client keeps the newer by number."""
+    import threading
+
+    client = object.__new__(SimClient)  # no child process: only the merge of states
+    client._state_lock, client._state = threading.Lock(), {"seq": 0, "cfg": "old", "paused": 0}
+    client._merge({"seq": 2, "cfg": "new"})  # the command's answer
+    client._merge({"seq": 1, "cfg": "old", "paused": 1})  # read before it, arriving after
+    assert client._state == {"seq": 2, "cfg": "new", "paused": 0}
+    client._merge({"seq": 3, "paused": 1})  # a later publish (without the statistics)
+    assert client._state == {"seq": 3, "cfg": "new", "paused": 1}

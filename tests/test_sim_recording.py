@@ -236,13 +236,15 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     up = runner.upload_recording(body)
     assert up["id"] not in (rid, body["id"]) and up["id"] == "rec-0002"  # the server's id
     assert not up["recording"] and up["steps"] == rec.n == 700 and up["events"] == 6
+    assert up["uploaded"] and not rec.summary()["uploaded"]  # the list tells them apart
     assert up["mean_error_m"] == rec.summary()["mean_error_m"]
     loaded = runner.recorder.store.get(up["id"])
     assert loaded.cfg == rec.cfg and loaded.stopped == "uploaded"
     assert [e.get("cfg") for e in loaded.events] == [e.get("cfg") for e in rec.events]
     # Its export is the download again (bar the id, the time and how it ended).
     again = json.loads(json.dumps(runner.export_recording(up["id"])))
-    assert {k for k in body if body[k] != again[k]} == {"id", "created", "stopped", "eval"}
+    assert {k for k in body if body[k] != again[k]} == {"id", "created", "stopped", "uploaded",
+                                                        "eval"}  # fmt: skip
     runner.replay(up["id"])
     replayed = []
     for _ in range(loaded.n):

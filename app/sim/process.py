@@ -22,6 +22,7 @@ port on the way out.
 from __future__ import annotations
 
 import inspect
+import itertools
 import multiprocessing as mp
 import signal
 import threading
@@ -47,8 +48,17 @@ class SimProcessError(RuntimeError):
     """The simulation process failed to start or is gone."""
 
 
+_SEQ = itertools.count()
+_SEQ_LOCK = threading.Lock()
+
+
 def _state(runner, viewer, with_stats: bool) -> dict:
-    out = {name: getattr(runner, name) for name in PUBLISHED}
+    """The published readings, numbered before they are read: the parent keeps the newest
+    by number, so a publish read before a command's change and delivered after its answer
+    (seen under load: the next read said the old controller) never undoes the answer."""
+    with _SEQ_LOCK:
+        seq = next(_SEQ)
+    out = {"seq": seq, **{name: getattr(runner, name) for name in PUBLISHED}}
     out["snapshot"] = runner.snapshot()
     out["view_clients"] = 0 if viewer is None else len(viewer.server.get_clients())
     out["view_frames"] = 0 if viewer is None else viewer.frames
@@ -159,6 +169,7 @@ class SimClient:
         cmd_child.close()
         pub_child.close()
         self._lock = threading.Lock()
+        self._state_lock = threading.Lock()
         self._closed = False
         if not self._pub.poll(start_timeout_s):
             self.stop()
@@ -188,7 +199,13 @@ class SimClient:
             if kind == "gone":
                 return
             if kind == "state":
-                self._state = {**self._state, **payload}  # one swap: readers never see half
+                self._merge(payload)
+
+    def _merge(self, state: dict) -> None:
+        """Take a published state (or a command's) unless a newer one is held already."""
+        with self._state_lock:
+            if state["seq"] > self._state["seq"]:
+                self._state = {**self._state, **state}  # one swap: readers never see half
 
     # -- reads: the latest published state (and the commands, added below) ---------------
 
@@ -238,7 +255,7 @@ class SimClient:
             kinds, msg = rest  # the error's class and its bases, most specific first
             raise next((_ERRORS[k] for k in kinds if k in _ERRORS), RuntimeError)(msg)
         value, state = rest
-        self._state = {**self._state, **state}
+        self._merge(state)
         return value
 
     def start(self) -> None:

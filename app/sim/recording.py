@@ -162,6 +162,7 @@ class Recording:
             "mean_error_m": float(e.mean()) if self.n else None,
             "events": len(self.events),
             "recording": not self.stopped,
+            "uploaded": self.stopped == "uploaded",
             "exact_for_eval": self.exact_for_eval,
         }
 

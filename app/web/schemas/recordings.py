@@ -44,6 +44,8 @@ class RecordingOut(BaseModel):
     mean_error_m: float | None = Field(None, description="over every recorded step")
     events: int = 0
     recording: bool = Field(description="still recording")
+    uploaded: bool = Field(False, description="loaded from a file (POST /api/recordings), not "
+                           "recorded here")  # fmt: skip
     exact_for_eval: bool = Field(
         False, description="drrl eval on its CSV reruns it: no change, reset, fault or "
         "divergence after its start",
