@@ -33,6 +33,8 @@ from drrl_core.controllers import get_spec, weights
 from drrl_core.loop import LoopCfg
 
 RUNS_DIR = ".runs"
+TRAINERS_DIR = "training"
+"""The package folder of the trainers, outside the code digest (``code_digest``)."""
 """Under ``--out``: one ``KEY.json`` (the run's entry) and ``KEY.npz`` (its trace) a run."""
 
 
@@ -62,11 +64,15 @@ def weights_digest(controller: str) -> dict[str, str]:
 
 @functools.lru_cache(maxsize=1)
 def code_digest() -> str:
-    """SHA-256 over the source of ``drrl_core``: a change of the code reruns every run (a
-    cached result is only as good as the code that made it)."""
+    """SHA-256 over the source of ``drrl_core`` a run executes: a change of it reruns every
+    run (a cached result is only as good as the code that made it). The trainers
+    (``training/``) are left out: no run imports them, and what they make reaches a run
+    only through a weights file, whose digest is in the key."""
     root = Path(drrl_core.__file__).parent
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
+        if p.relative_to(root).parts[0] == TRAINERS_DIR:
+            continue
         h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()

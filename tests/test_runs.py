@@ -125,3 +125,23 @@ def test_a_repeated_setting_is_run_as_often_as_asked():
     out = run_eval(cfg, workers=2)
     runs = out.results["runs"]
     assert len(runs) == 2 and runs[0]["metrics"] == runs[1]["metrics"], out.failed
+
+
+def test_the_run_digest_leaves_out_the_trainers_and_no_run_imports_them():
+    """The trainers are outside ``code_digest`` (a training change keeps every cached run);
+    that is sound only while nothing else in the package imports them."""
+    import ast
+
+    import drrl_core
+    from drrl_core import runs
+
+    root = Path(drrl_core.__file__).parent
+    for p in root.rglob("*.py"):
+        if p.relative_to(root).parts[0] == runs.TRAINERS_DIR:
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            assert not any(n.startswith("drrl_core.training") for n in names), (p, names)
+    assert (root / runs.TRAINERS_DIR).is_dir()

@@ -10,7 +10,7 @@ from drrl_core.estimators.lstm_net import LSTMNetCfg, load_weights
 from drrl_core.references import random_lissajous
 from drrl_core.training import run
 from drrl_core.training.estimator import PRESETS, TrainCfg, ship, solve_bank, train
-from drrl_core.training.estimator_data import anchor_stream, normaliser_from_bank
+from drrl_core.training.estimator_data import StreamBuffer, anchor_stream, normaliser_from_bank
 
 
 def _tiny(**kw) -> TrainCfg:
@@ -55,6 +55,10 @@ def test_bad_train_configs_are_refused():
         _tiny(teacher_decay=1.5)
     with pytest.raises(ValueError, match="too short"):
         _tiny(bank_duration_s=0.1)
+    with pytest.raises(ValueError, match="read_weight"):
+        _tiny(read_weight=1.5)
+    with pytest.raises(ValueError, match="lead_steps"):
+        _tiny(lead_steps=-1)
 
 
 def test_config_round_trips_through_a_dict():
@@ -79,6 +83,30 @@ def test_anchor_stream_is_the_newest_sample(cache):
         assert ages[20:].min() >= 10 and ages[20:].max() <= 60  # 40..240 ms, rounded up
     norm = normaliser_from_bank(bank)
     assert np.all(norm.delta_std < norm.state_std)
+
+
+def test_the_read_mask_marks_the_steps_deployment_reads(cache):
+    """Known answer from the anchor stream itself: an item anchored at tick k on the sample
+    sent at a is read at ticks k .. k_next - 1 (k_next: the next newer arrival), each at
+    tick + lead, i.e. rollout indices k - a + lead - 1 .. k_next - a + lead - 2."""
+    cfg = _tiny(rollout_steps=80, lead_steps=3, bank_duration_s=1.6, streams=1)
+    bank = solve_bank(cfg, cache)
+    buf = StreamBuffer(bank, normaliser_from_bank(bank), cfg, np.random.default_rng(0))
+    p, newest, events = buf.items[0]
+    _, omega, _, read = buf.sample(64, cfg.net.window_steps)
+    assert read.shape == (64, 80) and set(np.unique(read)) <= {0.0, 1.0}
+    expected = set()
+    for k in events:
+        a = newest[k]
+        k_next = k + 1 + int(np.nonzero(newest[k + 1 :] > a)[0][0])
+        lo, hi = min(k - a + 2, 79), min(k_next - a + 1, 79)
+        expected.add((round(float((k - a - 1) * cfg.net.omega_per_step), 6), lo, hi))
+    for row_om, row in zip(omega, read, strict=True):
+        on = np.nonzero(row)[0]
+        assert np.all(np.diff(on) == 1)  # one run of read steps
+        assert (round(float(row_om[0]), 6), on[0], on[-1]) in expected
+    # Reads start past the shortest age plus the lead, never at the rollout's first step.
+    assert read[:, : 10 + 3 - 1].sum() == 0 and (read.sum(1) > 1).any()
 
 
 def test_smoke_training_and_checkpoint_round_trip(tmp_path, cache):

@@ -7,8 +7,10 @@ operators do (circles, minimum-jerk reaches with pauses, splines; near rest to 1
 realisations over it are drawn afresh into a replay buffer
 (:mod:`drrl_core.training.estimator_data`).
 
-Loss and schedule. MSE between the autoregressive rollout and the truth over the horizon, in
-normalised units; scheduled sampling from full teacher forcing, the ground-truth probability
+Loss and schedule. MSE between the autoregressive rollout and the truth, in normalised
+units, part over the whole horizon and part (``read_weight``) over the steps deployment reads
+(the ticks until the next newer sample, plus the lead: the horizons the deployed delays
+draw); scheduled sampling from full teacher forcing, the ground-truth probability
 decaying geometrically per update (Appendix A); Adam, cosine learning rate. The checkpoint
 kept is the best on a closed-loop validation: ``drrl-nominal`` with the current network in
 the simulated loop (:func:`drrl_core.evaluate.simulate`) on references and seeds that the
@@ -26,6 +28,7 @@ import numpy as np
 from drrl_core import ik, references
 from drrl_core.channel import PAPER_DELAYS
 from drrl_core.controllers import learned
+from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.weights import ESTIMATOR_FILE
 from drrl_core.estimators.lstm import FastARLSTM
 from drrl_core.estimators.lstm_net import LSTMNetCfg, build_torch_net, load_weights, save_weights
@@ -56,13 +59,18 @@ class TrainCfg:
     """Network shape."""
     rollout_steps: int = 80
     """Autoregressive horizon trained (paper: 245); covers the estimator's cap of 73."""
+    read_weight: float = 0.5
+    """Share of the loss on the rollout steps the deployed estimator reads from each anchor
+    (the rest is spread over the whole horizon, which keeps the early steps the later ones
+    roll out from); 0 is the paper's uniform loss."""
+    lead_steps: int = NominalCfg().action_delay_steps
+    """Lead of the deployed estimate past now (control periods): the torque's action delay."""
     batch: int = 64
     """Items per update (paper: 256)."""
     lr: float = 1e-3
     """Adam learning rate at the start (paper: 5e-4); cosine-decayed to 5 % of it."""
-    updates: int = 16_500
-    """Planned updates (paper: 500,000); sets the cosine schedule. The shipped weights are
-    this preset's best validation checkpoint (update 12,000)."""
+    updates: int = 20_000
+    """Planned updates (paper: 500,000); sets the cosine schedule."""
     teacher_decay: float = 0.9997
     """Per-update factor of the teacher-forcing probability (paper: 0.99995)."""
     max_wall_min: float = 55.0
@@ -108,6 +116,12 @@ class TrainCfg:
                 raise ValueError(f"TrainCfg.{k} must be > 0, got {v}")
         if self.device not in run.DEVICES:
             raise ValueError(f"TrainCfg.device must be one of {run.DEVICES}: {self.device!r}")
+        if not (math.isfinite(self.read_weight) and 0.0 <= self.read_weight <= 1.0):
+            raise ValueError(f"TrainCfg.read_weight must be in [0, 1], got {self.read_weight}")
+        if not (isinstance(self.lead_steps, int) and self.lead_steps >= 0):
+            raise ValueError(
+                f"TrainCfg.lead_steps must be an integer >= 0, got {self.lead_steps!r}"
+            )
         if not (0 < self.teacher_decay <= 1):
             raise ValueError(f"TrainCfg.teacher_decay must be in (0, 1], got {self.teacher_decay}")
         min_steps = self.net.window_steps + self.net.window_jitter_steps + self.rollout_steps + 80
@@ -138,16 +152,18 @@ class TrainCfg:
         d["net"] = LSTMNetCfg(**net)
         for k in BANK_FIELDS[2:]:  # configs written before the operator families: none
             d.setdefault(k, 0)
+        d.setdefault("read_weight", 0.0)  # configs written before the read loss: uniform
         return cls(**d)
 
 
 PRESETS = {
-    # ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80, batch 64,
-    # lr 1e-3, 16,500 updates, teacher decay 0.9997 (teacher probability 0.01 at update
-    # 15,000). About 70 ms an update on an idle core here, several times that on a shared
-    # machine; the 55-minute wall guard ends it in time. The size is what real time allows
-    # with a re-anchor at every newer sample (``drrl bench``: 0.13 ms median for the
-    # estimator) and what a CPU trains in an hour; the paper's 256 x 3 costs about 2 ms a step.
+    # ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80 (half the
+    # loss on the steps deployment reads), batch 64, lr 1e-3, 20,000 updates, teacher decay
+    # 0.9997 (teacher probability 0.01 at update 15,000). About 130 ms an update with two
+    # seeds side by side on this 2-core machine (the 50-minute guard stopped both at 19,700-
+    # 19,900 updates), more on a shared one. The size is what real time allows with a
+    # re-anchor at every newer sample (``drrl bench``: 0.13 ms median for the estimator) and
+    # what a CPU trains in an hour; the paper's 256 x 3 costs about 2 ms a step.
     "cpu": TrainCfg(),
     # ``paper``: Table 1 (256 x 3, window 150, rollout 245, batch 256, lr 5e-4, 500k updates,
     # decay 0.99995; days on a CPU).
@@ -293,9 +309,12 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         p_tf = cfg.teacher_decay**update
         # Window lengths jitter as the run-time staggered encoders' do.
         w_len = cfg.net.window_steps + int(rng.integers(cfg.net.window_jitter_steps))
-        win, om, tgt = (torch.from_numpy(a).to(device) for a in buf.sample(cfg.batch, w_len))
+        win, om, tgt, read = (torch.from_numpy(a).to(device) for a in buf.sample(cfg.batch, w_len))
         pred = net(win, om, tgt, p_tf)
-        loss = torch.mean((pred - tgt) ** 2)
+        per_step = torch.mean((pred - tgt) ** 2, dim=-1)  # (B, H)
+        wr = cfg.read_weight
+        step_w = (1 - wr) / per_step.shape[1] + wr * read / read.sum(1, keepdim=True).clamp(min=1)
+        loss = torch.mean(torch.sum(step_w * per_step, dim=1))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)

@@ -6,7 +6,11 @@ two receivers and a new channel seed, run through the project's own
 replaced every ``refresh_every`` updates (the paper's on-the-fly collection at constant
 memory). An item is an anchor event (a tick at which a newer sample arrived): the window of
 ``window_steps`` stream inputs ending there and the true leader states of the
-``rollout_steps`` steps after the anchor's send time, the autoregressive targets.
+``rollout_steps`` steps after the anchor's send time, the autoregressive targets, and a mask
+of the rollout steps the deployed estimator reads from that anchor: at each tick until the
+next newer sample arrives, the step at the tick plus the lead (the time the torque acts).
+Under the paper's delays (40-240 ms) these are steps 23-73 of the 80; the first 22 are
+never read.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ class StreamCfg(Protocol):
     rollout_steps: int
     seed: int
     streams: int
+    lead_steps: int
 
 
 def normaliser_from_bank(bank: dict) -> Normaliser:
@@ -86,12 +91,14 @@ class StreamBuffer:
             self._next = (self._next + 1) % self.cfg.streams
 
     def sample(self, batch: int, window_steps: int):
-        """(window (B, W, 15), omega_roll (B, H), target (B, H, 14)) as float32 arrays."""
+        """(window (B, W, 15), omega_roll (B, H), target (B, H, 14), read (B, H)) as float32
+        arrays; ``read`` is 1 on the rollout steps deployment reads (the module doc)."""
         W, H = window_steps, self.cfg.rollout_steps
         idx = self.rng.integers(len(self.items), size=batch)
         win = np.empty((batch, W, INPUT_DIM), np.float32)
         omega = np.empty((batch, H), np.float32)
         tgt = np.empty((batch, H, STATE_DIM), np.float32)
+        read = np.zeros((batch, H), np.float32)
         for b, i in enumerate(idx):
             p, newest, event = self.items[i]
             k = int(event[self.rng.integers(len(event))])
@@ -103,4 +110,11 @@ class StreamBuffer:
             age = k - a
             omega[b] = (age - 1 - np.arange(H)) * self.w
             tgt[b] = self.s[p, a + 1 : a + 1 + H]
-        return win, omega, tgt
+            # Ticks k .. k_next - 1 read the state at tick + lead: rollout index tick + lead
+            # - a - 1 (pred[i] is the state at a + 1 + i), capped as the estimator caps it.
+            later = np.nonzero(newest[k + 1 :] > a)[0]
+            k_next = k + 1 + (int(later[0]) if len(later) else 0)
+            lo = min(age + self.cfg.lead_steps - 1, H - 1)
+            hi = min(k_next - 1 - a + self.cfg.lead_steps - 1, H - 1)
+            read[b, lo : hi + 1] = 1.0
+        return win, omega, tgt, read
