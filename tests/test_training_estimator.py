@@ -150,3 +150,17 @@ def test_cli_train_estimator_smoke(tmp_path, monkeypatch):
     bad = build_parser()
     with pytest.raises(SystemExit):
         bad.parse_args(["train-estimator", "--preset", "huge"])
+
+
+def test_cli_read_weight_reaches_the_config_and_a_bad_one_is_named(tmp_path, capsys, monkeypatch):
+    from app.devtools.cli import main
+    from drrl_core.training import estimator
+
+    with pytest.raises(SystemExit) as e:
+        main(["train-estimator", "--out", str(tmp_path), "--read-weight", "1.5"])
+    assert e.value.code == 2 and "read_weight must be in [0, 1], got 1.5" in capsys.readouterr().err
+    seen = {}
+    monkeypatch.setattr(estimator, "train", lambda cfg, *a, **k: seen.setdefault("cfg", cfg) and {})
+    main(["train-estimator", "--out", str(tmp_path), "--read-weight", "0.5", "--updates", "3"])
+    assert seen["cfg"].read_weight == 0.5 and seen["cfg"].updates == 3
+    assert PRESETS["cpu"].read_weight == 0.0  # the shipped weights' uniform loss

@@ -1,12 +1,12 @@
 """Compare the shipped estimator with a candidate weights file, closed loop (drrl-nominal).
 
-    python tools/compare_estimators.py runs/estimator-ops/best.pt
+    python tools/compare_estimators.py runs/estimator-ops/best.pt [--validation-only]
 
 Prints, for each network: the training's closed-loop validation (TrainCfg's validation
 references, never an evaluation seed), then drrl-nominal's mean error (mm; paper-low /
 paper-high / paper-var, 20 s, one seed) on lissajous (seed 0), slow figure8 (seed 100),
-jumps (seed 0) and the dragged-gizmo csv path. A quick look before shipping; the tables
-come from ``make eval``.
+jumps (seed 0) and the dragged-gizmo csv path (not with ``--validation-only``: what a
+shipping decision may read). A quick look; the tables come from ``make eval``.
 """
 
 import sys
@@ -21,11 +21,15 @@ from drrl_core.estimators.lstm_net import load_weights
 from drrl_core.loop import LoopCfg
 from drrl_core.training import estimator as te
 
+args = [a for a in sys.argv[1:] if a != "--validation-only"]
+if len(args) != 1:
+    sys.exit("usage: python tools/compare_estimators.py WEIGHTS.pt [--validation-only]")
+validation_only = len(args) < len(sys.argv) - 1
 cfg = te.TrainCfg()
 paths = te.validation_paths(cfg, None)
 nets = {
     "shipped": FastARLSTM(*load_weights(WEIGHTS_DIR / "estimator.pt")[:2]),
-    "candidate": FastARLSTM(*load_weights(Path(sys.argv[1]))[:2]),
+    "candidate": FastARLSTM(*load_weights(Path(args[0]))[:2]),
 }
 pc = ev.PathCache()
 refs = [
@@ -38,7 +42,7 @@ for name, net in nets.items():
     v = te.validate(net, paths, cfg)
     row = [f"val {v['val_mean_m'] * 1000:.2f} mm"]
     with learned.using_net(net):
-        for spec, seed in refs:
+        for spec, seed in [] if validation_only else refs:
             n = 5000
             path = pc.get(spec, seed, n, 0.004)[0]
             errs = []

@@ -64,6 +64,9 @@ def train_estimator_parser(sub) -> None:
     p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
                    help="cpu: fits an hour on 2 cores (default); paper: Table 1 sizes")  # fmt: skip
     p.add_argument("--updates", type=int, default=None, help="override the preset's updates")
+    p.add_argument("--read-weight", type=float, default=None, metavar="W",
+                   help="share of the loss on the rollout steps deployment reads, in [0, 1] "
+                   "(default 0: uniform over the rollout)")  # fmt: skip
     add_device_flag(p)
     add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
     p.set_defaults(func=cmd_train_estimator)
@@ -141,7 +144,7 @@ def cmd_train_estimator(args, parser) -> int:
     from drrl_core.training import estimator, run
 
     over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
-                              ("device", args.device),
+                              ("device", args.device), ("read_weight", args.read_weight),
                               ("max_wall_min", args.max_wall_min)) if v is not None}  # fmt: skip
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)

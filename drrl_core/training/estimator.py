@@ -59,18 +59,21 @@ class TrainCfg:
     """Network shape."""
     rollout_steps: int = 80
     """Autoregressive horizon trained (paper: 245); covers the estimator's cap of 73."""
-    read_weight: float = 0.5
+    read_weight: float = 0.0
     """Share of the loss on the rollout steps the deployed estimator reads from each anchor
     (the rest is spread over the whole horizon, which keeps the early steps the later ones
-    roll out from); 0 is the paper's uniform loss."""
+    roll out from); 0, the default, is the paper's uniform loss. 0.5 over two seeds
+    (``--read-weight``) validated 2.5 % better and read 22-37 % worse on the main table
+    (README, "The estimator"), so the shipped weights keep the uniform loss."""
     lead_steps: int = NominalCfg().action_delay_steps
     """Lead of the deployed estimate past now (control periods): the torque's action delay."""
     batch: int = 64
     """Items per update (paper: 256)."""
     lr: float = 1e-3
     """Adam learning rate at the start (paper: 5e-4); cosine-decayed to 5 % of it."""
-    updates: int = 20_000
-    """Planned updates (paper: 500,000); sets the cosine schedule."""
+    updates: int = 16_500
+    """Planned updates (paper: 500,000); sets the cosine schedule. The shipped weights are
+    this preset's best validation checkpoint (update 15,000)."""
     teacher_decay: float = 0.9997
     """Per-update factor of the teacher-forcing probability (paper: 0.99995)."""
     max_wall_min: float = 55.0
@@ -157,13 +160,13 @@ class TrainCfg:
 
 
 PRESETS = {
-    # ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80 (half the
-    # loss on the steps deployment reads), batch 64, lr 1e-3, 20,000 updates, teacher decay
-    # 0.9997 (teacher probability 0.01 at update 15,000). About 130 ms an update with two
-    # seeds side by side on this 2-core machine (the 50-minute guard stopped both at 19,700-
-    # 19,900 updates), more on a shared one. The size is what real time allows with a
-    # re-anchor at every newer sample (``drrl bench``: 0.13 ms median for the estimator) and
-    # what a CPU trains in an hour; the paper's 256 x 3 costs about 2 ms a step.
+    # ``cpu``: hidden 96 x 1 layer, head 96, windows of 64-67 ticks, rollout 80 (a uniform
+    # loss), batch 64, lr 1e-3, 16,500 updates, teacher decay 0.9997 (teacher probability
+    # 0.01 at update 15,000). About 100 ms an update on an idle core here, 130 ms with two
+    # seeds side by side on this 2-core machine, more on a shared one. The size is what real
+    # time allows with a re-anchor at every newer sample (``drrl bench``: 0.13 ms median for
+    # the estimator) and what a CPU trains in an hour; the paper's 256 x 3 costs about 2 ms a
+    # step.
     "cpu": TrainCfg(),
     # ``paper``: Table 1 (256 x 3, window 150, rollout 245, batch 256, lr 5e-4, 500k updates,
     # decay 0.99995; days on a CPU).
