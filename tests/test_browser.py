@@ -632,6 +632,46 @@ def test_slow_motion_from_the_gui_reaches_the_simulation_and_api_changes_show(pa
     _api(playground, "PUT", "/api/config", json={"sim_speed": 1.0})
 
 
+def _number_box(frame, label: str):
+    """The number box beside the slider labelled ``label``."""
+    row = frame.locator("div:has(> div > p > label)", has=frame.locator("label", has_text=label))
+    return row.locator("input.mantine-NumberInput-input").last
+
+
+def test_refused_gui_input_says_what_and_why(page, playground):
+    """The boxes beside the sliders put back a keystroke past the range or the decimals, and
+    clamp on leaving, without a word (loss "2", "-0.5", "0.999", "0.125"; slow motion "abc"):
+    the page says what was refused and why, beside the box and in the header."""
+    wait_for_robots(page)
+    frame = page.frame_locator("#view")
+    _tab(page, "Network")
+    loss = _number_box(frame, "Packet loss")
+    note = frame.locator("#drrl-refused")
+    cases = {
+        "2": "Packet loss: 2 is above its maximum 0.95",
+        "-0.5": "Packet loss: negative values are below its minimum 0",
+        "0.999": "is above its maximum 0.95",  # as typed, or when the box clamps it on leaving
+        "0.125": "Packet loss: 0.125 has more decimals than the control takes",
+    }
+    for typed, why in cases.items():
+        loss.click(force=True, timeout=60_000)
+        loss.press("Control+a")
+        loss.press_sequentially(typed, delay=50)
+        loss.press("Tab")
+        _wait_for(lambda w=why: note.is_visible() and w in note.inner_text(), timeout_s=20)
+        assert why in page.locator("#refused").inner_text()
+    assert _api(playground, "GET", "/api/config")["loss"] <= 0.95
+    _tab(page, "Run")
+    slow = _number_box(frame, "Slow motion")
+    slow.click(force=True, timeout=60_000)
+    slow.press("Control+a")
+    slow.press_sequentially("abc", delay=50)
+    _wait_for(lambda: "Slow motion: " in note.inner_text() and "is not a number" in
+              note.inner_text(), timeout_s=20)  # fmt: skip
+    assert _api(playground, "GET", "/api/config")["sim_speed"] == pytest.approx(1.0)
+    _api(playground, "PUT", "/api/config", json={"loss": 0.0})
+
+
 CONTROL_TABS = {
     "Agent": ("Controller", "Compare with", "Receiver", "Follower plant"),
     "Network": ("State delay", "State delay (ms)", "Obs. delay (ms)", "Action delay (ms)",
