@@ -28,6 +28,7 @@ from app.devtools.browser import (
     scene_region,
     wait_for_robots,
 )
+from app.sim import lessons
 from app.view.controls import FAULT_BUTTONS
 from app.web.server import Playground, ServeCfg
 
@@ -670,6 +671,28 @@ def test_refused_gui_input_says_what_and_why(page, playground):
               note.inner_text(), timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["sim_speed"] == pytest.approx(1.0)
     _api(playground, "PUT", "/api/config", json={"loss": 0.0})
+
+
+TITLE_FIT_JS = """(titles) => {
+    const label = [...document.querySelectorAll('label')].find(
+        l => l.textContent.trim() === 'Lesson');
+    const input = [...label.closest('div:has(input)').querySelectorAll('input')].find(
+        i => i.type !== 'hidden');
+    const cs = getComputedStyle(input);
+    const ctx = document.createElement('canvas').getContext('2d');
+    ctx.font = cs.font;
+    const room = input.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight);
+    return titles.filter(t => ctx.measureText(t).width > room).map(t => [t, room]);
+}"""
+"""The lesson titles wider than the Lesson dropdown's text room (in the box's own font)."""
+
+
+def test_lesson_titles_fit_their_dropdown(page, playground):
+    wait_for_robots(page)
+    _tab(page, "Lessons")
+    _wait_for(lambda: page.frame_locator("#view").locator("label", has_text="Lesson").count(), 30)
+    view = next(f for f in page.frames if "/viser" in f.url)
+    assert view.evaluate(TITLE_FIT_JS, [les.title for les in lessons.LESSONS]) == []
 
 
 CONTROL_TABS = {

@@ -69,7 +69,7 @@ def _s(label: str, fault: str | None = None, **patch) -> Setting:
 LESSONS: tuple[Lesson, ...] = (
     Lesson(
         "no-prediction",
-        "No prediction: the delayed loop is unstable",
+        "No prediction: unstable loop",
         (
             "pd sees the leader 200-240 ms late and the follower 52 ms late, and its torque "
             "acts 52 ms later: it diverges within about a second (the readout counts the resets);",
@@ -81,7 +81,7 @@ LESSONS: tuple[Lesson, ...] = (
     ),
     Lesson(
         "hold-vs-predict",
-        "Hold the last sample, or predict the leader",
+        "Hold the sample, or predict",
         (
             "Under 200-240 ms, holding the newest sample lags by the whole delay;",
             "the Kalman extrapolation rolls it forward to the time the torque acts (green arm).",
@@ -92,7 +92,7 @@ LESSONS: tuple[Lesson, ...] = (
     ),
     Lesson(
         "variance",
-        "Same mean delay, different variance",
+        "Same mean, different variance",
         (
             "Both hand over samples 140 ms old on average ('sample age'). With 130-150 ms the "
             "newest sample received is as old; with 40-240 ms some arrive within 40-80 ms,",
