@@ -597,13 +597,13 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     box.check(timeout=90_000)
     # The bars for drrl: the nominal torque against each joint's limit, the residual
     # against its bound.
-    _wait_for(lambda: frame.get_by_text("residual: of its bound", exact=False).count() > 0, 30)
+    _wait_for(lambda: frame.get_by_text("share of its bound", exact=False).count() > 0, 30)
     assert frame.get_by_text("/ 87 Nm", exact=False).count() > 0  # J1's limit is marked
     torque = _api(playground, "GET", "/api/state")["torque"]
     assert len(torque["nominal_nm"]) == 7 and torque["residual_bound_nm"] is not None
     # An API change shows: PMDC sets per-joint gains, and they appear beside the bars.
     _api(playground, "PUT", "/api/config", json={"controller": "pmdc"})
-    _wait_for(lambda: frame.get_by_text("kp ", exact=False).count() > 0, 30)
+    _wait_for(lambda: frame.get_by_role("columnheader", name="kp").count() > 0, 30)
     assert _api(playground, "GET", "/api/state")["gains"] is not None
     box.uncheck()
     _wait_for(lambda: frame.get_by_text("share of the limit", exact=False).count() == 0, 20)

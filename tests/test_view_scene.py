@@ -88,25 +88,32 @@ def test_torque_bars_show_each_part_against_its_scale():
     lim = np.array([87.0] * 4 + [12.0] * 3)
     torque = {"nominal": np.array([87.0, -43.5, 0, 0, 6.0, 0, 0]), "residual": np.full(7, 0.25),
               "total": np.zeros(7), "bound": np.array([0.5] * 6 + [0.0])}  # fmt: skip
+
+    def table_rows(text: str, title: str) -> list[list[str]]:
+        """The body rows of the table under ``title``, split into cells."""
+        block = text.split(title, 1)[1].split("\n\n")[1].split("\n")
+        assert block[1].startswith("|---")
+        return [[c.strip() for c in r.strip("|").split("|")] for r in block[2:]]
+
     text = torque_text(torque, None, lim)
-    rows = text.split("  \n")
-    assert len(rows) == 8  # a title and one row per joint
-    assert "\u2588" * BAR_CELLS in rows[1] and "+87.0 / 87 Nm" in rows[1]  # at the limit
-    assert "\u2588" * 5 + "\u2591" * 5 in rows[2]  # half of the limit
-    assert "residual" in rows[1] and "residual" not in rows[7]  # joint 7 has no residual
+    nominal = table_rows(text, "**nominal torque**")
+    assert len(nominal) == 7 and nominal[0][0] == "J1"  # a row per joint
+    assert nominal[0][1] == f"`{chr(0x2588) * BAR_CELLS}`" and nominal[0][2] == "+87.0 / 87 Nm"
+    assert nominal[1][1] == "`" + "\u2588" * 5 + "\u2591" * 5 + "`"  # half of the limit
+    residual = table_rows(text, "**residual**")
+    assert [r[0] for r in residual] == [f"J{j}" for j in range(1, 7)]  # J7 has no residual
+    assert residual[0][2] == "+0.25 / 0.5" and len(residual[0]) == 3
     g = torque_text(
         {**torque, "bound": None}, {"kp": np.full(7, 900.0), "kd": np.full(7, 60.0)}, lim
     )
-    assert "kp 900, kd 60" in g and "residual" not in g
+    assert table_rows(g, "**nominal torque**")[0][3:] == ["900", "60"] and "residual" not in g
     assert torque_text(None, None, lim) == "torques: -"
     # A residual with a hand-written cancel under a learned correction shows both apart.
     split = {**torque, "learned": np.array([0.1, -0.2, 0, 0, 0, 0, 0]),
              "cancel": np.array([0.15, 0.45, 0, 0, 0, 0, 0]),
              "learned_bound": np.array([4.0] * 6 + [0.0])}  # fmt: skip
-    rows = torque_text(split, None, lim).split("  \n")
-    assert "(cancel +0.15, learned +0.10 / 4)" in rows[1]
-    assert "(cancel +0.45, learned -0.20 / 4)" in rows[2]
-    assert "learned" not in rows[7]
+    rows = table_rows(torque_text(split, None, lim), "**residual**")
+    assert rows[0][3:] == ["+0.15", "+0.10 / 4"] and rows[1][3:] == ["+0.45", "-0.20 / 4"]
 
 
 def test_ghost_arms_are_light_hulls_posed_like_the_scene_arms():

@@ -191,26 +191,41 @@ def _bar(value: float, scale: float) -> str:
 
 
 def torque_text(torque: dict | None, gains: dict | None, limit_nm) -> str:
-    """Per-joint bars of the command's parts, in markdown: the nominal torque against the
-    joint's limit, the residual against its bound (for a residual agent), PMDC's gains."""
+    """The command's parts per joint, in markdown: a table of the nominal torque against the
+    joint's limit (and PMDC's gains), and for a residual agent a second of the residual
+    against its bound, the hand-written cancel and the learned correction apart. Two narrow
+    tables, not one row per joint: a row with every part wrapped mid-line in the panel."""
     if torque is None:
         return "torques: -"
-    bound = torque.get("bound")
-    title = "**torques** (bar: share of the limit" + (
-        "; residual: of its bound)" if bound is not None else ")"
-    )
-    lines = [title]
-    for j in range(len(limit_nm)):
+    n = len(limit_nm)
+    head = "| joint | share | Nm |" + (" kp | kd |" if gains is not None else "")
+    lines = [
+        "**nominal torque** (bar: share of the limit)",
+        "",
+        head,
+        "|" + "---|" * (head.count("|") - 1),
+    ]
+    for j in range(n):
         nom, lim = float(torque["nominal"][j]), float(limit_nm[j])
-        row = f"`J{j + 1}` `{_bar(nom, lim)}` {nom:+6.1f} / {lim:g} Nm"
-        if bound is not None and bound[j] > 0:
-            res = float(torque["residual"][j])
-            row += f" · residual `{_bar(res, float(bound[j]))}` {res:+.2f} / {bound[j]:g}"
-            if "learned" in torque:
-                # The hand-written cancel and the policy's own correction apart.
-                lrn, lb = float(torque["learned"][j]), float(torque["learned_bound"][j])
-                row += f" (cancel {float(torque['cancel'][j]):+.2f}, learned {lrn:+.2f} / {lb:g})"
+        row = f"| J{j + 1} | `{_bar(nom, lim)}` | {nom:+.1f} / {lim:g} Nm |"
         if gains is not None:
-            row += f" · kp {float(gains['kp'][j]):.0f}, kd {float(gains['kd'][j]):.0f}"
+            row += f" {float(gains['kp'][j]):.0f} | {float(gains['kd'][j]):.0f} |"
         lines.append(row)
-    return "  \n".join(lines)
+    bound = torque.get("bound")
+    if bound is None:
+        return "\n".join(lines)
+    split = "learned" in torque
+    head = "| joint | share | Nm |" + (" cancel | learned |" if split else "")
+    lines += ["", "**residual** (bar: share of its bound" + (
+        "; the cancel and the learned part apart)" if split else ")"), "", head,
+        "|" + "---|" * (head.count("|") - 1)]  # fmt: skip
+    for j in range(n):
+        if bound[j] <= 0:
+            continue  # no residual on this joint
+        res = float(torque["residual"][j])
+        row = f"| J{j + 1} | `{_bar(res, float(bound[j]))}` | {res:+.2f} / {bound[j]:g} |"
+        if split:
+            lrn, lb = float(torque["learned"][j]), float(torque["learned_bound"][j])
+            row += f" {float(torque['cancel'][j]):+.2f} | {lrn:+.2f} / {lb:g} |"
+        lines.append(row)
+    return "\n".join(lines)
