@@ -395,6 +395,11 @@ def test_time_charts_keep_their_data_in_view_across_tab_switches(page, playgroun
         time.sleep(3.0)  # the hidden charts' data moves on meanwhile
         if other == "A/B":
             _wait_for(lambda: in_view("A/B: tracking error of both followers"), timeout_s=30)
+            ab = _charts(page)["A/B: tracking error of both followers"]
+            assert ab["labels"][3] == "compare - main (mm)"
+            rows = zip(*ab["data"][1:4], strict=True)
+            d = [(b - a, c) for a, b, c in rows if None not in (a, b, c)]
+            assert d and all(abs(x - c) < 1e-6 for x, c in d)  # the difference drawn
     _tab(page, "Tracking")
     _wait_for(lambda: all(in_view(c) for c in tracking), timeout_s=30)
     _api(playground, "PUT", "/api/config", json={"compare": None})
@@ -402,7 +407,7 @@ def test_time_charts_keep_their_data_in_view_across_tab_switches(page, playgroun
 
     def ab_empty() -> bool:
         chart = _charts(page).get("A/B: tracking error of both followers")
-        return chart is not None and not any(chart["data"][1]) and not any(chart["data"][2])
+        return chart is not None and not any(any(s) for s in chart["data"][1:4])
 
     _wait_for(ab_empty, timeout_s=30)
     _tab(page, "Tracking")

@@ -1,14 +1,15 @@
 """The A/B chart: the tracking error of the follower and of the compare follower, over the
-steps both ran, with a line naming the compare controller."""
+steps both ran, and their difference (compare minus main: above zero where the main
+controller is ahead), with a line naming the compare controller."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from app.view.charts.axes import CHART_PX, EMPTY_X, empty, set_range
+from app.view.charts.axes import CHART_PX, empty, set_range
 
 AB_OFF = "No compare follower: choose one in the Agent tab."
-AB_EMPTY = (EMPTY_X, np.zeros(2), np.zeros(2))
+AB_EMPTY = empty(3)
 """The A/B chart with no compare follower."""
 
 
@@ -16,9 +17,10 @@ class ABChart:
     def __init__(self, gui):
         self.text = gui.add_markdown(AB_OFF)
         self.plot = gui.add_uplot(
-            empty(2),
+            empty(3),
             ({"label": "t (s)"}, {"label": "error (mm)", "stroke": "#d62728", "width": 1.5},
-             {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5}),
+             {"label": "compare (mm)", "stroke": "#aa3ce6", "width": 1.5},
+             {"label": "compare - main (mm)", "stroke": "#555555", "width": 1, "dash": [4, 3]}),
             title="A/B: tracking error of both followers", scales={"x": {"time": False}},
             height=CHART_PX,
         )  # fmt: skip
@@ -35,7 +37,8 @@ class ABChart:
             self.text.content = text
         drawn = compare is not None and both.sum() >= 2
         if drawn:
-            self.plot.data = (t_s[both], error_m[both] * 1000.0, compare_error_m[both] * 1000.0)
+            a, b = error_m[both] * 1000.0, compare_error_m[both] * 1000.0
+            self.plot.data = (t_s[both], a, b, b - a)
         elif compare is None and self._drawn:
             self.plot.data = AB_EMPTY  # no stale lines once compare is off
         self._drawn = drawn
