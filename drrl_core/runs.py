@@ -33,9 +33,9 @@ from drrl_core.controllers import get_spec, weights
 from drrl_core.loop import LoopCfg
 
 RUNS_DIR = ".runs"
+"""Under ``--out``: one ``KEY.json`` (the run's entry) and ``KEY.npz`` (its trace) a run."""
 TRAINERS_DIR = "training"
 """The package folder of the trainers, outside the code digest (``code_digest``)."""
-"""Under ``--out``: one ``KEY.json`` (the run's entry) and ``KEY.npz`` (its trace) a run."""
 
 
 @dataclass(frozen=True)
