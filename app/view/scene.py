@@ -190,6 +190,12 @@ def _bar(value: float, scale: float) -> str:
     return "\u2588" * n + "\u2591" * (BAR_CELLS - n)
 
 
+def _table(title: str, columns: tuple[str, ...], rows: list[tuple]) -> list[str]:
+    """A bold-titled markdown table: its lines."""
+    return [title, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns),
+            *("| " + " | ".join(map(str, r)) + " |" for r in rows)]  # fmt: skip
+
+
 def torque_text(torque: dict | None, gains: dict | None, limit_nm) -> str:
     """The command's parts per joint, in markdown: a table of the nominal torque against the
     joint's limit (and PMDC's gains), and for a residual agent a second of the residual
@@ -197,35 +203,31 @@ def torque_text(torque: dict | None, gains: dict | None, limit_nm) -> str:
     tables, not one row per joint: a row with every part wrapped mid-line in the panel."""
     if torque is None:
         return "torques: -"
-    n = len(limit_nm)
-    head = "| joint | share | Nm |" + (" kp | kd |" if gains is not None else "")
-    lines = [
-        "**nominal torque** (bar: share of the limit)",
-        "",
-        head,
-        "|" + "---|" * (head.count("|") - 1),
-    ]
-    for j in range(n):
+    rows = []
+    for j in range(len(limit_nm)):
         nom, lim = float(torque["nominal"][j]), float(limit_nm[j])
-        row = f"| J{j + 1} | `{_bar(nom, lim)}` | {nom:+.1f} / {lim:g} Nm |"
+        row = (f"J{j + 1}", f"`{_bar(nom, lim)}`", f"{nom:+.1f} / {lim:g} Nm")
         if gains is not None:
-            row += f" {float(gains['kp'][j]):.0f} | {float(gains['kd'][j]):.0f} |"
-        lines.append(row)
+            row += (f"{float(gains['kp'][j]):.0f}", f"{float(gains['kd'][j]):.0f}")
+        rows.append(row)
+    gain_cols = ("kp", "kd") if gains is not None else ()
+    lines = _table("**nominal torque** (bar: share of the limit)",
+                   ("joint", "share", "Nm", *gain_cols), rows)  # fmt: skip
     bound = torque.get("bound")
     if bound is None:
         return "\n".join(lines)
     split = "learned" in torque
-    head = "| joint | share | Nm |" + (" cancel | learned |" if split else "")
-    lines += ["", "**residual** (bar: share of its bound" + (
-        "; the cancel and the learned part apart)" if split else ")"), "", head,
-        "|" + "---|" * (head.count("|") - 1)]  # fmt: skip
-    for j in range(n):
-        if bound[j] <= 0:
-            continue  # no residual on this joint
+    rows = []
+    for j in np.nonzero(np.asarray(bound) > 0)[0]:  # joints without a residual are left out
         res = float(torque["residual"][j])
-        row = f"| J{j + 1} | `{_bar(res, float(bound[j]))}` | {res:+.2f} / {bound[j]:g} |"
+        row = (f"J{j + 1}", f"`{_bar(res, float(bound[j]))}`", f"{res:+.2f} / {bound[j]:g}")
         if split:
             lrn, lb = float(torque["learned"][j]), float(torque["learned_bound"][j])
-            row += f" {float(torque['cancel'][j]):+.2f} | {lrn:+.2f} / {lb:g} |"
-        lines.append(row)
+            row += (f"{float(torque['cancel'][j]):+.2f}", f"{lrn:+.2f} / {lb:g}")
+        rows.append(row)
+    title = "**residual** (bar: share of its bound" + (
+        "; the cancel and the learned part apart)" if split else ")"
+    )
+    split_cols = ("cancel", "learned") if split else ()
+    lines += ["", *_table(title, ("joint", "share", "Nm", *split_cols), rows)]
     return "\n".join(lines)
