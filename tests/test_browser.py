@@ -300,6 +300,40 @@ def test_the_header_keeps_up_with_the_views_readout(page, playground):
     assert max(abs(behind[0]), abs(behind[int(0.9 * len(behind))])) <= 1.0, behind
 
 
+HEADER_BOXES_JS = """() => {
+  const box = e => { const r = e.getBoundingClientRect();
+                     return [r.left, r.top, r.right, r.bottom]; };
+  const top = document.querySelector('header .top');
+  const others = [...top.children].filter(e => e.id !== 'status');
+  const status = document.getElementById('status');
+  return {status: box(status), text: status.textContent,
+          others: others.flatMap(e => [e, ...e.querySelectorAll('a')]).map(box),
+          width: innerWidth};
+}"""
+
+
+def test_a_long_header_status_keeps_clear_of_the_title_and_links(page, playground):
+    """With a compare follower that resets (the longest status), at 1280 and 1024 px wide:
+    the status overlaps neither the title nor a link and stays inside the window (floated
+    beside them, it ran into the links line)."""
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"compare": "pd"})
+    try:
+        _wait_for(lambda: "resets" in page.evaluate(HEADER_BOXES_JS)["text"], 60)
+        for w in (1280, 1024):
+            page.set_viewport_size({"width": w, "height": 800})
+            page.wait_for_timeout(1000)
+            out = page.evaluate(HEADER_BOXES_JS)
+            x0, y0, x1, y1 = out["status"]
+            assert 0 <= x0 and x1 <= w + 1, (w, out)
+            for a0, b0, a1, b1 in out["others"]:
+                apart = x1 <= a0 or a1 <= x0 or y1 <= b0 or b1 <= y0
+                assert apart, (w, out)
+    finally:
+        page.set_viewport_size(VIEWPORT)
+        _api(playground, "PUT", "/api/config", json={"compare": None})
+
+
 def test_a_fault_button_reaches_the_simulation(page, playground):
     wait_for_robots(page)
     _api(playground, "DELETE", "/api/fault")
@@ -606,6 +640,20 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     assert frame.get_by_text("/ 87 Nm", exact=False).count() > 0  # J1's limit is marked
     torque = _api(playground, "GET", "/api/state")["torque"]
     assert len(torque["nominal_nm"]) == 7 and torque["residual_bound_nm"] is not None
+    # Below the bars, the residual's two parts over time, per joint: drrl's learned
+    # correction and its hand-written cancel, each a line per joint.
+    titles = ("Learned residual per joint (Nm)", "Hand-written cancel per joint (Nm)")
+
+    def residual_drawn() -> bool:
+        c = _charts(page)
+        return all(t in c and len(c[t]["data"][0]) > 10 for t in titles)
+
+    _wait_for(residual_drawn, 30)
+    charts = _charts(page)
+    for title in titles:
+        assert charts[title]["labels"][1:] == [f"J{j}" for j in range(1, 8)], title
+        values = [v for s in charts[title]["data"][1:] for v in s if v is not None]
+        assert any(abs(v) > 1e-6 for v in values), title  # a correction, not a flat zero
     # An API change shows: PMDC sets per-joint gains, and they appear beside the bars.
     _api(playground, "PUT", "/api/config", json={"controller": "pmdc"})
     _wait_for(lambda: frame.get_by_role("columnheader", name="kp").count() > 0, 30)
@@ -743,6 +791,7 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
     frame = page.frame_locator("#view")
     view = next(f for f in page.frames if "/viser/" in f.url)
     titles = ["Tracking error", "Age of the agent's sample"]
+    chart_heights = {}
     try:
         for w, h in ((1280, 800), (1920, 1080)):
             page.set_viewport_size({"width": w, "height": h})
@@ -750,7 +799,21 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             # The view's frame fills the window below the header.
             b = page.locator("#view").bounding_box(timeout=60_000)
             assert b["y"] + b["height"] <= h + 1 and b["x"] + b["width"] <= w + 1
+            # The page reports its window; the view sizes the charts for it.
+            _wait_for(lambda: _api(playground, "GET", "/api/view")["window_px"] == [w, h], 20)
             _tab(page, "Tracking")
+            if w == 1920:
+                # The charts take the taller window's room: the lower one ends in the
+                # bottom fifth of the view, not above empty space (the lecture issue).
+                def low_enough() -> bool:
+                    out = view.evaluate(LAYOUT_JS, {"labels": [], "titles": titles})
+                    r = dict(out["items"])["the chart " + titles[1]]
+                    return r is not None and r[3] >= 0.8 * out["h"]
+
+                _wait_for(low_enough, 30)
+            out = view.evaluate(LAYOUT_JS, {"labels": [], "titles": titles})
+            r = dict(out["items"])["the chart " + titles[0]]
+            chart_heights[w] = r[3] - r[1]
             for tab, labels in CONTROL_TABS.items():
                 # force: no waiting for the busy software renderer's "stable" frames.
                 frame.get_by_role("tab", name=tab, exact=True).click(force=True, timeout=60_000)
@@ -763,6 +826,7 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
     finally:
         page.set_viewport_size(VIEWPORT)
         _tab(page, "Agent")
+    assert chart_heights[1920] > 1.4 * chart_heights[1280], chart_heights
     # The legend names every colour of the scene; each chart's legend every series.
     legend = frame.get_by_text("their trails", exact=False).inner_text().lower()
     for colour in ("red", "blue", "purple", "orange", "green"):

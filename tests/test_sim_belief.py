@@ -59,7 +59,7 @@ def test_view_settings_over_the_api_show_in_the_gui_and_draw_the_arms(runner, tm
     viewer = Viewer(runner, port=free_port())
     try:
         with TestClient(create_app(runner, results_dir=tmp_path)) as client:
-            assert client.get("/api/view").json() == VIEW_DEFAULTS
+            assert client.get("/api/view").json() == {**VIEW_DEFAULTS, "window_px": None}
             r = client.put("/api/view", json={"sample_arm": True, "estimate_arm": True,
                                               "rollout": True})  # fmt: skip
             assert r.status_code == 200 and r.json()["rollout"] is True
@@ -79,9 +79,35 @@ def test_view_settings_over_the_api_show_in_the_gui_and_draw_the_arms(runner, tm
             viewer.frames = 3
             viewer.draw_frame()
             assert viewer.rollout_line is None
-            for bad, msg in (({"halo": True}, "halo"), ({"rollout": 1}, "rollout")):
+            for bad, msg in (({"halo": True}, "halo"), ({"rollout": 1}, "rollout"),
+                             ({"window_px": [1920]}, "window_px"),
+                             ({"window_px": [1920, 50]}, "window_px"),
+                             ({"window_px": [1920.5, 1080]}, "window_px")):  # fmt: skip
                 r = client.put("/api/view", json=bad)
-                assert r.status_code == 422 and msg in r.json()["detail"]
+                assert r.status_code == 422 and msg in str(r.json()["detail"]), r.json()
+    finally:
+        viewer.stop()
+
+
+def test_the_charts_are_sized_for_the_window_the_page_reports(runner, tmp_path):
+    from app.sim import lessons
+    from app.view.charts.axes import CHART_PX
+    from app.view.viewer import Viewer
+
+    viewer = Viewer(runner, port=free_port())
+    try:
+        with TestClient(create_app(runner, results_dir=tmp_path)) as client:
+            plots = viewer._plots
+            assert {p.height for p in plots} == {CHART_PX}
+            r = client.put("/api/view", json={"window_px": [1920, 1080]})
+            assert r.status_code == 200 and r.json()["window_px"] == [1920, 1080]
+            tall = {p.height for p in plots}
+            assert len(tall) == 1 and tall.pop() > 1.5 * CHART_PX  # every chart, taller
+            # A lesson sets what the view draws, not the window it is drawn in.
+            lessons.start(runner, lessons.LESSONS[0].name)
+            assert runner.view["window_px"] == [1920, 1080]
+            client.put("/api/view", json={"window_px": [1280, 800]})
+            assert {p.height for p in plots} == {CHART_PX}
     finally:
         viewer.stop()
 

@@ -99,3 +99,22 @@ def test_the_newest_received_age_keeps_the_freshest_sample_and_restarts_with_the
     got = h.newest_age_ms[:6] / (DT * 1e3)
     np.testing.assert_allclose(got, [10, 2, 1, 2, 3, 5])
     np.testing.assert_allclose(h.stats()["mean_newest_age_ms"], np.mean(got) * DT * 1e3)
+
+
+def test_the_residual_chart_keeps_the_cancel_and_the_learned_part_apart():
+    h = History(DT, window_s=10 * DT)
+    fk = _FakeFk()
+    z = np.zeros(7)
+    plain = {"nominal": z}  # a controller without a residual
+    sac = {"nominal": z, "residual": np.full(7, 0.5), "bound": np.ones(7)}  # no cancel
+    split = {"nominal": z, "residual": np.full(7, 3.0), "bound": np.ones(7),
+             "cancel": np.full(7, 2.0), "learned": np.full(7, 1.0)}  # fmt: skip
+    for k, tq in enumerate((plain, sac, split, split)):
+        h.push(Snapshot.of_step(_record(k, 0.01, 1), None, fk, DT, t_s=k * DT, step=k,
+                                torque_nm=tq), cost_ms=1.0)  # fmt: skip
+    t, cancel, learned = h.residual_chart()
+    np.testing.assert_allclose(t, np.arange(4) * DT)
+    assert cancel.shape == learned.shape == (4, 7)
+    assert np.isnan(learned[0]).all() and np.isnan(cancel[:2]).all()
+    np.testing.assert_allclose(learned[1:, 0], [0.5, 1.0, 1.0])
+    np.testing.assert_allclose(cancel[2:, 3], [2.0, 2.0])

@@ -133,3 +133,17 @@ def test_a_state_published_before_a_change_never_undoes_its_answer():
     assert client._state == {"seq": 2, "cfg": "new", "paused": 0}
     client._merge({"seq": 3, "paused": 1})  # a later publish (without the statistics)
     assert client._state == {"seq": 3, "cfg": "new", "paused": 1}
+
+
+def test_the_child_prints_nothing_on_standard_output(capfd):
+    """viser's banner and its "Server stopped" go to standard error: a command's standard
+    output stays its own (``drrl bench --serve``'s JSON alone, read by scripts)."""
+    from app.devtools import free_port
+
+    client = SimClient(LiveCfg(), viser_port=free_port())
+    try:
+        _wait(lambda: client.total_steps > 0)
+    finally:
+        client.stop()
+    out, err = capfd.readouterr()
+    assert out == "" and "viser" in err

@@ -44,3 +44,32 @@ def test_the_ab_chart_draws_both_errors_their_difference_and_clears_when_off():
     assert "hold" in chart.text.content
     chart.update(t, e, np.full(5, np.nan), None, [0.0, 0.5])  # compare turned off
     assert all(not np.any(s) for s in chart.plot.data[1:]) and chart.text.content == AB_OFF
+
+
+def test_the_residual_charts_draw_each_part_per_joint_and_clear_without_one():
+    from app.view.charts.residual import RESIDUAL_NONE, ResidualCharts
+
+    charts = ResidualCharts(_Gui())
+    assert [s["label"] for s in charts.learned.series][1:] == [f"J{j}" for j in range(1, 8)]
+    t = np.arange(4) * 0.004
+    learned = np.arange(28.0).reshape(4, 7)
+    cancel = np.full((4, 7), np.nan)  # a residual without a hand-written cancel
+    charts.update(t, cancel, learned, [0.0, 0.5])
+    x, *joints = charts.learned.data
+    np.testing.assert_allclose(x, t)
+    np.testing.assert_allclose(joints[2], learned[:, 2])  # J3 over time
+    assert all(not np.any(s) for s in charts.cancel.data[1:])  # nothing to draw
+    assert charts.text.content != RESIDUAL_NONE
+    charts.update(t, cancel, np.full((4, 7), np.nan), [0.0, 0.5])  # no residual now
+    assert all(not np.any(s) for s in charts.learned.data[1:])
+    assert charts.text.content == RESIDUAL_NONE
+
+
+def test_the_charts_grow_with_a_larger_window_and_keep_their_size_up_to_the_base():
+    from app.view.charts.axes import CHART_PX, MAX_CHART_PX, MAX_PANEL_PX, chart_px, panel_px
+
+    assert chart_px(None) == chart_px([1280, 800]) == chart_px([1024, 700]) == CHART_PX
+    assert chart_px([1920, 1080]) == CHART_PX + 126  # 0.45 of the 280 px more
+    assert chart_px([3840, 2160]) == MAX_CHART_PX
+    assert panel_px(None, 380) == panel_px([1280, 800], 380) == panel_px([800, 600], 380) == 380
+    assert panel_px([1920, 1080], 380) == 540 and panel_px([7680, 4320], 380) == MAX_PANEL_PX

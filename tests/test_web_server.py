@@ -71,8 +71,9 @@ def test_health_index_docs(client):
 
 OPENAPI = Path(__file__).parent / "data" / "openapi.json"
 """The API's schema as served before the playground was split into rooms (issue 22): every
-route with its request and answer shapes, and since then one added answer field (a
-recording's ``uploaded``, the lecture issue). A deliberate API change rewrites this file."""
+route with its request and answer shapes, and since then two additions of the lecture
+issue (a recording's ``uploaded``; the view's ``window_px``, the page's window the charts
+are sized for). A deliberate API change rewrites this file."""
 
 
 def test_the_api_schema_is_the_recorded_one(client):

@@ -37,6 +37,8 @@ LOOP_PATCH_FIELDS = ("delay", "obs_delay_ms", "action_delay_ms", "loss", "receiv
 """The fields of :class:`LoopCfg` a patch may change (not the period, physics or faults)."""
 LIVE_FIELDS = ("controller", "leader_mode", "speed", "sim_speed", "compare")
 PATCH_FIELDS = (*LIVE_FIELDS, *LOOP_PATCH_FIELDS, "state_delay_ms")
+WINDOW_PX_RANGE = (200, 10_000)
+"""The browser window sizes the view's ``window_px`` accepts (px, each side)."""
 
 
 def delay_range_ms(spec: DelaySpec) -> tuple[float, float] | None:

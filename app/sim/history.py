@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from drrl_core import panda
 from drrl_core.channel import Packet, Received
 from drrl_core.kinematics import TcpKinematics
 from drrl_core.loop import StepRecord, TeleopLoop
@@ -128,6 +129,17 @@ def compare_view(loop: TeleopLoop) -> dict | None:
             "x_m": x, "error_m": error_m}  # fmt: skip
 
 
+def _residual_parts(torque: dict | None) -> tuple[np.ndarray, np.ndarray]:
+    """(cancel, learned) of one step's torque parts: NaN where the controller has no
+    residual; a residual with no hand-written cancel is all learned."""
+    nan = np.full(panda.NUM_JOINTS, np.nan)
+    if torque is None or torque.get("bound") is None:
+        return nan, nan
+    if "learned" not in torque:
+        return nan, np.asarray(torque["residual"], float)
+    return np.asarray(torque["cancel"], float), np.asarray(torque["learned"], float)
+
+
 class History:
     """A ring of per-step (t, error, sample age, step cost, compare error, fault) over the
     stats window (the compare error is NaN while no compare follower runs), and each step's
@@ -147,6 +159,10 @@ class History:
         self.sent_off = np.zeros(self.n, np.int64)
         self.arrival_off = np.zeros(self.n, np.int64)
         self.lost = np.zeros(self.n, bool)
+        # A residual agent's hand-written cancel and learned correction per joint (Nm; NaN
+        # for a controller without one, and the cancel for a residual without one).
+        self.cancel_nm = np.full((self.n, panda.NUM_JOINTS), np.nan)
+        self.learned_nm = np.full((self.n, panda.NUM_JOINTS), np.nan)
         self.count = 0
         self._newest_sent = None  # (loop step, newest send step received by then)
 
@@ -181,6 +197,7 @@ class History:
         self.sent_off[i] = packet.sent_step - k
         self.arrival_off[i] = packet.arrival_step - k
         self.lost[i] = packet.lost
+        self.cancel_nm[i], self.learned_nm[i] = _residual_parts(snap.torque_nm)
         self.count += 1
 
     def _index(self, window_steps: int | None = None) -> np.ndarray:
@@ -208,6 +225,13 @@ class History:
         take = idx[::stride]
         return (self.t_s[take], self.error_m[take], self.age_ms[take], self.compare_m[take],
                 fault[: len(take)])  # fmt: skip
+
+    def residual_chart(self, max_points: int = 500) -> tuple[np.ndarray, ...]:
+        """(t s, cancel Nm (points, joints), learned Nm (points, joints)) over the window,
+        thinned to about ``max_points``: the residual's two parts as time series."""
+        idx = self._index()
+        take = idx[:: max(1, len(idx) // max_points)]
+        return self.t_s[take], self.cancel_nm[take], self.learned_nm[take]
 
     def packets(self, window_s: float) -> tuple[np.ndarray, ...]:
         """(t s, send offset, arrival offset, lost) of the steps of the last ``window_s``."""

@@ -73,6 +73,9 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     import sys
 
     stop = threading.Event()
+    # What the child prints (viser's banner, its "Server stopped") goes to standard error:
+    # a command's standard output is its own (``drrl bench --serve``'s is its JSON alone).
+    sys.stdout = sys.stderr
     # A GIL switch interval below the control period lets the simulation thread in on time
     # while the view's threads work (the default, 5 ms, is longer than a period).
     sys.setswitchinterval(0.001)

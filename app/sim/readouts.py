@@ -59,6 +59,12 @@ class Readouts:
         with self._lock:
             return self.history.chart(max_points)
 
+    def residual_chart_data(self, max_points: int = 500):
+        """(t s, cancel Nm, learned Nm) per joint over the stats window
+        (:meth:`History.residual_chart`): the view's residual time series."""
+        with self._lock:
+            return self.history.residual_chart(max_points)
+
     def network(self) -> dict:
         """The delay itself (:mod:`app.sim.network`): the held samples' ages over the stats
         window beside the configured delay, and the last 2 s of packets."""

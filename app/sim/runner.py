@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.sim.config import LiveCfg
+from app.sim.config import WINDOW_PX_RANGE, LiveCfg
 from app.sim.daemon import DaemonLoop
 from app.sim.divergences import DivergenceLog
 from app.sim.history import History, Snapshot, compare_view, rest_record
@@ -37,6 +37,17 @@ VIEW_DEFAULTS = {"sample_arm": False, "estimate_arm": False, "rollout": False,
                  "compare_arm": True}  # fmt: skip
 """What the 3D view draws beyond the robots (GUI and ``PUT /api/view``): the belief arms at
 the agent's sample and estimate, the estimator's rollout, the compare follower's arm."""
+
+
+def _window_px(v) -> list[int] | None:
+    """``window_px`` checked: None, or [width, height] in whole pixels in the range."""
+    lo, hi = WINDOW_PX_RANGE
+    ok = isinstance(v, (list, tuple)) and len(v) == 2 and all(
+        isinstance(x, int) and not isinstance(x, bool) and lo <= x <= hi for x in v)  # fmt: skip
+    if v is not None and not ok:
+        raise ValueError(f"window_px must be [width, height] in whole pixels, each in "
+                         f"[{lo}, {hi}], got {v!r}")  # fmt: skip
+    return None if v is None else [int(x) for x in v]
 
 
 class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
@@ -72,7 +83,9 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
         self.recorder = Recorder(self.period_s)
         self._notify_pending = False
-        self.view = dict(VIEW_DEFAULTS)
+        # ``window_px``: the browser window the page lays the view out for (it sends its
+        # own; the charts' size follows); not a default a lesson resets.
+        self.view = {**VIEW_DEFAULTS, "window_px": None}
         self._thread = DaemonLoop(self._run, "drrl-sim")
         self.refresh_controllers()
         if self.cfg.controller in self.unavailable:
@@ -299,11 +312,13 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     def set_view(self, patch: dict) -> dict:
         """Change what the view draws (:data:`VIEW_DEFAULTS`); ``ValueError`` names a bad
         field. The listeners hear it, as a config change."""
-        unknown = sorted(set(patch) - set(VIEW_DEFAULTS))
+        unknown = sorted(set(patch) - set(self.view))
         if unknown:
             raise ValueError(f"unknown view field(s): {', '.join(unknown)}")
         for k, v in patch.items():
-            if not isinstance(v, bool):
+            if k == "window_px":
+                patch = {**patch, k: _window_px(v)}
+            elif not isinstance(v, bool):
                 raise ValueError(f"{k} must be true or false, got {v!r}")
         self.view = {**self.view, **patch}
         self._notify(self.cfg)

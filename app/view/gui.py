@@ -13,8 +13,9 @@ import numpy as np
 
 from app.sim.config import MAX_DELAY_MS, LiveCfg
 from app.view.charts.ab import ABChart
-from app.view.charts.axes import time_range
+from app.view.charts.axes import chart_px, panel_px, time_range
 from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
+from app.view.charts.residual import ResidualCharts
 from app.view.charts.time_series import TimeChart
 from app.view.controls import COMPARE_OFF, TABS
 from app.view.scene import slider_range, stats_text, torque_text
@@ -76,12 +77,17 @@ class ViewerGui:
             self.ab_chart = ABChart(gui)
         with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
             self.torques = gui.add_markdown(TORQUES_OFF)
+            self.residual_charts = ResidualCharts(gui)
         with self.charts.add_tab("Delay"):
             self.network_text = gui.add_markdown("")
             self.age_histogram = AgeHistogramChart(gui)
             self.packets = PacketsChart(gui)
         self.charts.dock_left()
         self.charts.set_width(CHARTS_PANEL_PX)
+        self._plots = [c.plot for c in (self.error_chart, self.age_chart, self.ab_chart,
+                                        self.age_histogram, self.packets)]
+        self._plots += [self.residual_charts.learned, self.residual_charts.cancel]
+        self._laid_out_for = None
         # Docked, not floating: the robots stand in the canvas between the two panels.
         gui.main_panel.dock_right()
 
@@ -111,8 +117,19 @@ class ViewerGui:
             self._error_msg = str(e)
             self._sync_gui(self.runner.cfg)  # put the refused control back
 
+    def _lay_out(self, window_px: list[int] | None) -> None:
+        """The charts and their panel sized for the browser window the page reported."""
+        if window_px == self._laid_out_for:
+            return
+        self._laid_out_for = window_px
+        self.charts.set_width(panel_px(window_px, CHARTS_PANEL_PX))
+        h = chart_px(window_px)
+        for plot in self._plots:
+            plot.height = h
+
     def _sync_gui(self, cfg: LiveCfg) -> None:
         """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
+        self._lay_out(self.runner.view["window_px"])
         self._syncing = True
         try:
             if cfg.controller not in self.controller.options:
@@ -149,6 +166,10 @@ class ViewerGui:
                 self.error_chart.update(t, e * 1000.0, fault, span)
                 self.age_chart.update(t, a, fault, span)
             self.ab_chart.update(t, e, ce, snap.compare, span)
+            if self.torque_box.value:  # (the runner's history keeps them either way)
+                tr, cancel, learned = self.runner.residual_chart_data()
+                self.residual_charts.update(tr, cancel, learned,
+                                            time_range(tr) if len(tr) >= 2 else None)
         if self._due("network", NETWORK_PERIOD_S, now):
             nw = self.runner.network()
             self.age_histogram.update(nw["histogram"])

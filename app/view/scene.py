@@ -23,7 +23,13 @@ GHOSTS = ("compare", "sample", "estimate")
 """The translucent arms, in batch order: the compare follower (on the follower's base), the
 agent's delayed sample and its estimate (on the leader's base)."""
 GHOST_RGB = {"compare": COMPARE_RGB, "sample": SAMPLE_RGB, "estimate": ESTIMATE_RGB}
-GHOST_OPACITY = 0.35
+GHOST_OPACITY = 1.0
+GHOST_INFLATE = 1.08
+"""Each ghost link a little larger than the leader's: where the belief is right, a rim of
+its colour rings the leader (filled translucent arms of the same size blurred orange over
+red into yellow)."""
+GHOST_CAGE_POINTS = 12
+"""Vertices of each link's cage (about 50 faces): the link's shape at a glance."""
 GHOST_BODIES = ("link0", *(f"link{i}" for i in range(1, panda.NUM_JOINTS + 1)), "hand")
 
 
@@ -86,18 +92,34 @@ class ScenePose:
 
 
 def ghost_meshes(model: mujoco.MjModel) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(body, vertices, faces) of each link of the scene's leader, as its convex hull: a
-    translucent arm needs the shape, not the detail, and a hull has a few hundred faces where
-    the STL has thousands (the browser draws three more arms)."""
+    """(body, vertices, faces) of each link of the scene's leader, as a coarse convex cage:
+    the hull of :data:`GHOST_CAGE_POINTS` of its hull's vertices, spread by farthest-point
+    sampling. Drawn as a wireframe, a cage reads as an outline that the solid leader shows
+    through (filled and translucent, orange over red blurred into yellow), and it has
+    tens of faces where the full hull has a thousand (the browser draws three more arms)."""
+    import trimesh
     from mjviser.conversions import merge_geoms
 
     out = []
     for name in GHOST_BODIES:
         body = model.body(f"{panda.LEADER_PREFIX}{name}").id
         geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
-        hull = merge_geoms(model, geoms).convex_hull
-        out.append((name, np.asarray(hull.vertices, np.float32), np.asarray(hull.faces, np.uint32)))
+        pts = np.asarray(merge_geoms(model, geoms).convex_hull.vertices)
+        cage = trimesh.convex.convex_hull(pts[_farthest_points(pts, GHOST_CAGE_POINTS)])
+        c = cage.centroid  # inflated about its centre: a rim of colour around the leader
+        cage = trimesh.Trimesh(c + GHOST_INFLATE * (cage.vertices - c), cage.faces)
+        out.append((name, np.asarray(cage.vertices, np.float32), np.asarray(cage.faces, np.uint32)))
     return out
+
+
+def _farthest_points(pts: np.ndarray, n: int) -> np.ndarray:
+    """Indices of ``n`` of ``pts`` spread over them: each the farthest from those before."""
+    idx = [int(np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)))]
+    d = np.linalg.norm(pts - pts[idx[0]], axis=1)
+    while len(idx) < min(n, len(pts)):
+        idx.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(pts - pts[idx[-1]], axis=1))
+    return np.array(idx)
 
 
 class GhostPoser:

@@ -130,7 +130,7 @@ class Viewer(ViewerGui):
                 f"/ghosts/{name}", verts, faces,
                 batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
                 batched_positions=np.zeros((n, 3)), batched_scales=np.zeros(n),
-                batched_colors=colours, opacity=GHOST_OPACITY, cast_shadow=False,
+                batched_colors=colours, opacity=GHOST_OPACITY, cast_shadow=False, wireframe=True,
                 receive_shadow=False, lod="off", visible=False,
             )
             for name, verts, faces in ghost_meshes(self.model)
@@ -246,7 +246,7 @@ class Viewer(ViewerGui):
             return
         segs = trail_segments(np.asarray(pts) + lb)
         self.rollout_line = self.server.scene.add_line_segments(
-            "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.004
+            "/agent/rollout", segs, ESTIMATE_RGB, thickness=0.012
         )
 
     # -- thread ---------------------------------------------------------------------------

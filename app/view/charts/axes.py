@@ -8,6 +8,15 @@ import numpy as np
 
 CHART_PX = 150
 """Each chart's height: the readout and two charts fit a 1280 x 800 window."""
+LAYOUT_BASE_PX = (1280, 800)
+"""The window :data:`CHART_PX` and the panel's default width are made for."""
+CHART_GROWTH = 0.45
+"""The share of a taller window's extra height each chart takes (a tab shows two, and the
+torque tables or the delay text above them keep some)."""
+MAX_CHART_PX = 400
+PANEL_GROWTH = 0.25
+"""The share of a wider window's extra width the charts' panel takes."""
+MAX_PANEL_PX = 600
 FAULT_FILL = "rgba(214, 39, 40, 0.15)"
 FAULT_STROKE = "rgba(214, 39, 40, 0.6)"
 FAULT_SERIES = {"label": "fault", "stroke": FAULT_STROKE, "fill": FAULT_FILL, "width": 0}
@@ -35,3 +44,22 @@ def set_range(plot, axis: str, rng: list[float]) -> None:
     if scales.get(axis, {}).get("range") != rng:
         scales[axis] = {**scales.get(axis, {}), "range": rng}
         plot.scales = scales
+
+
+def chart_px(window_px: list[int] | None) -> int:
+    """Each chart's height for a browser window of ``window_px`` ([width, height]):
+    :data:`CHART_PX` up to 1280 x 800, taller in a taller window (the lecture issue: at
+    1920 x 1080 the charts stood small above empty space)."""
+    if window_px is None:
+        return CHART_PX
+    extra = window_px[1] - LAYOUT_BASE_PX[1]
+    return int(np.clip(CHART_PX + CHART_GROWTH * extra, CHART_PX, MAX_CHART_PX))
+
+
+def panel_px(window_px: list[int] | None, base_px: int) -> int:
+    """The charts' panel width for a browser window: ``base_px`` up to 1280 wide, wider in
+    a wider window (the 3D view keeps most of it)."""
+    if window_px is None:
+        return base_px
+    extra = window_px[0] - LAYOUT_BASE_PX[0]
+    return int(np.clip(base_px + PANEL_GROWTH * extra, base_px, MAX_PANEL_PX))

@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field, StrictBool
+from pydantic import BaseModel, Field, StrictBool, StrictInt
 
+from app.sim.config import WINDOW_PX_RANGE
 from app.web.schemas.base import Vec3, _Strict
 from drrl_core.channel import RECEIVERS
+
+
+WindowPx = Annotated[
+    list[Annotated[StrictInt, Field(ge=WINDOW_PX_RANGE[0], le=WINDOW_PX_RANGE[1])]],
+    Field(min_length=2, max_length=2),
+]
+"""A browser window's [width, height] in pixels."""
 
 
 class ViewPatch(_Strict):
@@ -24,6 +32,10 @@ class ViewPatch(_Strict):
         None, description="the estimator's rollout: predicted tool positions, anchor to target"
     )
     compare_arm: StrictBool | None = Field(None, description="the compare follower's arm")
+    window_px: WindowPx | None = Field(
+        None, description="the browser window the view is laid out for, [width, height] px: "
+        "the page sends its own, and the charts' size follows it"
+    )
 
     def as_patch(self) -> dict:
         return self.model_dump(exclude_none=True)
@@ -34,6 +46,9 @@ class ViewOut(BaseModel):
     estimate_arm: bool
     rollout: bool
     compare_arm: bool
+    window_px: list[int] | None = Field(
+        None, description="the browser window the view is laid out for (None: the default)"
+    )
 
 
 class BeliefOut(BaseModel):
