@@ -800,7 +800,8 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             b = page.locator("#view").bounding_box(timeout=60_000)
             assert b["y"] + b["height"] <= h + 1 and b["x"] + b["width"] <= w + 1
             # The page reports its window; the view sizes the charts for it.
-            _wait_for(lambda: _api(playground, "GET", "/api/view")["window_px"] == [w, h], 20)
+            size = [w, h]
+            _wait_for(lambda s=size: _api(playground, "GET", "/api/view")["window_px"] == s, 20)
             _tab(page, "Tracking")
             if w == 1920:
                 # The charts take the taller window's room: the lower one ends in the

@@ -84,8 +84,9 @@ class ViewerGui:
             self.packets = PacketsChart(gui)
         self.charts.dock_left()
         self.charts.set_width(CHARTS_PANEL_PX)
-        self._plots = [c.plot for c in (self.error_chart, self.age_chart, self.ab_chart,
-                                        self.age_histogram, self.packets)]
+        charts = (self.error_chart, self.age_chart, self.ab_chart, self.age_histogram,
+                  self.packets)  # fmt: skip
+        self._plots = [c.plot for c in charts]
         self._plots += [self.residual_charts.learned, self.residual_charts.cancel]
         self._laid_out_for = None
         # Docked, not floating: the robots stand in the canvas between the two panels.
@@ -168,8 +169,9 @@ class ViewerGui:
             self.ab_chart.update(t, e, ce, snap.compare, span)
             if self.torque_box.value:  # (the runner's history keeps them either way)
                 tr, cancel, learned = self.runner.residual_chart_data()
-                self.residual_charts.update(tr, cancel, learned,
-                                            time_range(tr) if len(tr) >= 2 else None)
+                self.residual_charts.update(
+                    tr, cancel, learned, time_range(tr) if len(tr) >= 2 else None
+                )
         if self._due("network", NETWORK_PERIOD_S, now):
             nw = self.runner.network()
             self.age_histogram.update(nw["histogram"])

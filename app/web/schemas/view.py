@@ -11,7 +11,6 @@ from app.sim.config import WINDOW_PX_RANGE
 from app.web.schemas.base import Vec3, _Strict
 from drrl_core.channel import RECEIVERS
 
-
 WindowPx = Annotated[
     list[Annotated[StrictInt, Field(ge=WINDOW_PX_RANGE[0], le=WINDOW_PX_RANGE[1])]],
     Field(min_length=2, max_length=2),
@@ -33,8 +32,9 @@ class ViewPatch(_Strict):
     )
     compare_arm: StrictBool | None = Field(None, description="the compare follower's arm")
     window_px: WindowPx | None = Field(
-        None, description="the browser window the view is laid out for, [width, height] px: "
-        "the page sends its own, and the charts' size follows it"
+        None,
+        description="the browser window the view is laid out for, [width, height] px: "
+        "the page sends its own, and the charts' size follows it",
     )
 
     def as_patch(self) -> dict:
