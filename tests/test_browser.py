@@ -303,11 +303,9 @@ def test_the_header_keeps_up_with_the_views_readout(page, playground):
 HEADER_BOXES_JS = """() => {
   const box = e => { const r = e.getBoundingClientRect();
                      return [r.left, r.top, r.right, r.bottom]; };
-  const top = document.querySelector('header .top');
-  const others = [...top.children].filter(e => e.id !== 'status');
+  const others = document.querySelectorAll('header h1, header a, #results');
   const status = document.getElementById('status');
-  return {status: box(status), text: status.textContent,
-          others: others.flatMap(e => [e, ...e.querySelectorAll('a')]).map(box),
+  return {status: box(status), text: status.textContent, others: [...others].map(box),
           width: innerWidth};
 }"""
 
