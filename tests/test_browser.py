@@ -520,7 +520,7 @@ def test_the_header_shows_recording_lengths_as_the_server_has_them(page, playgro
 
 
 def _orange_pixels(page) -> int:
-    """Pixels of the translucent orange sample arm (orange over the floor or the leader)."""
+    """Pixels of the orange wireframe sample arm (orange over the floor or the leader)."""
     from app.devtools.browser import view_pixels
 
     x = scene_region(view_pixels(page)).astype(int)

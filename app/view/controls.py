@@ -96,11 +96,11 @@ def add_leader_tab(v, gui, cfg: LiveCfg) -> None:
 
 def add_view_tab(v, gui, cfg: LiveCfg) -> None:
     v.sample_arm_box = gui.add_checkbox(
-        "Arm at its sample", False, hint="a translucent orange Panda at the delayed "
+        "Arm at its sample", False, hint="an orange wireframe Panda at the delayed "
         "sample the agent holds, on the leader's base",
     )  # fmt: skip
     v.estimate_arm_box = gui.add_checkbox(
-        "Arm at its estimate", False, hint="a translucent green Panda at the "
+        "Arm at its estimate", False, hint="a green wireframe Panda at the "
         "estimator's prediction for the time the torque acts",
     )  # fmt: skip
     v.rollout_box = gui.add_checkbox(

@@ -34,7 +34,7 @@ CHARTS_PANEL_PX = 380
 LEGEND = (
     "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
     "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
-    "(spheres, or translucent arms; green line: the estimator's rollout)."
+    "(spheres, or wireframe arms; green line: the estimator's rollout)."
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'

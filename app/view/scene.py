@@ -20,16 +20,18 @@ ESTIMATE_RGB = (20, 190, 90)
 COMPARE_RGB = (170, 60, 230)
 """The compare follower (A/B): its arm, trail and error curve."""
 GHOSTS = ("compare", "sample", "estimate")
-"""The translucent arms, in batch order: the compare follower (on the follower's base), the
-agent's delayed sample and its estimate (on the leader's base)."""
+"""The wireframe arms (ghosts), in batch order: the compare follower (on the follower's
+base), the agent's delayed sample and its estimate (on the leader's base)."""
 GHOST_RGB = {"compare": COMPARE_RGB, "sample": SAMPLE_RGB, "estimate": ESTIMATE_RGB}
 GHOST_OPACITY = 1.0
+"""Opaque lines: the robot inside shows between them (filled translucent arms blurred
+orange over the red leader into yellow, purple over the blue follower)."""
 GHOST_INFLATE = 1.08
-"""Each ghost link a little larger than the leader's: where the belief is right, a rim of
-its colour rings the leader (filled translucent arms of the same size blurred orange over
-red into yellow)."""
+"""Each ghost link a little larger than the robot's own: a right belief rings the leader in
+its colour instead of hiding in its surface."""
 GHOST_CAGE_POINTS = 12
-"""Vertices of each link's cage (about 50 faces): the link's shape at a glance."""
+"""Vertices of each link's cage (20 faces): the link's shape at a glance, lines sparse
+enough to see the robot through."""
 GHOST_BODIES = ("link0", *(f"link{i}" for i in range(1, panda.NUM_JOINTS + 1)), "hand")
 
 

@@ -2,8 +2,8 @@
 
 Leader (reddish) and follower (bluish) Pandas side by side or overlaid, a gizmo on the
 leader's target, ghost markers of what the agent believes (the delayed sample it holds and
-the estimator's prediction, as spheres and, on request, as translucent arms, with the
-estimator's rollout as a line), the compare follower of an A/B run (a translucent purple arm
+the estimator's prediction, as spheres and, on request, as wireframe arms, with the
+estimator's rollout as a line), the compare follower of an A/B run (a purple wireframe arm
 over the follower), end-effector trails (leader red, follower blue, as the paper's Fig. 3;
 compare purple), and controls that change the same config as ``PUT /api/config``.
 """
@@ -121,7 +121,7 @@ class Viewer(ViewerGui):
         )
         self.trail_l = None
         self.trail_f = None
-        # The translucent arms: one batched mesh per link, one instance per ghost (GHOSTS),
+        # The wireframe arms: one batched mesh per link, one instance per ghost (GHOSTS),
         # hidden by a zero scale, so that all of them cost one update per link and frame.
         n = len(GHOSTS)
         colours = np.array([GHOST_RGB[g] for g in GHOSTS], np.uint8)
@@ -186,7 +186,7 @@ class Viewer(ViewerGui):
         self.frames += 1
 
     def _draw_ghosts(self, snap, lb: np.ndarray, fb: np.ndarray) -> None:
-        """Pose the translucent arms that are on (at the view's rate, not the loop's)."""
+        """Pose the wireframe arms that are on (at the view's rate, not the loop's)."""
         rec = snap.record
         view = self.runner.view
         shown = {

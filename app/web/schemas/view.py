@@ -22,10 +22,10 @@ class ViewPatch(_Strict):
     """What the 3D view draws beyond the robots; any subset."""
 
     sample_arm: StrictBool | None = Field(
-        None, description="a translucent orange Panda at the agent's delayed sample"
+        None, description="an orange wireframe Panda at the agent's delayed sample"
     )
     estimate_arm: StrictBool | None = Field(
-        None, description="a translucent green Panda at the estimator's prediction"
+        None, description="a green wireframe Panda at the estimator's prediction"
     )
     rollout: StrictBool | None = Field(
         None, description="the estimator's rollout: predicted tool positions, anchor to target"
