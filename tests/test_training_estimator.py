@@ -164,3 +164,45 @@ def test_cli_read_weight_reaches_the_config_and_a_bad_one_is_named(tmp_path, cap
     main(["train-estimator", "--out", str(tmp_path), "--read-weight", "0.5", "--updates", "3"])
     assert seen["cfg"].read_weight == 0.5 and seen["cfg"].updates == 3
     assert PRESETS["cpu"].read_weight == 0.0  # the shipped weights' uniform loss
+    assert seen["cfg"].val_edge is False
+    seen.clear()
+    main(["train-estimator", "--out", str(tmp_path), "--val-edge", "--updates", "3"])
+    assert seen["cfg"].val_edge is True and not PRESETS["cpu"].val_edge
+
+
+def test_the_edge_reference_has_the_evaluation_curves_speed_and_not_its_path():
+    from drrl_core.references import lissajous
+    from drrl_core.training.estimator import (EDGE_REF, edge_lissajous, validation_protocol,
+                                              validation_refs)  # fmt: skip
+
+    s = np.linspace(0.0, 200.0, 200_001)  # long enough for every phase to line up
+    ev = lissajous().path(s)
+    ed = edge_lissajous(np.random.default_rng([300, 0x13])).path(s)
+    amp = lambda x: (x.max(0) - x.min(0)) / 2  # noqa: E731
+    np.testing.assert_allclose(amp(ed), amp(ev), rtol=1e-3)
+    speed = lambda x: np.linalg.norm(np.diff(x, axis=0), axis=1).max() / (s[1] - s[0])  # noqa: E731
+    assert speed(ed) == pytest.approx(speed(ev), rel=0.02)
+    assert np.abs(ed[:5000] - ev[:5000]).max() > 0.05  # another path at the same speed
+    assert validation_refs(_tiny()) == validation_refs(_tiny())[:3]
+    assert validation_refs(_tiny(val_edge=True))[-1] == EDGE_REF
+    assert validation_protocol(_tiny(val_edge=True)) != validation_protocol(_tiny())
+
+
+@pytest.mark.slow
+def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
+    """Known answer: the read-loss network (results/estimator/training-read-loss/seed8) read
+    22-37 % worse than the shipped one on the main table while the three validation
+    references ranked it 2.5 % better; the edge reference alone must rank it worse."""
+    from pathlib import Path
+
+    from drrl_core.controllers.weights import WEIGHTS_DIR
+    from drrl_core.estimators.lstm import FastARLSTM
+    from drrl_core.training.estimator import EDGE_REF, validate, validation_paths
+
+    cfg = PRESETS["cpu"]
+    cfg = TrainCfg.from_dict({**cfg.to_dict(), "val_edge": True})
+    edge = [p for p in validation_paths(cfg, None) if p[0] == EDGE_REF]
+    read = Path(__file__).parents[1] / "results/estimator/training-read-loss/seed8/best.pt"
+    score = {name: validate(FastARLSTM(*load_weights(f)[:2]), edge, cfg)["val_mean_m"]
+             for name, f in (("shipped", WEIGHTS_DIR / "estimator.pt"), ("read", read))}
+    assert score["shipped"] < 0.9 * score["read"], score

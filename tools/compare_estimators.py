@@ -3,7 +3,8 @@
     python tools/compare_estimators.py runs/estimator-ops/best.pt [--validation-only]
 
 Prints, for each network: the training's closed-loop validation (TrainCfg's validation
-references, never an evaluation seed), then drrl-nominal's mean error (mm; paper-low /
+references, never an evaluation seed: the three of the shipped weights' protocol, their
+mean, then the fast edge reference ``--val-edge`` adds), then drrl-nominal's mean error (mm; paper-low /
 paper-high / paper-var, 20 s, one seed) on lissajous (seed 0), slow figure8 (seed 100),
 jumps (seed 0) and the dragged-gizmo csv path (not with ``--validation-only``: what a
 shipping decision may read). A quick look; the tables come from ``make eval``.
@@ -25,7 +26,7 @@ args = [a for a in sys.argv[1:] if a != "--validation-only"]
 if len(args) != 1:
     sys.exit("usage: python tools/compare_estimators.py WEIGHTS.pt [--validation-only]")
 validation_only = len(args) < len(sys.argv) - 1
-cfg = te.TrainCfg()
+cfg = te.TrainCfg(val_edge=True)
 paths = te.validation_paths(cfg, None)
 nets = {
     "shipped": FastARLSTM(*load_weights(WEIGHTS_DIR / "estimator.pt")[:2]),
@@ -39,8 +40,9 @@ refs = [
     ("csv:results/references/operator-drag.csv", 0),
 ]
 for name, net in nets.items():
-    v = te.validate(net, paths, cfg)
-    row = [f"val {v['val_mean_m'] * 1000:.2f} mm"]
+    v = te.validate(net, paths, cfg)["val_by_ref_m"]
+    three = sum(v[k] for k in te.VALIDATION_REFS) / len(te.VALIDATION_REFS)
+    row = [f"val {three * 1000:.2f} mm (edge {v[te.EDGE_REF] * 1000:.2f} mm)"]
     with learned.using_net(net):
         for spec, seed in [] if validation_only else refs:
             n = 5000

@@ -67,6 +67,9 @@ def train_estimator_parser(sub) -> None:
     p.add_argument("--read-weight", type=float, default=None, metavar="W",
                    help="share of the loss on the rollout steps deployment reads, in [0, 1] "
                    "(default 0: uniform over the rollout)")  # fmt: skip
+    p.add_argument("--val-edge", action="store_true",
+                   help="validate on the evaluation curve's speed too (a fourth reference) "
+                   "and keep the best checkpoint by the mean over all four")  # fmt: skip
     add_device_flag(p)
     add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
     p.set_defaults(func=cmd_train_estimator)
@@ -145,7 +148,8 @@ def cmd_train_estimator(args, parser) -> int:
 
     over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
                               ("device", args.device), ("read_weight", args.read_weight),
-                              ("max_wall_min", args.max_wall_min)) if v is not None}  # fmt: skip
+                              ("max_wall_min", args.max_wall_min),
+                              ("val_edge", args.val_edge or None)) if v is not None}  # fmt: skip
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
     except ValueError as e:

@@ -45,6 +45,12 @@ VALIDATION_REFS = (f"figure8/seed{VALIDATION_SEEDS[0]}",
                    f"random-lissajous/seed{VALIDATION_SEEDS[1]}",
                    f"random-reaches/seed{VALIDATION_SEEDS[1]}")  # fmt: skip
 VALIDATION_PROTOCOL = 3  # bumped when the validation's meaning changes (resume resets best)
+EDGE_SEED = 300
+EDGE_REF = f"edge-lissajous/seed{EDGE_SEED}"
+"""The validation's optional fourth reference (``TrainCfg.val_edge``): the family's fast
+corner, at the evaluation curve's speed (:func:`edge_lissajous`)."""
+EDGE_PROTOCOL = 4
+"""The validation protocol with :data:`EDGE_REF` among the references."""
 
 
 BANK_FIELDS = tuple(f"bank_{k}" for k in FAMILIES)
@@ -104,6 +110,12 @@ class TrainCfg:
     """Seed of the bank, the streams, the batches and the initial weights."""
     device: str = "auto"
     """Where torch trains (``--device``: auto, cpu, cuda); validation runs on the CPU."""
+    val_edge: bool = False
+    """Validate on :data:`EDGE_REF` too (``--val-edge``), and keep the best checkpoint by
+    the mean over all four references. The three alone never reach the evaluation curve's
+    speed: they ranked the read-loss network 2.5 % better, the main table 22-37 % worse; the
+    edge reference ranks them as the table does (README, "The estimator"). Off by default:
+    the shipped weights were chosen without it, and their command still reproduces them."""
 
     def __post_init__(self) -> None:
         ints = ("rollout_steps", "batch", "updates", "streams", "refresh_every")
@@ -194,12 +206,38 @@ def solve_bank(cfg: TrainCfg, cache_dir: Path | None, progress=None) -> dict:
 # Validation and training
 
 
+def edge_lissajous(rng: np.random.Generator) -> references.Reference:
+    """The evaluation curve's amplitudes and angular frequencies (docs/benchmark.md: 0.2 m
+    at 3 and 4 rad/s, 0.02 m at 1 rad/s) with a centre (the training Lissajous family's
+    range) and phases drawn: the family's fastest corner, its speed and not its path."""
+    c = np.array([rng.uniform(0.33, 0.47), rng.uniform(-0.08, 0.08), rng.uniform(0.35, 0.5)])
+    a, w = np.array([0.2, 0.2, 0.02]), np.array([3.0, 4.0, 1.0])
+    ph = rng.uniform(0, 2 * math.pi, size=3)
+
+    def path(s):
+        s = np.asarray(s, dtype=float)[..., None]
+        return c + a * np.sin(w * s + ph)
+
+    return references.Reference("edge-lissajous", path, {"centre_m": c.tolist()})
+
+
+def validation_refs(cfg: TrainCfg) -> tuple[str, ...]:
+    """The names of the validation's references (:data:`EDGE_REF` last, with ``val_edge``)."""
+    return VALIDATION_REFS + ((EDGE_REF,) if cfg.val_edge else ())
+
+
+def validation_protocol(cfg: TrainCfg) -> int:
+    return EDGE_PROTOCOL if cfg.val_edge else VALIDATION_PROTOCOL
+
+
 def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, ik.LeaderPath]]:
-    """A figure-8, a randomized Lissajous curve and operator reaches, from seeds the
-    evaluation never uses."""
+    """A figure-8, a randomized Lissajous curve and operator reaches (and, with
+    ``val_edge``, the fast corner :func:`edge_lissajous`), from seeds the evaluation never
+    uses."""
     steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
-    names = list(VALIDATION_REFS)
-    cache = cache_dir / f"val_paths_v3_T{steps}.npz" if cache_dir is not None else None
+    names = list(validation_refs(cfg))
+    tag = "e" if cfg.val_edge else ""
+    cache = cache_dir / f"val_paths_v3{tag}_T{steps}.npz" if cache_dir is not None else None
     if cache is not None and cache.is_file():
         return list(zip(names, load_paths(cache)[0], strict=True))
     solver = ik.LeaderIK()
@@ -208,6 +246,8 @@ def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, i
         references.random_lissajous(np.random.default_rng([VALIDATION_SEEDS[1], 0x11])),
         references.random_reaches(np.random.default_rng([VALIDATION_SEEDS[1], 0x12])),
     ]
+    if cfg.val_edge:
+        refs.append(edge_lissajous(np.random.default_rng([EDGE_SEED, 0x13])))
     paths = [ik.solve_path(r, steps, CONTROL_PERIOD_S, solver) for r in refs]
     if cache is not None:
         save_paths(cache, paths, names)
@@ -216,19 +256,24 @@ def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, i
 
 def validate(fast: FastARLSTM, paths, cfg: TrainCfg, dyn=None) -> dict:
     """Closed-loop validation: ``drrl-nominal`` with ``fast`` in the simulated loop, the three
-    paper delays under ``resample``; returns the mean tracking error and estimate RMSE."""
+    paper delays under ``resample``; returns the mean tracking error and estimate RMSE, and
+    the mean error of each reference (``val_by_ref_m``)."""
     steps = steps_of(cfg.val_duration_s)
-    errs, est = [], []
+    errs, est, by_ref = [], [], {}
     with learned.using_net(fast):
-        for n, (_, path) in enumerate(paths):
+        for n, (name, path) in enumerate(paths):
+            own = []
             for d, delay in enumerate(PAPER_DELAYS):
                 res = simulate(
                     "drrl-nominal", LoopCfg(delay=delay), path, steps, 1000 + 10 * n + d, dyn
                 )
                 m = res.metrics
-                errs.append(m["mean_m"] if not m["diverged"] else 1.0)
+                own.append(m["mean_m"] if not m["diverged"] else 1.0)
                 est.append(m["est_rmse_rad"])
-    return {"val_mean_m": float(np.mean(errs)), "val_est_rmse_rad": float(np.mean(est))}
+            errs += own
+            by_ref[name] = float(np.mean(own))
+    return {"val_mean_m": float(np.mean(errs)), "val_est_rmse_rad": float(np.mean(est)),
+            "val_by_ref_m": by_ref}  # fmt: skip
 
 
 def _lr(cfg: TrainCfg, update: int) -> float:
@@ -269,7 +314,7 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         update, prior_s = ck["update"], ck["wall_s"]
-        if ck.get("val_protocol") == VALIDATION_PROTOCOL:  # else scored by an older validation
+        if ck.get("val_protocol") == validation_protocol(cfg):  # else scored by another one
             best.offer(ck["best"], **ck.get("best_info", {}))
         rng = np.random.default_rng([cfg.seed, 0x7A1, update])
         torch.manual_seed(cfg.seed + update)
@@ -283,7 +328,7 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         tmp = ckpt_file.with_suffix(".tmp")
         torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "update": update,
                     "best": best.value, "best_info": best.info, "wall_s": clock.elapsed_s,
-                    "val_protocol": VALIDATION_PROTOCOL}, tmp)  # fmt: skip
+                    "val_protocol": validation_protocol(cfg)}, tmp)  # fmt: skip
         tmp.replace(ckpt_file)
 
     def run_validation() -> None:
@@ -296,7 +341,8 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         wall = clock.elapsed_s
         logf.row([update, "", "", "", "", round(wall, 1), v["val_mean_m"],
                   v["val_est_rmse_rad"]])  # fmt: skip
-        log(f"update {update}: validation mean {v['val_mean_m']:.4f} m, "
+        refs = ", ".join(f"{k.split('/')[0]} {e * 1000:.2f}" for k, e in v["val_by_ref_m"].items())
+        log(f"update {update}: validation mean {v['val_mean_m']:.4f} m ({refs} mm), "
             f"est RMSE {v['val_est_rmse_rad']:.4f} rad")  # fmt: skip
         if best.offer(v["val_mean_m"], update=update, **v):
             save_weights(net, norm, cfg.net, rd / "best.pt", _meta(cfg, best.info, update, wall))
@@ -357,7 +403,7 @@ def _meta(cfg: TrainCfg, best_info: dict, update: int, wall_s: float) -> dict:
             "updates_done": update,
             "wall_s": round(wall_s, 1),
             "validation": best_info,
-            "validation_refs": list(VALIDATION_REFS),
+            "validation_refs": list(validation_refs(cfg)),
         }
     }
 
