@@ -172,8 +172,12 @@ def test_cli_read_weight_reaches_the_config_and_a_bad_one_is_named(tmp_path, cap
 
 def test_the_edge_reference_has_the_evaluation_curves_speed_and_not_its_path():
     from drrl_core.references import lissajous
-    from drrl_core.training.estimator import (EDGE_REF, edge_lissajous, validation_protocol,
-                                              validation_refs)  # fmt: skip
+    from drrl_core.training.estimator import (
+        EDGE_REF,
+        edge_lissajous,
+        validation_protocol,
+        validation_refs,  # fmt: skip
+    )
 
     s = np.linspace(0.0, 200.0, 200_001)  # long enough for every phase to line up
     ev = lissajous().path(s)
@@ -203,6 +207,8 @@ def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
     cfg = TrainCfg.from_dict({**cfg.to_dict(), "val_edge": True})
     edge = [p for p in validation_paths(cfg, None) if p[0] == EDGE_REF]
     read = Path(__file__).parents[1] / "results/estimator/training-read-loss/seed8/best.pt"
-    score = {name: validate(FastARLSTM(*load_weights(f)[:2]), edge, cfg)["val_mean_m"]
-             for name, f in (("shipped", WEIGHTS_DIR / "estimator.pt"), ("read", read))}
+    score = {
+        name: validate(FastARLSTM(*load_weights(f)[:2]), edge, cfg)["val_mean_m"]
+        for name, f in (("shipped", WEIGHTS_DIR / "estimator.pt"), ("read", read))
+    }
     assert score["shipped"] < 0.9 * score["read"], score
