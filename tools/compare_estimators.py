@@ -3,11 +3,11 @@
     python tools/compare_estimators.py runs/estimator-ops/best.pt [--validation-only]
 
 Prints, for each network: the training's closed-loop validation (TrainCfg's validation
-references, never an evaluation seed: the three of the shipped weights' protocol, their
-mean, then the fast edge reference ``--val-edge`` adds), then drrl-nominal's mean error (mm; paper-low /
-paper-high / paper-var, 20 s, one seed) on lissajous (seed 0), slow figure8 (seed 100),
-jumps (seed 0) and the dragged-gizmo csv path (not with ``--validation-only``: what a
-shipping decision may read). A quick look; the tables come from ``make eval``.
+references, never an evaluation seed: the mean of the three of the shipped weights'
+protocol, then the fast edge reference ``--val-edge`` adds), then drrl-nominal's mean error
+(mm; paper-low / paper-high / paper-var, 20 s, one seed) on lissajous (seed 0), slow
+figure8 (seed 100), jumps (seed 0) and the dragged-gizmo csv path (not with
+``--validation-only``: what a shipping decision may read). A quick look; the tables come from ``make eval``.
 """
 
 import sys
