@@ -7,7 +7,8 @@ references, never an evaluation seed: the mean of the three of the shipped weigh
 protocol, then the fast edge reference ``--val-edge`` adds), then drrl-nominal's mean error
 (mm; paper-low / paper-high / paper-var, 20 s, one seed) on lissajous (seed 0), slow
 figure8 (seed 100), jumps (seed 0) and the dragged-gizmo csv path (not with
-``--validation-only``: what a shipping decision may read). A quick look; the tables come from ``make eval``.
+``--validation-only``: what a shipping decision may read). A quick look; the tables come
+from ``make eval``.
 """
 
 import sys
