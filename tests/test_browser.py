@@ -554,6 +554,41 @@ def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, play
     _wait_for(lambda: not box.is_checked(), timeout_s=20)
 
 
+def _leader_red_pixels(page) -> int:
+    """Pixels of the leader's own red (not orange, not a blend with it) in the 3D area."""
+    from app.devtools.browser import view_pixels
+
+    x = scene_region(view_pixels(page)).astype(int)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    return int(np.sum((r > g + 60) & (r > b + 60)))
+
+
+def test_the_leader_shows_through_its_belief_arms(page, playground):
+    """Paused, so that nothing moves: with both belief arms on, at least 35 % of the leader's
+    red stays in view (the wireframe cages; filled translucent arms left about 20 % of it,
+    blurred orange over red into yellow: 0.205 against 0.47-0.56 in one probe each)."""
+    wait_for_robots(page)
+    _api(playground, "PUT", "/api/config", json={"controller": "drrl", "delay": "paper-low",
+                                                 "compare": None})  # fmt: skip
+    off = {"sample_arm": False, "estimate_arm": False, "rollout": False}
+    _api(playground, "PUT", "/api/view", json=off)
+    try:
+        page.wait_for_timeout(3000)
+        _api(playground, "POST", "/api/pause", json={"paused": True})
+        page.wait_for_timeout(3000)
+        bare = _leader_red_pixels(page)
+        assert bare > 1000, bare  # the leader is in view
+        _api(playground, "PUT", "/api/view", json={"sample_arm": True, "estimate_arm": True})
+        page.wait_for_timeout(3000)
+        _wait_for(lambda: _orange_pixels(page) > 300, timeout_s=30)  # the arms are drawn
+        page.wait_for_timeout(1000)
+        covered = _leader_red_pixels(page)
+        assert covered >= 0.35 * bare, (covered, bare)
+    finally:
+        _api(playground, "PUT", "/api/view", json=off)
+        _api(playground, "POST", "/api/pause", json={"paused": False})
+
+
 def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     from app.sim.lessons import lesson
 
