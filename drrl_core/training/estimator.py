@@ -47,8 +47,8 @@ VALIDATION_REFS = (f"figure8/seed{VALIDATION_SEEDS[0]}",
 VALIDATION_PROTOCOL = 3  # bumped when the validation's meaning changes (resume resets best)
 EDGE_SEED = 300
 EDGE_REF = f"edge-lissajous/seed{EDGE_SEED}"
-"""The validation's optional fourth reference (``TrainCfg.val_edge``): the family's fast
-corner, at the evaluation curve's speed (:func:`edge_lissajous`)."""
+"""The validation's optional fourth reference (``TrainCfg.val_edge``): the training
+Lissajous family near its fast end, at the evaluation curve's speed (:func:`edge_lissajous`)."""
 EDGE_PROTOCOL = 4
 """The validation protocol with :data:`EDGE_REF` among the references."""
 
@@ -209,7 +209,8 @@ def solve_bank(cfg: TrainCfg, cache_dir: Path | None, progress=None) -> dict:
 def edge_lissajous(rng: np.random.Generator) -> references.Reference:
     """The evaluation curve's amplitudes and angular frequencies (docs/benchmark.md: 0.2 m
     at 3 and 4 rad/s, 0.02 m at 1 rad/s) with a centre (the training Lissajous family's
-    range) and phases drawn: the family's fastest corner, its speed and not its path."""
+    range) and phases drawn: a point of the training Lissajous family near its fast end (its
+    box reaches 0.22 m at 4.5 rad/s), with the evaluation curve's speed and not its path."""
     c = np.array([rng.uniform(0.33, 0.47), rng.uniform(-0.08, 0.08), rng.uniform(0.35, 0.5)])
     a, w = np.array([0.2, 0.2, 0.02]), np.array([3.0, 4.0, 1.0])
     ph = rng.uniform(0, 2 * math.pi, size=3)
@@ -232,7 +233,7 @@ def validation_protocol(cfg: TrainCfg) -> int:
 
 def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, ik.LeaderPath]]:
     """A figure-8, a randomized Lissajous curve and operator reaches (and, with
-    ``val_edge``, the fast corner :func:`edge_lissajous`), from seeds the evaluation never
+    ``val_edge``, the fast :func:`edge_lissajous`), from seeds the evaluation never
     uses."""
     steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
     names = list(validation_refs(cfg))
