@@ -115,7 +115,7 @@ class TrainCfg:
     the mean over all four references. The three alone never reach the evaluation curve's
     speed: they ranked the read-loss network 2.5 % better, the main table 22-37 % worse; the
     edge reference ranks those two as the table does, but a seed level with the shipped
-    weights on all four read 50 % worse on the evaluation curve (README, "The estimator"):
+    weights on all four read 51-56 % worse on the evaluation curve (README, "The estimator"):
     a help, not yet a predictor. Off by default: the shipped weights were chosen without it,
     and their command still reproduces them."""
 
