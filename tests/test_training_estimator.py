@@ -199,13 +199,17 @@ def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
     references ranked it 2.5 % better; the edge reference alone must rank it worse."""
     from pathlib import Path
 
+    from drrl_core import ik
     from drrl_core.controllers.weights import WEIGHTS_DIR
     from drrl_core.estimators.lstm import FastARLSTM
-    from drrl_core.training.estimator import EDGE_REF, validate, validation_paths
+    from drrl_core.evaluate import LOOKAHEAD_STEPS
+    from drrl_core.timing import CONTROL_PERIOD_S, steps_of
+    from drrl_core.training.estimator import EDGE_REF, EDGE_SEED, edge_lissajous, validate
 
     cfg = PRESETS["cpu"]
-    cfg = TrainCfg.from_dict({**cfg.to_dict(), "val_edge": True})
-    edge = [p for p in validation_paths(cfg, None) if p[0] == EDGE_REF]
+    ref = edge_lissajous(np.random.default_rng([EDGE_SEED, 0x13]))  # as validation_paths does
+    steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
+    edge = [(EDGE_REF, ik.solve_path(ref, steps, CONTROL_PERIOD_S, ik.LeaderIK()))]
     read = Path(__file__).parents[1] / "results/estimator/training-read-loss/seed8/best.pt"
     score = {
         name: validate(FastARLSTM(*load_weights(f)[:2]), edge, cfg)["val_mean_m"]
