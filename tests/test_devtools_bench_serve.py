@@ -67,3 +67,31 @@ def test_bench_serve_refuses_an_unknown_compare(capsys):
     with pytest.raises(SystemExit) as e:
         main(["bench", "--serve", "--compare", "nope"])
     assert e.value.code == 2 and "nope" in capsys.readouterr().err
+
+
+def test_the_measurement_waits_out_a_catch_up_after_a_controller_switch(monkeypatch):
+    """A new controller's first steps may stall the loop; the steps made up at once after
+    it read 2-3x real time in a 0.2 s window. ``_settle`` returns only once a probe reads
+    real time: here the fake loop runs at 3x for its first 0.4 s, then at real time."""
+    import time
+
+    from app.devtools import bench_serve
+
+    class _Runner:
+        period_s = 0.004
+
+        def __init__(self):
+            self.t0 = time.perf_counter()
+
+        @property
+        def total_steps(self) -> int:
+            t = time.perf_counter() - self.t0
+            fast = min(t, 0.4)
+            return int((3 * fast + max(0.0, t - 0.4)) / self.period_s)
+
+    class _Pg:
+        runner = _Runner()
+
+    pg = _Pg()
+    bench_serve._settle(pg, settle_s=0.0, probe_s=0.05)
+    assert time.perf_counter() - pg.runner.t0 >= 0.4  # not while it made up steps

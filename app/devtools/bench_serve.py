@@ -91,7 +91,7 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
         pg.runner.apply({"controller": name})
     except ValueError as e:  # e.g. a learned controller without its weights
         return {"error": str(e)}
-    time.sleep(settle_s)
+    _settle(pg, settle_s)
     k0, w0 = _fresh_steps(pg)
     d0 = pg.runner.divergences
     v0, b0 = pg.runner.view_frames, page_frames(page)
@@ -117,6 +117,25 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
     if with_compare:
         row["compare_divergences"] = m["run_compare_divergences"]
     return row
+
+
+CAUGHT_UP_RTF = 1.1
+"""A short probe at or under this real-time factor: the loop is not making up lost steps."""
+
+
+def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: float = 5.0):
+    """Wait ``settle_s``, then until the loop no longer makes up steps at once: a new
+    controller's first steps may stall the loop (its lazy set-up), and the catch-up after it
+    (up to :data:`app.sim.realtime.CATCH_UP_S` of steps at once) read 2-3x real time in a
+    0.2 s window."""
+    time.sleep(settle_s)
+    t_end = time.perf_counter() + timeout_s
+    while time.perf_counter() < t_end:
+        k0, w0 = _fresh_steps(pg)
+        time.sleep(probe_s)
+        k1, w1 = _fresh_steps(pg)
+        if (k1 - k0) * pg.runner.period_s / (w1 - w0) <= CAUGHT_UP_RTF:
+            return
 
 
 def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:
