@@ -3,6 +3,7 @@ import json
 import pytest
 
 from app.devtools.cli import main
+from app.sim.realtime import CATCH_UP_S
 from drrl_core.controllers import controller_names
 
 
@@ -25,7 +26,10 @@ def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
     for row in measured:
         assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms",
                             "min_window_realtime_factor", "view_fps", "browser_fps"}  # fmt: skip
-        assert row["steps"] > 0 and 0 < row["realtime_factor"] < 2
+        # Never faster than real time on average, but a stall is made up at once: a 0.2 s
+        # window may hold up to CATCH_UP_S more of steps (a new controller's first steps
+        # stall the loop now and then, even after the settle).
+        assert row["steps"] > 0 and 0 < row["realtime_factor"] <= 1.05 + CATCH_UP_S / 0.2
         # A run shorter than a window is one window; no browser, no painted frames.
         assert len(row["window_realtime_factors"]) == 1 and row["browser_fps"] is None
     for row in res["controllers"].values():
