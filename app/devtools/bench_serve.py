@@ -104,7 +104,7 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
     d1 = pg.runner.divergences
     m = pg.runner.metrics()
     row = {
-        "realtime_factor": (k1 - k0) * pg.runner.period_s / (w1 - w0),
+        "realtime_factor": _rtf(pg, (k0, w0), (k1, w1)),
         "min_window_realtime_factor": min(windows) if windows else None,
         "window_realtime_factors": windows,
         "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
@@ -134,7 +134,7 @@ def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: fl
         k0, w0 = _fresh_steps(pg)
         time.sleep(probe_s)
         k1, w1 = _fresh_steps(pg)
-        if (k1 - k0) * pg.runner.period_s / (w1 - w0) <= CAUGHT_UP_RTF:
+        if _rtf(pg, (k0, w0), (k1, w1)) <= CAUGHT_UP_RTF:
             return
 
 
@@ -148,9 +148,14 @@ def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:
     for _ in range(n):
         time.sleep(span)
         k1, w1 = _fresh_steps(pg)
-        out.append((k1 - k) * pg.runner.period_s / (w1 - w))
+        out.append(_rtf(pg, (k, w), (k1, w1)))
         k, w = k1, w1
     return out
+
+
+def _rtf(pg: Playground, start: tuple[int, float], end: tuple[int, float]) -> float:
+    """Simulated over wall time between two ``(steps, wall time)`` readings."""
+    return (end[0] - start[0]) * pg.runner.period_s / (end[1] - start[1])
 
 
 def _fresh_steps(pg: Playground, timeout_s: float = 0.5) -> tuple[int, float]:
