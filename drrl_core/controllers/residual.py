@@ -31,6 +31,7 @@ import numpy as np
 from drrl_core import panda
 from drrl_core.controllers import weights
 from drrl_core.controllers.innovation import InnovationTracker
+from drrl_core.controllers.lag_replay import LaggedReplay
 from drrl_core.controllers.learned import agent_estimator
 from drrl_core.controllers.mismatch_basis import N_BASIS, MismatchBasis
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
@@ -108,6 +109,11 @@ class ResidualCfg:
     observe_basis: bool = False
     """Also observe the mismatch basis now and filtered, and the adaptive cancel's estimate
     of the plant (:mod:`drrl_core.controllers.mismatch_basis`)."""
+    replay_lag: bool = True
+    """Where the adaptive cancel reads an actuator lag (with ``cancel='adaptive'`` or
+    ``observe_basis``), the follower-side predictor replays the sent torques through it
+    (:mod:`drrl_core.controllers.lag_replay`). Off: the predictor of Sec. 3's law, whatever
+    the reading."""
     observe_in_flight: bool = False
     """Also observe the mean of the policy's own actions still in the action delay line: the
     reward of a step depends on them, and without them the state is not Markov."""
@@ -290,13 +296,19 @@ class AdaptiveCancel:
             self._lag_filtered = self.basis.low_pass(self._lag_filtered, rate)
         return self.LAG_UNIT_S * self._lag_filtered
 
-    def update(self, law_state, d_hat_nm: np.ndarray, tau_prev_nm: np.ndarray) -> None:
+    def update(self, law_state, d_hat_nm: np.ndarray, tau_prev_nm: np.ndarray,
+               replayed_lag: float = 0.0) -> None:  # fmt: skip
         """This step's acting state, its disturbance estimate and the previous step's
         commanded torque less this cancel's own part: the cancel's ramp toward a payload
         would otherwise correlate with the disturbance it chases and read as a lag (a
-        closed-loop bias; at rest, `mass:1.2` read as 0.24 of link mass)."""
+        closed-loop bias; at rest, `mass:1.2` read as 0.24 of link mass). ``replayed_lag``
+        (units of ``LAG_UNIT_S``): the lag the follower-side predictor replayed, whose part
+        the disturbance estimate therefore lacks; it is added back, so the reading stays the
+        plant's lag instead of what the predictor still misses of it."""
         self.basis.step(*law_state)
         lag_col = self._lag_column(tau_prev_nm)
+        if replayed_lag:
+            d_hat_nm = d_hat_nm - replayed_lag * lag_col
         a = np.column_stack([self.basis.filtered.T, lag_col])
         gram = self._forget * self._gram + a.T @ a
         rhs = self._forget * self._rhs - a.T @ d_hat_nm
@@ -315,6 +327,11 @@ class AdaptiveCancel:
         if math.isfinite(theta.sum() + lag):
             self.theta = np.clip(theta, THETA_RANGE[:, 0], THETA_RANGE[:, 1])
             self.lag = lag
+
+    @property
+    def lag_s(self) -> float:
+        """The actuator lag read (s)."""
+        return self.lag * self.LAG_UNIT_S
 
     def torque_nm(self) -> np.ndarray:
         return self.basis.now.T @ self.theta
@@ -354,6 +371,10 @@ class ResidualAgent(NominalAgent):
         if uses_basis:
             basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps)
             self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s)
+        self.lag_replay = None
+        if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
+                and self.horizon_steps >= 1):  # fmt: skip
+            self.lag_replay = LaggedReplay(self.horizon_steps, dyn.cfg.timestep_s)
 
     def reset(self, q0: np.ndarray) -> np.ndarray:
         tau0 = super().reset(q0)
@@ -376,8 +397,17 @@ class ResidualAgent(NominalAgent):
             self.innovation.reset(q0)
         if self.adaptive is not None:
             self.adaptive.reset(len(q0))
+        if self.lag_replay is not None:
+            self.lag_replay.reset(tau0)
         self._uncancelled_nm = np.asarray(tau0, dtype=np.float64)
         return tau0
+
+    def predict_follower(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        """The follower state at the step the new torque acts, over the torques the
+        actuators apply under the lag the adaptive cancel reads (``replay_lag``)."""
+        if self.lag_replay is None:
+            return super().predict_follower(obs)
+        return self.dyn.rollout(obs.follower_q, obs.follower_qd, self.lag_replay.torques_nm)
 
     def prepare(self, obs) -> None:
         super().prepare(obs)
@@ -390,7 +420,10 @@ class ResidualAgent(NominalAgent):
             tr.predicted(info.follower_q, info.follower_qd, unreplayed)
             self._age_steps = obs.sample.age_steps
             if self.adaptive is not None:
-                self.adaptive.update(self.law_state(), tr.d_hat_nm, self._uncancelled_nm)
+                # (the lag the predictor replayed over d_hat's window: the last reading)
+                replayed = self.adaptive.lag if self.lag_replay is not None else 0.0
+                self.adaptive.update(self.law_state(), tr.d_hat_nm, self._uncancelled_nm,
+                                     replayed)  # fmt: skip
 
     def policy_observation(self) -> np.ndarray:
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
@@ -449,6 +482,8 @@ class ResidualAgent(NominalAgent):
             learned = res = np.zeros(N)
             action = np.zeros(self.rcfg.act_dim)
         tau = self.command(residual=res)
+        if self.lag_replay is not None:
+            self.lag_replay.push(self._sent[-1], self.adaptive.lag_s)
         self._uncancelled_nm = tau - (res - learned)
         info.torque_nm["bound"] = self._bound_nm
         # The residual's two parts apart (the playground's torque bars and charts).
