@@ -4,12 +4,22 @@ import numpy as np
 import pytest
 import torch
 
+from drrl_core import evaluate as ev
 from drrl_core import panda
 from drrl_core.channel import Received
+from drrl_core.controllers import AgentContext
 from drrl_core.controllers.base import AgentInfo
-from drrl_core.controllers.residual import ResidualAgent, ResidualCfg, make_estimator
+from drrl_core.controllers.nominal import NominalAgent
+from drrl_core.controllers.residual import (
+    LEARNED_RESIDUAL,
+    ResidualAgent,
+    ResidualCfg,
+    agent_dynamics,
+    make_estimator,
+)
 from drrl_core.estimators import LeaderEstimate
-from drrl_core.loop import StepRecord
+from drrl_core.leader import PathLeader
+from drrl_core.loop import LoopCfg, StepRecord, TeleopLoop
 from drrl_core.policy_io import NumpyPolicy, PolicyFileError, load_policy, save_policy
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg
@@ -321,3 +331,25 @@ def test_a_non_finite_residual_falls_back_to_the_nominal_torque():
     tau = agent.command_from_action(np.array([np.nan, 0, 0, 0, 0, 0]))
     np.testing.assert_allclose(tau, agent.info.torque_nm["nominal"])
     assert np.all(agent.last_residual_nm == 0)
+
+
+def test_the_law_reuses_the_bases_eq3_at_its_own_state():
+    """The adaptive cancel's basis computes Eq. (3) at the law's state; the law takes that
+    torque instead of computing it again, so it must be exactly what the law computes."""
+    cfg = LoopCfg(plant="payload:0.5")
+    ctx = AgentContext.for_loop(cfg)
+    rcfg = LEARNED_RESIDUAL
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
+    loop = TeleopLoop(cfg, agent, PathLeader(ev.PathCache().get("lissajous", 0, 400, 0.004)[0]))
+    loop.reset(0)
+    for _ in range(300):
+        loop.step()
+        info, est = agent.info, agent.info.leader
+        lq = np.clip(est.q, panda.JOINT_RANGE_RAD[:, 0], panda.JOINT_RANGE_RAD[:, 1])
+        fresh = NominalAgent.nominal_torque(agent, lq, est.qd, est.qdd, info.follower_q,
+                                            info.follower_qd)  # fmt: skip
+        np.testing.assert_array_equal(info.torque_nm["nominal"], fresh)
+    # Gains given by a caller are not the law's state the basis saw: computed anew.
+    assert agent.nominal_torque(lq, est.qd, est.qdd, info.follower_q, info.follower_qd,
+                                kp=1.0) is not agent.adaptive.basis.base_nm  # fmt: skip

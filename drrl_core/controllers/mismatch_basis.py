@@ -69,15 +69,20 @@ class MismatchBasis:
 
     def at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Y at (q, qd, qdd): one row per unit plant (Nm)."""
+        return self._at(q, qd, qdd)[0]
+
+    def _at(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
         base = self.dyn.computed_torque(q, qd, qdd)
         out = np.empty((N_BASIS, len(q)))
         for i, (m, d) in enumerate(self._plants):
             out[i] = inverse_nm(m, d, q, qd, qdd) - base
-        return out
+        return out, base
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
-        """This step's acting state (the law's q_f, qd_f, qdd_ref)."""
-        self.now = self.at(q, qd, qdd)
+        """This step's acting state (the law's q_f, qd_f, qdd_ref). ``base_nm`` keeps the
+        agent's own model's torque there: Eq. (3) at the law's state, which the law need not
+        compute again."""
+        self.now, self.base_nm = self._at(q, qd, qdd)
         sent, h = self._sent, self.horizon_steps
         if len(sent) == 2 * h:
             self._window_sum -= sent[0]  # leaves the older half as the new one arrives

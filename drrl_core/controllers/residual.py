@@ -387,12 +387,12 @@ class ResidualAgent(NominalAgent):
         self._action_f = np.zeros(self.rcfg.act_dim)
         tc = self.rcfg.action_filter_steps
         self._action_decay = 1.0 - math.exp(-1.0 / tc) if tc > 0 else 1.0
-        # The policy's actions in the action delay line (the newest last).
-        self._in_flight = deque([np.zeros(self.rcfg.act_dim)] * self.cfg.action_delay_steps,
-                                maxlen=max(self.cfg.action_delay_steps, 1))  # fmt: skip
-        # The residuals in flight, as the predictor's window holds the torques.
-        self._sent_residual = deque([np.zeros(N)] * self.horizon_steps,
-                                    maxlen=max(self.horizon_steps, 1))  # fmt: skip
+        # The policy's actions in the action delay line and the residuals in the predictor's
+        # window, a row a step, the newest last (arrays shifted in place: a deque's mean
+        # copies it into one every step).
+        self._in_flight = np.zeros((max(self.cfg.action_delay_steps, 1), self.rcfg.act_dim))
+        self._sent_residual = np.zeros((max(self.horizon_steps, 1), N))
+        self._law_torque_nm = None
         if self.innovation is not None:
             self.innovation.reset(q0)
         if self.adaptive is not None:
@@ -410,6 +410,7 @@ class ResidualAgent(NominalAgent):
         return self.dyn.rollout(obs.follower_q, obs.follower_qd, self.lag_replay.torques_nm)
 
     def prepare(self, obs) -> None:
+        self._law_torque_nm = None
         super().prepare(obs)
         if self.innovation is not None:
             tr, info = self.innovation, self.info
@@ -424,6 +425,14 @@ class ResidualAgent(NominalAgent):
                 replayed = self.adaptive.lag if self.lag_replay is not None else 0.0
                 self.adaptive.update(self.law_state(), tr.d_hat_nm, self._uncancelled_nm,
                                      replayed)  # fmt: skip
+                self._law_torque_nm = self.adaptive.basis.base_nm
+
+    def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
+        # The basis computed Eq. (3) at the law's state (law_state is command's own clip and
+        # Eq. 4): one inverse dynamics a step fewer.
+        if self._law_torque_nm is not None and kp is None and kd is None:
+            return self._law_torque_nm
+        return super().nominal_torque(lq, lqd, lqdd, fq, fqd, kp, kd)
 
     def policy_observation(self) -> np.ndarray:
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
@@ -492,9 +501,9 @@ class ResidualAgent(NominalAgent):
         info.torque_nm["learned_bound"] = self._learned_bound_nm
         self.last_residual_nm = res
         self.last_learned_nm = learned
-        self._sent_residual.append(res)
+        _shift_in(self._sent_residual, res)
         self._last_action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        self._in_flight.append(self._last_action)
+        _shift_in(self._in_flight, self._last_action)
         if self.rcfg.history_steps:
             # Shift the follower history: the newest (this step's prediction) first.
             self._hist_q[1:] = self._hist_q[:-1]  # (numpy copies overlapping slices safely)
@@ -507,6 +516,12 @@ class ResidualAgent(NominalAgent):
         if self.policy is None:
             return self.command_from_action(np.zeros(self.rcfg.act_dim))
         return self.command_from_action(self.policy(self.policy_observation()))
+
+
+def _shift_in(rows: np.ndarray, new: np.ndarray) -> None:
+    """Drop the oldest row (the first), append ``new`` last."""
+    rows[:-1] = rows[1:]  # (numpy copies overlapping slices safely)
+    rows[-1] = new
 
 
 def make_estimator(kind: str, ctx: AgentContext) -> Estimator:
