@@ -44,7 +44,8 @@ OOF := extrapolate drrl-nominal drrl-nominal-lstm drrl-nominal-ff drrl oracle-ah
 PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2real
 # Plants that no other table and no training range names (outside the training ranges, or a
 # kind training never draws): the residual on what it has not seen.
-HELDOUT := damping:3 payload:1.5 mass:0.85+payload:0.3 friction:3+torque-lag:8 torque-lag:12
+HELDOUT := damping:3 payload:1.5 mass:0.85+payload:0.3 friction:3+torque-lag:8 torque-lag:12 \
+  torque-lag:16 friction:0.4 damping:0.4+payload:0.8
 eval: venv
 	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff drrl-nominal-dob $(PAPER) \
 	  --out results/resample
@@ -65,13 +66,13 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller extrapolate drrl-nominal drrl-nominal-lstm drrl \
 	  --delay constant:40 constant:120 --seeds 0 1 2 --duration 30 --out results/constant-delay
 	$(VENV)/bin/drrl eval --controller extrapolate pmdc drrl-nominal drrl-nominal-ff \
-	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-bc-size drrl-teacher --delay paper-var \
+	  drrl-nominal-dob drrl-nominal-adapt drrl drrl-bc-scale drrl-teacher --delay paper-var \
 	  --seeds 0 1 2 --plant $(PLANTS) --out results/mismatch
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
-	  drrl-nominal-adapt drrl drrl-bc-size --delay paper-var --seeds 0 1 2 \
+	  drrl-nominal-adapt drrl drrl-bc-scale --delay paper-var --seeds 0 1 2 \
 	  --plant $(HELDOUT) nominal --out results/mismatch-heldout
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
-	  drrl-nominal-adapt drrl drrl-bc-size drrl-teacher --delay uniform:90:290 \
+	  drrl-nominal-adapt drrl drrl-bc-scale drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real
 	$(VENV)/bin/drrl eval --controller pmdc pmdc-fixed $(PAPER) --out results/pmdc
 	$(VENV)/bin/drrl eval --controller oracle-ahead extrapolate drrl $(PAPER) \

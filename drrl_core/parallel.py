@@ -187,6 +187,9 @@ def run_tasks(
     if ray is not None:
         return _run_ray(tasks, ray, retries, on_done)
     if workers == 1 or len(tasks) <= 1:
+        # One thread, as a pool's worker has: BLAS threads only spin on the loop's 7 x 7
+        # matrices (a run beside a busy core took 4-20x its time with them).
+        limit_threads()
         outcomes = []
         for t in tasks:
             try:

@@ -120,12 +120,15 @@ def test_the_adaptive_cancel_reads_a_payload_and_a_heavier_arm_by_their_size():
     assert heavy.adaptive.theta[0] < 0.1
 
 
-def _moving(plant: str):
-    """The adaptive cancel of ``drrl-nominal-adapt``'s design after 6 s of a 0.5 Hz circle:
-    motion that excites friction and lag."""
+def _moving(plant: str, **rcfg_fields):
+    """The adaptive cancel of ``drrl-nominal-adapt``'s design (with ``rcfg_fields``) after
+    6 s of a 0.5 Hz circle: motion that excites friction and lag."""
+    from dataclasses import replace
+
     from drrl_core.controllers.residual import LEARNED_RESIDUAL
 
-    agent, _ = _run(plant, 1500, cancel=True, rcfg=LEARNED_RESIDUAL, path_spec="circle:0.15:0.5")
+    rcfg = replace(LEARNED_RESIDUAL, **rcfg_fields)
+    agent, _ = _run(plant, 1500, cancel=True, rcfg=rcfg, path_spec="circle:0.15:0.5")
     return agent.adaptive
 
 
@@ -135,12 +138,28 @@ def test_the_adaptive_cancel_reads_an_actuator_lag_as_a_lag_not_as_friction():
     lag read as -0.09 of the model's friction.)"""
     lag = _moving("torque-lag:5")
     assert 0.3 < lag.lag < 0.8  # units of 10 ms (the prior shrinks it a little)
-    assert abs(lag.theta[2]) < 0.03
+    assert abs(lag.theta[2]) < 0.1  # (Coulomb; the viscous column takes some of the lag)
     rough = _moving("friction:2")
     assert rough.theta[2] > 0.2
-    assert rough.lag < 0.1
     nominal = _moving("nominal")
-    assert abs(nominal.theta[2]) < 0.03 and nominal.lag < 0.2
+    assert abs(nominal.theta[2]) < 0.05 and nominal.lag < 0.2
+    assert rough.lag < nominal.lag + 0.03  # friction adds no lag to the start's reading
+
+
+def test_the_adaptive_cancel_reads_coulomb_and_viscous_friction_apart():
+    """Known answers (theta = payload, mass, Coulomb, viscous; each scale - 1): doubled
+    friction reads (1, 1), doubled Coulomb friction alone (1, 0), tripled viscous friction
+    alone (0, 2). On the wrist roll, which rests, the basis's Coulomb column is the model's
+    sliding friction while the plant applies far less: read with the other six joints,
+    Coulomb friction fell to a tenth of its size."""
+    both = _moving("friction:2").theta
+    assert both[2] == pytest.approx(1.0, abs=0.2) and both[3] == pytest.approx(1.0, abs=0.3)
+    coulomb = _moving("friction:2+damping:0.5").theta
+    assert coulomb[2] == pytest.approx(1.0, abs=0.2) and abs(coulomb[3]) < 0.3
+    viscous = _moving("damping:3").theta
+    assert abs(viscous[2]) < 0.2 and viscous[3] == pytest.approx(2.0, abs=0.3)
+    with_wrist = _moving("friction:2+damping:0.5", cancel_joints=7).theta
+    assert with_wrist[2] < 0.3
 
 
 def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():

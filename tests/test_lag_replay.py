@@ -9,12 +9,8 @@ from drrl_core import evaluate as ev
 from drrl_core.channel import parse_delay
 from drrl_core.controllers import AgentContext
 from drrl_core.controllers.lag_replay import LaggedReplay
-from drrl_core.controllers.residual import (
-    LEARNED_RESIDUAL,
-    ResidualAgent,
-    agent_dynamics,
-    make_estimator,
-)
+from drrl_core.controllers.residual import LEARNED_RESIDUAL, ResidualAgent, agent_dynamics
+from drrl_core.estimators.simple import OracleEstimator
 from drrl_core.leader import PathLeader
 from drrl_core.loop import LoopCfg, TeleopLoop
 from drrl_core.plants import PlantEffects, parse_plant
@@ -58,12 +54,13 @@ def test_bad_arguments_name_the_field(kw, field):
 
 
 def _lagged_run(replay_lag: bool, steps: int = 1750):
-    """``drrl-nominal-adapt``'s design (the Kalman estimator, for speed) on a 12 ms actuator
-    lag, twice the training range's, under the paper's variable delay, channel seed 1."""
+    """``drrl-nominal-adapt``'s design on a 12 ms actuator lag, twice the training range's,
+    under the paper's variable delay, channel seed 1, on the true leader state when the
+    torque acts (no estimator's error to hide the lag's)."""
     rcfg = replace(LEARNED_RESIDUAL, replay_lag=replay_lag)
     cfg = LoopCfg(delay=parse_delay("paper-var"), plant=parse_plant("torque-lag:12"))
     ctx = AgentContext.for_loop(cfg)
-    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+    agent = ResidualAgent("t", OracleEstimator(ahead=True), ctx.nominal,
                           agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
     path = ev.PathCache().get("lissajous", 0, steps + 50, cfg.period_s)[0]
     loop = TeleopLoop(cfg, agent, PathLeader(path))

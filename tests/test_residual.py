@@ -7,15 +7,17 @@ import torch
 from drrl_core import evaluate as ev
 from drrl_core import panda
 from drrl_core.channel import Received
-from drrl_core.controllers import AgentContext
+from drrl_core.controllers import AgentContext, weights
 from drrl_core.controllers.base import AgentInfo
 from drrl_core.controllers.nominal import NominalAgent
 from drrl_core.controllers.residual import (
+    BC_SCALE_FILE,
     LEARNED_RESIDUAL,
     ResidualAgent,
     ResidualCfg,
     agent_dynamics,
     make_estimator,
+    shipped_policy,
 )
 from drrl_core.estimators import LeaderEstimate
 from drrl_core.leader import PathLeader
@@ -353,3 +355,14 @@ def test_the_law_reuses_the_bases_eq3_at_its_own_state():
     # Gains given by a caller are not the law's state the basis saw: computed anew.
     assert agent.nominal_torque(lq, est.qd, est.qdd, info.follower_q, info.follower_qd,
                                 kp=1.0) is not agent.adaptive.basis.base_nm  # fmt: skip
+
+
+def test_a_policy_file_keeps_the_cancel_it_was_trained_on():
+    """The previous student's file names neither the viscous column nor the joints read:
+    it runs on the cancel it was trained with; the shipped policy names both."""
+    _, old = shipped_policy(weights.shipped(BC_SCALE_FILE))
+    assert not old.viscous_basis and old.cancel_joints == 7 and old.n_basis == 3
+    _, new = shipped_policy()
+    assert new.viscous_basis and new.cancel_joints == 6 and new.n_basis == 4
+    with pytest.raises(ValueError, match="cancel_joints"):
+        ResidualCfg(cancel_joints=0)

@@ -131,9 +131,9 @@ def _torque_parts(les_name: str) -> tuple[float, float]:
 
 
 def test_the_residual_lessons_show_the_torques_their_captions_name():
-    """Payload: the cancel carries it and the learned part stays near zero; friction: the
-    learned part carries most of the correction."""
+    """Payload and friction: the cancel carries the correction, the learned part is zero
+    (the shipped student is the zero correction: README, "Training")."""
     learned, cancel = _torque_parts("payload")
-    assert cancel > 1.0 and learned < 0.05 * cancel, (learned, cancel)
+    assert cancel > 1.0 and learned == 0.0, (learned, cancel)
     learned, cancel = _torque_parts("friction")
-    assert learned > cancel > 0.0, (learned, cancel)
+    assert cancel > 0.1 and learned == 0.0, (learned, cancel)

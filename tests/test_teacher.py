@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from drrl_core import panda
-from drrl_core.controllers.mismatch_basis import UNIT_PLANTS, MismatchBasis
+from drrl_core.controllers.mismatch_basis import (
+    UNIT_PLANTS,
+    MismatchBasis,
+    plant_sizes,
+    unit_plants,
+)
 from drrl_core.controllers.teacher import MismatchTeacher
 from drrl_core.dynamics import ArmDynamics, DynamicsCfg
 from drrl_core.plants import PlantParams, parse_plant
@@ -70,6 +75,28 @@ def test_the_basis_is_the_teacher_of_a_unit_plant_and_adds_up(dyn):
         np.testing.assert_allclose(y[i], MismatchTeacher(unit, dyn).torque_nm(Q, qd, qdd))
     payload = MismatchTeacher(PlantParams(payload_kg=0.5), dyn).torque_nm(Q, Z, Z)
     np.testing.assert_allclose(basis.at(Q, Z, Z)[0] * 0.5, payload, atol=1e-6)
+
+
+def test_the_split_basis_is_coulomb_and_viscous_and_adds_up_to_friction(dyn):
+    """With the viscous column, each column is its unit plant's teacher (the viscous one,
+    D qd, computed without a model of its own), the two friction parts add up to the one
+    friction column, and a plant's sizes along them are what the teacher of that plant
+    asks for."""
+    split = MismatchBasis(dyn, horizon_steps=2, filter_steps=0.0, viscous=True)
+    one = MismatchBasis(dyn, horizon_steps=2, filter_steps=0.0)
+    qd, qdd = np.array([0.4, -0.3, 0.2, -0.5, 0.6, -0.2, 0.1]), np.full(7, 0.2)
+    y = split.at(Q, qd, qdd)
+    assert y.shape == (4, 7) and split.n == 4
+    for i, unit in enumerate(unit_plants(True)):
+        np.testing.assert_allclose(y[i], MismatchTeacher(unit, dyn).torque_nm(Q, qd, qdd),
+                                   atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(y[2] + y[3], one.at(Q, qd, qdd)[2], atol=1e-9)
+    assert np.abs(y[3]).max() > 0.05  # (a column worth testing)
+    params = parse_plant("friction:1.5+damping:3").draw()
+    theta = plant_sizes(params, True)
+    np.testing.assert_allclose(theta, [0.0, 0.0, 0.5, 3.5])
+    np.testing.assert_allclose(theta @ y, MismatchTeacher(params, dyn).torque_nm(Q, qd, qdd),
+                               atol=1e-6)  # fmt: skip
 
 
 def test_the_filtered_basis_lags_by_the_innovations_window(dyn):

@@ -135,7 +135,7 @@ LESSONS: tuple[Lesson, ...] = (
             "1 kg at the tool that the agent's model lacks. A: the hand-written cancel pushes back "
             "on what the predictor got wrong, about 100 ms late, so the follower lags and sags;",
             "B: drrl reads the payload's size and feeds its torque forward where the arm will be. "
-            "Show torques: 'cancel' carries it, 'learned' stays near zero (a payload reads true).",
+            "Show torques: 'cancel' carries it; 'learned' is zero (the shipped student is).",
         ),
         _s(
             "drrl-nominal-dob (hand-written cancel)",
@@ -156,14 +156,14 @@ LESSONS: tuple[Lesson, ...] = (
         "friction",
         "Friction the model does not know",
         (
-            "Twice the joint friction of the agent's model. A: the adaptive cancel alone reads the "
-            "friction at about a third of its size, so the follower lags at every reversal;",
-            "B: drrl's learned correction adds the rest, a multiple of that reading. Show "
-            "torques: 'learned' carries most of the friction correction, 'cancel' the rest.",
+            "Twice the joint friction of the agent's model. A: the law feeds the model's own "
+            "friction forward and no more, so the follower lags at every reversal;",
+            "B: drrl reads the Coulomb and the viscous friction apart and feeds both forward. "
+            "Show torques: 'cancel' carries the correction; 'learned' is zero.",
         ),
         _s(
-            "drrl-nominal-adapt (adaptive cancel alone)",
-            controller="drrl-nominal-adapt",
+            "drrl-nominal-ff (the model's friction fed forward)",
+            controller="drrl-nominal-ff",
             delay="paper-var",
             plant="friction:2",
             compare="drrl",
@@ -173,7 +173,7 @@ LESSONS: tuple[Lesson, ...] = (
             controller="drrl",
             delay="paper-var",
             plant="friction:2",
-            compare="drrl-nominal-adapt",
+            compare="drrl-nominal-ff",
         ),  # fmt: skip
     ),
 )

@@ -7,6 +7,11 @@ friction each add to the inverse dynamics a torque linear in its size,
     tau_mis(q, qd, qdd) = Y(q, qd, qdd) theta,   theta = (payload kg, mass scale - 1,
                                                           friction scale - 1),
 
+or, with the viscous column (``viscous=True``), the friction split into its two identified
+parts, theta = (payload kg, mass scale - 1, Coulomb scale - 1, viscous scale - 1): a plant
+whose viscous friction alone differs (`damping:3`) then reads on its own column instead of
+as a third of a Coulomb change,
+
 and Y is computable from the agent's own model (no privileged knowledge: its columns are
 hypothetical plants of unit size, built once). The residual observes Y at the state the
 torque will act on, and Y filtered the way the disturbance estimate d_hat is
@@ -33,6 +38,25 @@ UNIT_PLANTS = (
 )
 """theta's units: 1 kg of payload, +100 % link mass, +100 % joint friction."""
 N_BASIS = len(UNIT_PLANTS)
+COULOMB_UNIT = PlantParams(friction_scale=2.0, damping_scale=0.5)
+"""+100 % Coulomb friction, the viscous part unchanged (the plants scale the viscous
+friction by friction x damping)."""
+VISCOUS_UNIT = PlantParams(damping_scale=2.0)
+"""+100 % viscous friction; its column is D qd (the model's identified D), computed directly."""
+
+
+def unit_plants(viscous: bool) -> tuple[PlantParams, ...]:
+    """The basis's columns: payload, mass, friction; or, ``viscous``, payload, mass,
+    Coulomb friction, viscous friction."""
+    return (*UNIT_PLANTS[:2], COULOMB_UNIT, VISCOUS_UNIT) if viscous else UNIT_PLANTS
+
+
+def plant_sizes(params: PlantParams, viscous: bool) -> np.ndarray:
+    """A plant's theta along :func:`unit_plants` (what a plant's teacher knows)."""
+    base = [params.payload_kg, params.mass_scale - 1.0, params.friction_scale - 1.0]
+    if not viscous:
+        return np.array(base)
+    return np.array([*base, params.friction_scale * params.damping_scale - 1.0])
 
 
 def plant_model(params: PlantParams, dyn: ArmDynamics) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -52,20 +76,24 @@ def inverse_nm(model: mujoco.MjModel, data: mujoco.MjData, q, qd, qdd) -> np.nda
 class MismatchBasis:
     """Y(q, qd, qdd) from the agent's model, and its filtered lagged copy."""
 
-    def __init__(self, dyn: ArmDynamics, horizon_steps: int, filter_steps: float):
+    def __init__(self, dyn: ArmDynamics, horizon_steps: int, filter_steps: float,
+                 viscous: bool = False):  # fmt: skip
         self.dyn = dyn
-        self._plants = [plant_model(p, dyn) for p in UNIT_PLANTS]
+        self.viscous = viscous
+        self.n = len(unit_plants(viscous))
+        # (the viscous column needs no model of its own: D qd)
+        self._plants = [plant_model(p, dyn) for p in unit_plants(viscous)[:3]]
         self.horizon_steps = horizon_steps
         self._decay = math.exp(-1.0 / filter_steps) if filter_steps > 0 else 0.0
 
     def reset(self, n: int) -> None:
-        self.now = np.zeros((N_BASIS, n))
-        self.filtered = np.zeros((N_BASIS, n))
+        self.now = np.zeros((self.n, n))
+        self.filtered = np.zeros((self.n, n))
         # The basis at each command's acting state, newest last. d_hat of step j averages
         # what acted over the innovation's window, the torques commanded at steps
         # j - 2h + 1 .. j - h: the older half of these 2h.
         self._sent: deque[np.ndarray] = deque(maxlen=2 * self.horizon_steps)
-        self._window_sum = np.zeros((N_BASIS, n))  # of the older half (a running sum)
+        self._window_sum = np.zeros((self.n, n))  # of the older half (a running sum)
 
     def at(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Y at (q, qd, qdd): one row per unit plant (Nm)."""
@@ -73,9 +101,11 @@ class MismatchBasis:
 
     def _at(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
         base = self.dyn.computed_torque(q, qd, qdd)
-        out = np.empty((N_BASIS, len(q)))
+        out = np.empty((self.n, len(q)))
         for i, (m, d) in enumerate(self._plants):
             out[i] = inverse_nm(m, d, q, qd, qdd) - base
+        if self.viscous:
+            out[3] = self.dyn.damping * qd
         return out, base
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:

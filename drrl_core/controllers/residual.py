@@ -33,7 +33,7 @@ from drrl_core.controllers import weights
 from drrl_core.controllers.innovation import InnovationTracker
 from drrl_core.controllers.lag_replay import LaggedReplay
 from drrl_core.controllers.learned import agent_estimator
-from drrl_core.controllers.mismatch_basis import N_BASIS, MismatchBasis
+from drrl_core.controllers.mismatch_basis import MismatchBasis, unit_plants
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
 from drrl_core.controllers.observation import (
     AGE_SCALE_PER_STEP,
@@ -56,24 +56,29 @@ ESTIMATORS = ("lstm", "extrapolate")
 CANCELS = ("dob", "adaptive")
 ACTIONS = ("torque", "plant", "plant-scale")
 PLANT_ACTIONS = ("plant", "plant-scale")
-PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0])
+PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0, 2.0])
 """The ``plant`` action's correction at +-1: 1 kg of payload, 30 % of link mass, twice the
-identified friction (the training plants' spread about what the estimate reads)."""
+identified friction (the training plants' spread about what the estimate reads); with the
+viscous column, twice each of its two parts."""
 PLANT_SCALE_SPAN = 3.0
 """The ``plant-scale`` action's correction at +-1: the cancel's own reading times 1 + 3 (or
 1 - 3). On `friction:2` the least squares reads 0.37 of the plant's +1.0 (x2.7 to the
 truth: `tools/residual_known_answer.py`)."""
 BASIS_SCALE_PER_NM = 0.2
 """The basis's torques of a unit plant (5 Nm for 1 kg on joint 2) scaled to order one."""
-THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0]])
+THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0], [-1.0, 9.0]])
 """The adaptive cancel's plant estimate is kept to the sizes :mod:`drrl_core.plants` allows
-(payload kg, mass scale - 1, friction scale - 1)."""
+(payload kg, mass scale - 1, friction (or Coulomb) scale - 1; viscous scale - 1, which
+friction x damping sets, kept to x10)."""
 
 DRRL_WEIGHTS = ("estimator.pt", "residual_policy.pt")
 BC_FILE, SAC_FILE = "residual_bc.pt", "residual_sac.pt"
 """Each stage's own shipped policy (``drrl`` runs the one that won validation)."""
 BC_SIZE_FILE = "residual_bc_size.pt"
-"""The previous supervised student, whose action was the friction's size (``plant``)."""
+"""An earlier supervised student, whose action was the friction's size (``plant``)."""
+BC_SCALE_FILE = "residual_bc_scale.pt"
+"""The previous shipped student: a multiple of the cancel's friction reading, on the cancel
+of one friction column read on all seven joints."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,17 @@ class ResidualCfg:
     plant_terms: tuple[int, ...] = (0, 1, 2)
     """Which of the plant estimate's sizes (payload, mass, friction) a ``plant`` action
     corrects; the others stay the adaptive cancel's."""
+    viscous_basis: bool = False
+    """The mismatch basis's friction split in two columns, Coulomb and viscous
+    (:func:`~drrl_core.controllers.mismatch_basis.unit_plants`): the adaptive cancel reads
+    each, and ``plant_terms`` index 2 is the Coulomb part. Off: one friction column (the
+    policies trained before it)."""
+    cancel_joints: int = N
+    """The adaptive cancel's least squares reads the disturbance estimate of the first
+    ``cancel_joints`` joints. 6: not the wrist roll, which the cancel does not drive and
+    which rests on `lissajous` (the basis's Coulomb column there is the model's full
+    sliding friction, about 1 Nm when doubled, where the resting plant applies 0.1: with it
+    the reading of `friction:2` fell to 0.37 of the truth, 0.98 without)."""
     action: str = "torque"
     """What the policy outputs: ``torque``, a residual torque per joint (Eq. 5, within
     ``bound_nm``); ``plant``, a correction of the adaptive cancel's plant estimate (payload,
@@ -147,9 +163,11 @@ class ResidualCfg:
             raise ValueError(
                 f"action {self.action!r} corrects the adaptive cancel: set cancel='adaptive'"
             )
-        terms = self.plant_terms
-        if not terms or len(set(terms)) != len(terms) or not set(terms) <= set(range(N_BASIS)):
-            raise ValueError(f"plant_terms must be distinct indices of 0..{N_BASIS - 1}: {terms}")
+        if not 1 <= self.cancel_joints <= N:
+            raise ValueError(f"cancel_joints must be in 1..{N}, got {self.cancel_joints}")
+        terms, n_basis = self.plant_terms, self.n_basis
+        if not terms or len(set(terms)) != len(terms) or not set(terms) <= set(range(n_basis)):
+            raise ValueError(f"plant_terms must be distinct indices of 0..{n_basis - 1}: {terms}")
         if self.cancel not in CANCELS:
             raise ValueError(f"cancel must be one of {CANCELS}, got {self.cancel!r}")
         if (self.observe_basis or self.cancel == "adaptive") and not self.observe_mismatch:
@@ -166,10 +184,15 @@ class ResidualCfg:
                 )
 
     @property
+    def n_basis(self) -> int:
+        """Columns of the mismatch basis (the plant sizes the adaptive cancel reads)."""
+        return len(unit_plants(self.viscous_basis))
+
+    @property
     def obs_dim(self) -> int:
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
         in_flight = self.act_dim if self.observe_in_flight else 0
-        basis = (2 * N_BASIS * 6 + N_BASIS) if self.observe_basis else 0
+        basis = (2 * self.n_basis * 6 + self.n_basis) if self.observe_basis else 0
         return 6 * N + 2 * N * self.history_steps + mismatch + in_flight + basis
 
     @property
@@ -224,7 +247,8 @@ MISMATCH_RESIDUAL = ResidualCfg(
 """The residual of the mismatch design's SAC stage and ``drrl-nominal-dob``."""
 LEARNED_RESIDUAL = replace(MISMATCH_RESIDUAL, cancel="adaptive", observe_basis=True,
                            observe_in_flight=True, action="plant-scale", plant_terms=(2,),
-                           action_filter_steps=10.0)  # fmt: skip
+                           action_filter_steps=10.0, viscous_basis=True,
+                           cancel_joints=6)  # fmt: skip
 """The residual the supervised student learns (``drrl train-residual``, stage ``bc``): the
 adaptive cancel underneath, the mismatch basis and the actions in flight observed; the
 policy corrects the cancel's friction, which the least squares reads at about a third of
@@ -267,18 +291,21 @@ class AdaptiveCancel:
     against the sag, whose rate correlates with the disturbance it answers) must not read
     as a lag; it weighs about 20 at rest (`mass:1.2` read 0.23 of link mass without it)."""
 
-    def __init__(self, basis: MismatchBasis, period_s: float):
+    def __init__(self, basis: MismatchBasis, period_s: float, joints: int = N):
         self.basis = basis
         self.period_s = period_s
+        self.joints = joints
+        """The least squares reads the equations of the first ``joints`` joints."""
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
-        self._ridge = np.diag([self.RIDGE] * N_BASIS + [self.LAG_RIDGE])
+        self._ridge = np.diag([self.RIDGE] * basis.n + [self.LAG_RIDGE])
+        self._theta_range = THETA_RANGE[: basis.n]
 
     def reset(self, n: int) -> None:
         self.basis.reset(n)
-        self.theta = np.zeros(N_BASIS)
+        self.theta = np.zeros(self.basis.n)
         self.lag = 0.0
         """The actuator lag read (units of ``LAG_UNIT_S``)."""
-        k = N_BASIS + 1
+        k = self.basis.n + 1
         self._gram = np.zeros((k, k))
         self._rhs = np.zeros(k)
         h = self.basis.horizon_steps
@@ -309,23 +336,24 @@ class AdaptiveCancel:
         lag_col = self._lag_column(tau_prev_nm)
         if replayed_lag:
             d_hat_nm = d_hat_nm - replayed_lag * lag_col
-        a = np.column_stack([self.basis.filtered.T, lag_col])
+        a = np.column_stack([self.basis.filtered.T, lag_col])[: self.joints]
         gram = self._forget * self._gram + a.T @ a
-        rhs = self._forget * self._rhs - a.T @ d_hat_nm
+        rhs = self._forget * self._rhs - a.T @ d_hat_nm[: self.joints]
         if not math.isfinite(gram.sum() + rhs.sum()):
             return  # a non-finite estimate (a diverging arm) must not stick in the memory
         self._gram, self._rhs = gram, rhs
         sol = np.linalg.solve(gram + self._ridge, rhs)
-        lag = min(max(float(sol[N_BASIS]), self.LAG_RANGE[0]), self.LAG_RANGE[1])
-        theta = sol[:N_BASIS]
-        if lag != sol[N_BASIS]:
+        nb = self.basis.n
+        lag = min(max(float(sol[nb]), self.LAG_RANGE[0]), self.LAG_RANGE[1])
+        theta = sol[:nb]
+        if lag != sol[nb]:
             # The plant's sizes given the lag held in its range: a lag that would read
             # negative must not pull friction with it.
-            b = slice(0, N_BASIS)
+            b = slice(0, nb)
             theta = np.linalg.solve(gram[b, b] + self._ridge[b, b],
-                                    rhs[b] - gram[b, N_BASIS] * lag)  # fmt: skip
+                                    rhs[b] - gram[b, nb] * lag)  # fmt: skip
         if math.isfinite(theta.sum() + lag):
-            self.theta = np.clip(theta, THETA_RANGE[:, 0], THETA_RANGE[:, 1])
+            self.theta = np.clip(theta, self._theta_range[:, 0], self._theta_range[:, 1])
             self.lag = lag
 
     @property
@@ -369,8 +397,9 @@ class ResidualAgent(NominalAgent):
         uses_basis = rcfg.observe_basis or rcfg.cancel == "adaptive"
         self.adaptive = None
         if uses_basis:
-            basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps)
-            self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s)
+            basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps,
+                                  rcfg.viscous_basis)  # fmt: skip
+            self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints)
         self.lag_replay = None
         if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
                 and self.horizon_steps >= 1):  # fmt: skip
@@ -589,6 +618,13 @@ def _drrl_bc(ctx: AgentContext) -> ResidualAgent:
           weights=("estimator.pt", BC_SIZE_FILE))  # fmt: skip
 def _drrl_bc_size(ctx: AgentContext) -> ResidualAgent:
     return _policy_agent("drrl-bc-size", BC_SIZE_FILE, ctx)
+
+
+@register("drrl-bc-scale", "ablation: the previous shipped student, a multiple of the "
+          "adaptive cancel's friction reading, on the cancel it was trained with (one friction "
+          "column, read on all seven joints)", weights=("estimator.pt", BC_SCALE_FILE))  # fmt: skip
+def _drrl_bc_scale(ctx: AgentContext) -> ResidualAgent:
+    return _policy_agent("drrl-bc-scale", BC_SCALE_FILE, ctx)
 
 
 @register("drrl-sac", "ablation: the residual's SAC stage from a zero correction on the "

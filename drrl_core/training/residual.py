@@ -154,7 +154,7 @@ MISMATCH_REWARD = RewardCfg(lambda_p=1.0, lambda_v=0.1, lambda_a=0.5, tcp_scale_
 # up to 0.1 Nm; each range includes the nominal value, so near-nominal plants are drawn too.
 TRAINING_PLANTS = (
     "random:payload:0:1.2+random:mass:0.9:1.25+random:friction:0.5:2.5+random:torque-lag:0:6"
-    "+random:sensor-noise:0:0.0002+random:torque-noise:0:0.1"
+    "+random:sensor-noise:0:0.0002+random:torque-noise:0:0.1+random:damping:0.5:2.5"
 )
 # Beside the paper's figure-8s and the Lissajous curves, the operator families the estimator
 # trains on, so that the residual learns to leave slow, operator-like paths alone.

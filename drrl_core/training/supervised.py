@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drrl_core.controllers.mismatch_basis import plant_sizes
 from drrl_core.controllers.residual import PLANT_ACTION_SPAN, PLANT_ACTIONS
 from drrl_core.controllers.teacher import MismatchTeacher
 from drrl_core.policy_io import NumpyPolicy, save_policy
@@ -81,9 +82,9 @@ def zero_policy(obs_dim: int, act_dim: int) -> NumpyPolicy:
     return NumpyPolicy([np.zeros((act_dim, obs_dim))], [np.zeros(act_dim)], obs_dim, act_dim)
 
 
-def plant_theta(params) -> np.ndarray:
+def plant_theta(params, viscous: bool = False) -> np.ndarray:
     """The plant's true sizes along the mismatch basis (privileged)."""
-    return np.array([params.payload_kg, params.mass_scale - 1.0, params.friction_scale - 1.0])
+    return plant_sizes(params, viscous)
 
 
 def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
@@ -100,7 +101,7 @@ def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
     if rcfg.action in PLANT_ACTIONS:
         terms = list(rcfg.plant_terms)
         theta = agent.adaptive.theta
-        err = (plant_theta(env.loop.plant_params) - theta)[terms]
+        err = (plant_theta(env.loop.plant_params, rcfg.viscous_basis) - theta)[terms]
         if rcfg.action == "plant-scale":
             gain = rcfg.plant_correction(np.ones(act_dim), theta)
             reach = limit * np.abs(gain)
