@@ -32,6 +32,14 @@ class NumpyPolicy:
     obs_dim: int
     act_dim: int
 
+    def constant_action(self) -> np.ndarray | None:
+        """The action, when the first layer reads nothing of the observation (all its
+        weights zero: the zero correction a training run ships when no round beats it), so
+        that it is the same whatever the observation; None otherwise."""
+        if np.any(self.weights[0]):
+            return None
+        return self(np.zeros(self.obs_dim))
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         h = np.asarray(obs, dtype=np.float64)
         last = len(self.weights) - 1

@@ -149,9 +149,9 @@ def test_the_adaptive_cancel_reads_an_actuator_lag_as_a_lag_not_as_friction():
 def test_the_adaptive_cancel_reads_coulomb_and_viscous_friction_apart():
     """Known answers (theta = payload, mass, Coulomb, viscous; each scale - 1): doubled
     friction reads (1, 1), doubled Coulomb friction alone (1, 0), tripled viscous friction
-    alone (0, 2). On the wrist roll, which rests, the basis's Coulomb column is the model's
-    sliding friction while the plant applies far less: read with the other six joints,
-    Coulomb friction fell to a tenth of its size."""
+    alone (0, 2). The wrist roll, which the cancel does not drive, stalls under a doubled
+    friction, so the basis's sliding friction is not what its plant applies: read with the
+    other six joints, Coulomb friction fell to a tenth of its size."""
     both = _moving("friction:2").theta
     assert both[2] == pytest.approx(1.0, abs=0.2) and both[3] == pytest.approx(1.0, abs=0.3)
     coulomb = _moving("friction:2+damping:0.5").theta

@@ -366,3 +366,28 @@ def test_a_policy_file_keeps_the_cancel_it_was_trained_on():
     assert new.viscous_basis and new.cancel_joints == 6 and new.n_basis == 4
     with pytest.raises(ValueError, match="cancel_joints"):
         ResidualCfg(cancel_joints=0)
+
+
+def test_a_policy_that_reads_nothing_is_run_once_not_every_step():
+    """The zero correction (or any first layer of zeros) gives one action whatever the
+    observation: the agent takes it without building an observation a step."""
+    d = LEARNED_RESIDUAL.obs_dim
+    const = NumpyPolicy([np.zeros((1, d))], [np.array([0.3])], d, 1)
+    np.testing.assert_allclose(const.constant_action(), [np.tanh(0.3)])
+    reads = NumpyPolicy([np.full((1, d), 1e-3)], [np.zeros(1)], d, 1)
+    assert reads.constant_action() is None
+    cfg = LoopCfg()
+    ctx = AgentContext.for_loop(cfg)
+    rcfg = LEARNED_RESIDUAL
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rcfg), rcfg, const)  # fmt: skip
+
+    def no_observation():
+        raise AssertionError("a constant policy's observation was built")
+
+    agent.policy_observation = no_observation
+    loop = TeleopLoop(cfg, agent, PathLeader(ev.PathCache().get("lissajous", 0, 250, 0.004)[0]))
+    loop.reset(0)
+    for _ in range(200):  # (the action's 10-step low-pass settles)
+        loop.step()
+    np.testing.assert_allclose(agent._last_action, [np.tanh(0.3)], rtol=1e-6)

@@ -1,14 +1,16 @@
-"""The residual's known-answer case: on a plant whose friction is known, which friction
-correction on top of the adaptive cancel tracks best, and where the shipped student lands.
+"""The adaptive cancel's known-answer case: what its least squares reads on plants whose
+friction is known, by design of the cancel.
 
     python tools/residual_known_answer.py [--duration 20] [--out results/residual-known-answer.json]
 
-Each arm runs the agent of ``drrl`` (the fused estimator, the friction feed-forward law, the
-adaptive cancel) with the friction size it feeds forward set by a rule instead of the
-student: the cancel's own reading ``theta`` plus a constant, the reading times a constant
-gain, or the plant's true friction (privileged: the right answer). The payload and link-mass
-sizes stay the cancel's. ``lissajous``, ``paper-var``, seed 0, mean TCP error after the first
-2 s. The last arm is the shipped ``drrl`` itself.
+Each arm runs ``drrl-nominal-adapt``'s agent (the fused estimator, the friction feed-forward
+law, the adaptive cancel, no policy) with the cancel's basis holding one friction column or
+two (Coulomb and viscous apart) and its least squares reading the equations of all seven
+joints or of joints 1-6. The plants: the nominal one, doubled friction (Coulomb and viscous
++1.0 each), doubled Coulomb friction alone (the viscous part unchanged) and tripled viscous
+friction alone (+2.0). ``lissajous``, ``paper-var``, seed 0; the reading is the mean of
+theta and the error the mean TCP error, both after the first 2 s. The shipped design is
+two columns on joints 1-6.
 """
 
 from __future__ import annotations
@@ -20,58 +22,52 @@ from pathlib import Path
 
 import numpy as np
 
-from drrl_core.controllers import AgentContext, make_controller
-from drrl_core.controllers.residual import LEARNED_RESIDUAL, PLANT_ACTION_SPAN
+from drrl_core.controllers import AgentContext
+from drrl_core.controllers.mismatch_basis import plant_sizes
+from drrl_core.controllers.residual import (
+    LEARNED_RESIDUAL,
+    ResidualAgent,
+    agent_dynamics,
+    make_estimator,
+)
 from drrl_core.evaluate import EvalCfg, PathCache
 from drrl_core.leader import PathLeader
 from drrl_core.loop import TeleopLoop
 from drrl_core.threads import limit_threads
 
-PLANTS = ("nominal", "friction:2")
-FRICTION = 2  # theta's friction index (friction scale - 1)
-SKIP_S = 2.0
-# Each rule: (name, total friction size from (reading, truth)).
-RULES = (
-    ("the cancel's reading alone", lambda th, true: th),
-    ("reading - 0.15", lambda th, true: th - 0.15),
-    ("reading + 0.15", lambda th, true: th + 0.15),
-    ("reading + 0.30", lambda th, true: th + 0.30),
-    ("reading x 2.0", lambda th, true: 2.0 * th),
-    ("reading x 2.7", lambda th, true: 2.7 * th),
-    ("the truth (privileged)", lambda th, true: true),
+PLANTS = ("nominal", "friction:2", "friction:2+damping:0.5", "damping:3")
+DESIGNS = (
+    # (name, viscous column, joints read)
+    ("one friction column, 7 joints (the previous cancel)", False, 7),
+    ("one friction column, joints 1-6", False, 6),
+    ("Coulomb and viscous columns, 7 joints", True, 7),
+    ("Coulomb and viscous columns, joints 1-6 (shipped)", True, 6),
 )
+SKIP_S = 2.0
 
 
-def run_arm(plant: str, duration_s: float, rule=None) -> dict:
-    cfg = EvalCfg(controllers=("drrl",), delays=("paper-var",), plants=(plant,),
+def run_arm(plant: str, viscous: bool, joints: int, duration_s: float) -> dict:
+    cfg = EvalCfg(controllers=("drrl-nominal-adapt",), delays=("paper-var",), plants=(plant,),
                   duration_s=duration_s)  # fmt: skip
     loop_cfg = cfg.loop_cfg(cfg.delays[0], cfg.plants[0])
     path, _ = PathCache().get(cfg.trajectory, 0, cfg.num_steps, loop_cfg.period_s)
-    agent = make_controller("drrl", AgentContext.for_loop(loop_cfg))
+    ctx = AgentContext.for_loop(loop_cfg)
+    rcfg = replace(LEARNED_RESIDUAL, viscous_basis=viscous, cancel_joints=joints)
+    agent = ResidualAgent("known-answer", make_estimator("lstm", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
     loop = TeleopLoop(loop_cfg, agent, PathLeader(path))
     loop.reset(0)
-    true = loop.plant_params.friction_scale - 1.0
-    if rule is not None:
-        # The size action of the cancel's correction: what the rule asks minus the reading.
-        agent.rcfg = replace(LEARNED_RESIDUAL, action="plant", action_filter_steps=0.0)
-        span = PLANT_ACTION_SPAN[FRICTION]
-
-        def policy(_obs):
-            th = agent.adaptive.theta[FRICTION]
-            return np.array([(rule(th, true) - th) / span])
-
-        agent.policy = policy
-    err, read, fed = [], [], []
+    err, theta = [], []
     skip = int(SKIP_S / loop_cfg.period_s)
     for k in range(cfg.num_steps):
         err.append(loop.step().error_m)
         if k >= skip:
-            th = agent.adaptive.theta[FRICTION]
-            read.append(th)
-            fed.append(np.nan if rule is None else rule(th, true))
-    return {"mean_error_mm": 1e3 * float(np.mean(err[skip:])), "reading": float(np.mean(read)),
-            "friction_fed_forward": None if rule is None else float(np.mean(fed)),
-            "truth": true}  # fmt: skip
+            theta.append(agent.adaptive.theta.copy())
+    return {
+        "mean_error_mm": 1e3 * float(np.mean(err[skip:])),
+        "reading": np.mean(theta, axis=0).round(4).tolist(),
+        "truth": plant_sizes(loop.plant_params, viscous).round(4).tolist(),
+    }
 
 
 def main() -> None:
@@ -79,21 +75,21 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=Path("results/residual-known-answer.json"))
     args = ap.parse_args()
+    if not args.duration > SKIP_S:
+        ap.error(f"--duration must be more than the {SKIP_S} s skipped, got {args.duration}")
     limit_threads()
     rows = []
     for plant in PLANTS:
-        for name, rule in RULES:
-            r = run_arm(plant, args.duration, rule)
-            rows.append({"plant": plant, "arm": name, **r})
-            fed, true = r["friction_fed_forward"], r["truth"]
-            print(f"{plant:12s} {name:28s} {r['mean_error_mm']:6.2f} mm "
-                  f"(friction fed forward {fed:+.3f}, true {true:+.1f})")  # fmt: skip
-        r = run_arm(plant, args.duration)  # (the student's own friction, not logged here)
-        rows.append({"plant": plant, "arm": "the shipped drrl", **r})
-        print(f"{plant:12s} {'the shipped drrl':28s} {r['mean_error_mm']:6.2f} mm")
+        for name, viscous, joints in DESIGNS:
+            r = run_arm(plant, viscous, joints, args.duration)
+            rows.append({"plant": plant, "design": name, **r})
+            print(f"{plant:24s} {name:52s} {r['mean_error_mm']:6.2f} mm  read {r['reading']} "
+                  f"(true {r['truth']})", flush=True)  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"trajectory": "lissajous", "delay": "paper-var", "seed": 0,
-            "duration_s": args.duration, "skip_s": SKIP_S}  # fmt: skip
+            "duration_s": args.duration, "skip_s": SKIP_S,
+            "theta": "payload kg, mass scale - 1, friction (or Coulomb) scale - 1"
+                     "[, viscous scale - 1]"}  # fmt: skip
     args.out.write_text(json.dumps({"settings": meta, "rows": rows}, indent=1) + "\n")
     print(f"wrote {args.out}")
 

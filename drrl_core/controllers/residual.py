@@ -62,8 +62,8 @@ identified friction (the training plants' spread about what the estimate reads);
 viscous column, twice each of its two parts."""
 PLANT_SCALE_SPAN = 3.0
 """The ``plant-scale`` action's correction at +-1: the cancel's own reading times 1 + 3 (or
-1 - 3). On `friction:2` the least squares reads 0.37 of the plant's +1.0 (x2.7 to the
-truth: `tools/residual_known_answer.py`)."""
+1 - 3). Sized for the cancel of one friction column read on all seven joints, which read
+`friction:2`'s +1.0 as 0.36 (`tools/residual_known_answer.py`)."""
 BASIS_SCALE_PER_NM = 0.2
 """The basis's torques of a unit plant (5 Nm for 1 kg on joint 2) scaled to order one."""
 THETA_RANGE = np.array([[0.0, 3.0], [-0.5, 1.0], [-1.0, 4.0], [-1.0, 9.0]])
@@ -136,10 +136,11 @@ class ResidualCfg:
     policies trained before it)."""
     cancel_joints: int = N
     """The adaptive cancel's least squares reads the disturbance estimate of the first
-    ``cancel_joints`` joints. 6: not the wrist roll, which the cancel does not drive and
-    which rests on `lissajous` (the basis's Coulomb column there is the model's full
-    sliding friction, about 1 Nm when doubled, where the resting plant applies 0.1: with it
-    the reading of `friction:2` fell to 0.37 of the truth, 0.98 without)."""
+    ``cancel_joints`` joints. 6: not the wrist roll, which the cancel does not drive: it is
+    light and has the largest identified Coulomb friction (1.21 Nm), so a doubled friction
+    stalls it, and what the plant applies there is not the sliding friction the basis
+    evaluates at the law's planned state (on `friction:2` its equations pulled the whole
+    Coulomb reading to 0.36 of the truth; 0.97 without them)."""
     action: str = "torque"
     """What the policy outputs: ``torque``, a residual torque per joint (Eq. 5, within
     ``bound_nm``); ``plant``, a correction of the adaptive cancel's plant estimate (payload,
@@ -250,20 +251,23 @@ LEARNED_RESIDUAL = replace(MISMATCH_RESIDUAL, cancel="adaptive", observe_basis=T
                            action_filter_steps=10.0, viscous_basis=True,
                            cancel_joints=6)  # fmt: skip
 """The residual the supervised student learns (``drrl train-residual``, stage ``bc``): the
-adaptive cancel underneath, the mismatch basis and the actions in flight observed; the
-policy corrects the cancel's friction, which the least squares reads at about a third of
-its size, as a multiple of that reading. (On plants held out of a first student's data, an
-MLP predicted the friction estimate's error with a quarter of the zero guess's squared
-error, and the payload's and the link mass's no better than zero: a correction of those
-only added noise. A student that output the friction's size itself, the ``plant`` action,
-added +0.15 of the model's friction on the nominal plant, its training prior's lean, and a
-constant +0.15 costs 0.6 mm there: `tools/residual_known_answer.py`.)"""
+adaptive cancel underneath (Coulomb and viscous friction apart, read on joints 1-6), the
+mismatch basis and the actions in flight observed; the policy corrects the cancel's Coulomb
+friction as a multiple of its reading. (The previous cancel read friction at about a third
+of its size, which a student learned to scale; this one reads it within 0.1 of the truth
+and the student retrained on it never beat the zero correction. On plants held out of a
+first student's data, an MLP predicted the friction estimate's error with a quarter of the
+zero guess's squared error, and the payload's and the link mass's no better than zero: a
+correction of those only added noise. A student that output the friction's size itself,
+the ``plant`` action, added +0.15 of the model's friction on the nominal plant, its
+training prior's lean.)"""
 
 
 class AdaptiveCancel:
     """A hand-written adaptive cancel: the plant's size theta read from the disturbance
     estimate by least squares with exponential forgetting on the filtered basis
-    (d_hat ~= -Y_filt theta, seven equations a step, the last ``MEMORY_STEPS`` weighted),
+    (d_hat ~= -Y_filt theta, one equation a joint a step, the last ``MEMORY_STEPS``
+    weighted; ``ResidualCfg.cancel_joints`` says which joints),
     then Y_now theta, the torque that plant asks for where the arm will be when the torque
     acts. One step's equations alone confuse friction with a payload (both can look like a
     steady torque: `friction:2` read as 0.44 kg); a second of motion tells them apart.
@@ -381,6 +385,9 @@ class ResidualAgent(NominalAgent):
         super().__init__(name, estimator, cfg, dyn)
         self.rcfg = rcfg
         self.policy = policy
+        self._constant_action = (
+            policy.constant_action() if isinstance(policy, NumpyPolicy) else None
+        )
         self.anchor: NumpyPolicy | None = None
         """Training only: a policy whose action this step's is compared with
         (``anchor_gap``, the SAC fine-tuning's trust region)."""
@@ -544,6 +551,9 @@ class ResidualAgent(NominalAgent):
         self.prepare(obs)
         if self.policy is None:
             return self.command_from_action(np.zeros(self.rcfg.act_dim))
+        if self._constant_action is not None:
+            # (a policy that reads nothing: its observation need not be built)
+            return self.command_from_action(self._constant_action.copy())
         return self.command_from_action(self.policy(self.policy_observation()))
 
 
