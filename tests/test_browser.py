@@ -31,6 +31,7 @@ from app.devtools.browser import (
 from app.sim import lessons
 from app.view.controls import FAULT_BUTTONS
 from app.web.server import Playground, ServeCfg
+from drrl_core.controllers.residual import shipped_policy
 
 pytestmark = [
     pytest.mark.browser,
@@ -683,10 +684,17 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
 
     _wait_for(residual_drawn, 30)
     charts = _charts(page)
+    # The shipped residual may be the zero correction (README, "Training"): then its line
+    # is drawn flat at zero, and the cancel carries the correction.
+    const = shipped_policy()[0].constant_action()
+    learned_is_zero = const is not None and not np.any(const)
     for title in titles:
         assert charts[title]["labels"][1:] == [f"J{j}" for j in range(1, 8)], title
         values = [v for s in charts[title]["data"][1:] for v in s if v is not None]
-        assert any(abs(v) > 1e-6 for v in values), title  # a correction, not a flat zero
+        if title.startswith("Learned") and learned_is_zero:
+            assert values and all(v == 0.0 for v in values), title
+        else:
+            assert any(abs(v) > 1e-6 for v in values), title  # a correction, not a flat zero
     # An API change shows: PMDC sets per-joint gains, and they appear beside the bars.
     _api(playground, "PUT", "/api/config", json={"controller": "pmdc"})
     _wait_for(lambda: frame.get_by_role("columnheader", name="kp").count() > 0, 30)
