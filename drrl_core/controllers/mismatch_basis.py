@@ -10,7 +10,7 @@ friction each add to the inverse dynamics a torque linear in its size,
 or, with the viscous column (``viscous=True``), the friction split into its two identified
 parts, theta = (payload kg, mass scale - 1, Coulomb scale - 1, viscous scale - 1): a plant
 whose viscous friction alone differs (`damping:3`) then reads on its own column instead of
-as a third of a Coulomb change,
+as friction of both kinds (`tools/residual_known_answer.py`),
 
 and Y is computable from the agent's own model (no privileged knowledge: its columns are
 hypothetical plants of unit size, built once). The residual observes Y at the state the
