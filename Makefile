@@ -90,3 +90,9 @@ readme: venv
 bench: venv
 	for c in pd oracle-ahead extrapolate pmdc drrl-nominal drrl-nominal-ff drrl-nominal-adapt drrl; do \
 	  $(VENV)/bin/drrl bench --controller $$c --json results/bench_$$c.json; done
+	# Ratios of two steps, each pair stepped in turn in one run (the same load on both).
+	mkdir -p results/bench-against
+	$(VENV)/bin/drrl bench --controller drrl --against drrl-nominal \
+	  --json results/bench-against/drrl_drrl-nominal.json
+	$(VENV)/bin/drrl bench --controller drrl-nominal --against extrapolate \
+	  --json results/bench-against/drrl-nominal_extrapolate.json

@@ -169,3 +169,19 @@ def test_train_residual_refuses_bad_flags(args, message, tmp_path, capsys):
         main(["train-residual", "--out", str(tmp_path / "run"), *args])
     assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_bench_against_times_both_loops_in_one_run(capsys):
+    """Two controllers stepped in turn: both parts reported, and the ratio of their totals."""
+    from drrl_core.bench import run_bench
+
+    b = run_bench("oracle-ahead", steps=40, warmup=5, against="pd")
+    assert b["controller"] == "oracle-ahead" and b["against"]["controller"] == "pd"
+    assert set(b["against"]["parts"]) == set(b["parts"])
+    total, other = b["parts"]["total"]["median_ms"], b["against"]["parts"]["total"]["median_ms"]
+    assert total > 0 and other > 0 and b["total_ratio"] == pytest.approx(total / other)
+    from app.devtools.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--controller", "pd", "--against", "nope", "--steps", "5"])
+    assert e.value.code == 2 and "nope" in capsys.readouterr().err

@@ -91,6 +91,9 @@ def _bench_parser(sub) -> None:
     p.add_argument("--warmup", type=int, default=250)
     p.add_argument("--json", type=Path, default=None, metavar="FILE")
     p.add_argument("--plant", default="nominal", metavar="SPEC", help=PLANT_HELP)
+    p.add_argument("--against", default=None, metavar="NAME",
+                   help="also time this controller, a step of each in turn, and report "
+                   "the ratio of the two steps (total_ratio)")  # fmt: skip
     p.add_argument(
         "--serve",
         action="store_true",
@@ -265,6 +268,8 @@ def _cmd_bench(args, parser) -> int:
 
     try:
         get_spec(args.controller)
+        if args.against is not None:
+            get_spec(args.against)
         parse_plant(args.plant)
         if args.steps < 1 or args.warmup < 0:
             raise ValueError(
@@ -272,7 +277,8 @@ def _cmd_bench(args, parser) -> int:
             )
     except ValueError as e:
         parser.error(str(e))
-    out = run_bench(args.controller, args.steps, args.warmup, plant=args.plant)
+    out = run_bench(args.controller, args.steps, args.warmup, plant=args.plant,
+                    against=args.against)  # fmt: skip
     return _emit_json(out, args.json)
 
 
