@@ -82,11 +82,6 @@ def zero_policy(obs_dim: int, act_dim: int) -> NumpyPolicy:
     return NumpyPolicy([np.zeros((act_dim, obs_dim))], [np.zeros(act_dim)], obs_dim, act_dim)
 
 
-def plant_theta(params, viscous: bool = False) -> np.ndarray:
-    """The plant's true sizes along the mismatch basis (privileged)."""
-    return plant_sizes(params, viscous)
-
-
 def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
     """What the learned action should do at the prepared step, as ``(label, gain)``: the
     student is fitted so that ``gain * tanh(net(obs))`` matches ``label``. For a ``torque``
@@ -101,7 +96,7 @@ def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
     if rcfg.action in PLANT_ACTIONS:
         terms = list(rcfg.plant_terms)
         theta = agent.adaptive.theta
-        err = (plant_theta(env.loop.plant_params, rcfg.viscous_basis) - theta)[terms]
+        err = (plant_sizes(env.loop.plant_params, rcfg.viscous_basis) - theta)[terms]
         if rcfg.action == "plant-scale":
             gain = rcfg.plant_correction(np.ones(act_dim), theta)
             reach = limit * np.abs(gain)
