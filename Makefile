@@ -39,7 +39,7 @@ ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
 PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 # Out-of-family references (the estimator issue): the classical predictor, the agent's
 # estimator and the network alone, with and without the residual, and the floor.
-OOF := extrapolate drrl-nominal drrl-nominal-lstm drrl-nominal-ff drrl oracle-ahead
+OOF := extrapolate drrl-nominal drrl-nominal-lstm drrl-nominal-ff drrl oracle-ahead oracle-ahead-ff
 # Follower plants the agent's model does not know (the mismatch issue).
 PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2real
 # Plants that no other table and no training range names (outside the training ranges, or a

@@ -100,3 +100,20 @@ def test_a_deployed_controller_needs_no_training_stack(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "IMPORTED []" in out.stdout, out.stdout
     assert (tmp_path / "results.json").is_file()
+
+
+def test_with_the_true_leader_the_friction_feed_forward_removes_most_of_the_error():
+    """Known answer: with the true leader state the paper's law is left with the Coulomb
+    friction it does not model (about 1.4 mm on a slow circle); fed forward, the same law
+    tracks to a few hundredths of a millimetre. What is left above ``oracle-ahead-ff`` on
+    such a path is the estimator's."""
+    from drrl_core import evaluate as ev
+    from drrl_core.channel import parse_delay
+
+    cfg = LoopCfg(delay=parse_delay("paper-var"))
+    steps = 1500
+    path = ev.PathCache().get("circle:0.1:0.2", 0, steps, cfg.period_s)[0]
+    err = {c: simulate(c, cfg, path, steps, 0).metrics["mean_m"]
+           for c in ("oracle-ahead", "oracle-ahead-ff")}  # fmt: skip
+    assert err["oracle-ahead"] > 5e-4
+    assert err["oracle-ahead-ff"] < 0.1 * err["oracle-ahead"]

@@ -8,6 +8,7 @@ from dataclasses import replace
 from drrl_core.controllers.base import Controller
 from drrl_core.controllers.nominal import NominalAgent
 from drrl_core.controllers.registry import AgentContext, register
+from drrl_core.dynamics import ArmDynamics, DynamicsCfg
 from drrl_core.estimators import HoldEstimator, KalmanExtrapolator, OracleEstimator
 
 
@@ -33,6 +34,14 @@ def _oracle(ctx: AgentContext) -> Controller:
           "(now + action delay): the lower bound of this loop", privileged=True)  # fmt: skip
 def _oracle_ahead(ctx: AgentContext) -> Controller:
     return NominalAgent("oracle-ahead", OracleEstimator(ahead=True), ctx.nominal, ctx.dyn())
+
+
+@register("oracle-ahead-ff", "oracle-ahead whose law also feeds the identified Coulomb "
+          "friction forward: the lower bound of drrl-nominal-ff's and drrl's law",
+          privileged=True)  # fmt: skip
+def _oracle_ahead_ff(ctx: AgentContext) -> Controller:
+    dyn = ArmDynamics(DynamicsCfg(law_friction=True))
+    return NominalAgent("oracle-ahead-ff", OracleEstimator(ahead=True), ctx.nominal, dyn)
 
 
 @register("extrapolate", "Eq. (3)-(4) on a constant-acceleration Kalman filter per joint, "

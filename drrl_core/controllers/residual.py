@@ -295,13 +295,25 @@ class AdaptiveCancel:
     against the sag, whose rate correlates with the disturbance it answers) must not read
     as a lag; it weighs about 20 at rest (`mass:1.2` read 0.23 of link mass without it)."""
 
+    VISCOUS_RIDGE = 2.0
+    """A prior toward the model's viscous friction, worth about 0.1 s of a 0.5 Hz circle's
+    viscous equations and 1 s of a 0.2 Hz one's: on the nominal plant a slow path's small,
+    poorly excited velocities read as -0.17 of the model's viscous friction without it
+    (-0.05 with it), which the cancel then took away. With it `drrl-nominal-adapt` fell on
+    every cell of a one-seed check (slow circle 0.31 -> 0.22 mm under `paper-var`,
+    `damping:3` 4.68 -> 4.62 on `lissajous`), although it shrinks a real viscous term
+    (tripled damping reads 1.5 of its 2 on the fast circle)."""
+
     def __init__(self, basis: MismatchBasis, period_s: float, joints: int = N):
         self.basis = basis
         self.period_s = period_s
         self.joints = joints
         """The least squares reads the equations of the first ``joints`` joints."""
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
-        self._ridge = np.diag([self.RIDGE] * basis.n + [self.LAG_RIDGE])
+        ridge = [self.RIDGE] * basis.n
+        if basis.viscous:
+            ridge[3] = self.VISCOUS_RIDGE
+        self._ridge = np.diag(ridge + [self.LAG_RIDGE])
         self._theta_range = THETA_RANGE[: basis.n]
 
     def reset(self, n: int) -> None:
