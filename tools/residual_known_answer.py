@@ -9,8 +9,9 @@ two (Coulomb and viscous apart) and its least squares reading the equations of a
 joints or of joints 1-6. The plants: the nominal one, doubled friction (Coulomb and viscous
 +1.0 each), doubled Coulomb friction alone (the viscous part unchanged) and tripled viscous
 friction alone (+2.0). ``lissajous``, ``paper-var``, seed 0; the reading is the mean of
-theta and the error the mean TCP error, both after the first 2 s. The shipped design is
-two columns on joints 1-6.
+theta and the error the mean TCP error, both after the first 2 s. The four column designs
+run without the viscous column's prior (``AdaptiveCancel.VISCOUS_RIDGE`` set to the other
+columns' ``RIDGE`` for the arm); the shipped design is two columns on joints 1-6 with it.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from drrl_core.controllers import AgentContext
 from drrl_core.controllers.mismatch_basis import plant_sizes
 from drrl_core.controllers.residual import (
     LEARNED_RESIDUAL,
+    AdaptiveCancel,
     ResidualAgent,
     agent_dynamics,
     make_estimator,
@@ -37,24 +39,31 @@ from drrl_core.threads import limit_threads
 
 PLANTS = ("nominal", "friction:2", "friction:2+damping:0.5", "damping:3")
 DESIGNS = (
-    # (name, viscous column, joints read)
-    ("one friction column, 7 joints (the previous cancel)", False, 7),
-    ("one friction column, joints 1-6", False, 6),
-    ("Coulomb and viscous columns, 7 joints", True, 7),
-    ("Coulomb and viscous columns, joints 1-6 (shipped)", True, 6),
+    # (name, viscous column, joints read, the viscous column's prior)
+    ("one friction column, 7 joints (the previous cancel)", False, 7, False),
+    ("one friction column, joints 1-6", False, 6, False),
+    ("Coulomb and viscous columns, 7 joints", True, 7, False),
+    ("Coulomb and viscous columns, joints 1-6", True, 6, False),
+    ("Coulomb and viscous columns, joints 1-6, viscous prior (shipped)", True, 6, True),
 )
 SKIP_S = 2.0
 
 
-def run_arm(plant: str, viscous: bool, joints: int, duration_s: float) -> dict:
+def run_arm(plant: str, viscous: bool, joints: int, prior: bool, duration_s: float) -> dict:
     cfg = EvalCfg(controllers=("drrl-nominal-adapt",), delays=("paper-var",), plants=(plant,),
                   duration_s=duration_s)  # fmt: skip
     loop_cfg = cfg.loop_cfg(cfg.delays[0], cfg.plants[0])
     path, _ = PathCache().get(cfg.trajectory, 0, cfg.num_steps, loop_cfg.period_s)
     ctx = AgentContext.for_loop(loop_cfg)
     rcfg = replace(LEARNED_RESIDUAL, viscous_basis=viscous, cancel_joints=joints)
-    agent = ResidualAgent("known-answer", make_estimator("lstm", ctx), ctx.nominal,
-                          agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
+    shipped_ridge = AdaptiveCancel.VISCOUS_RIDGE
+    try:
+        if not prior:
+            AdaptiveCancel.VISCOUS_RIDGE = AdaptiveCancel.RIDGE  # read at construction
+        agent = ResidualAgent("known-answer", make_estimator("lstm", ctx), ctx.nominal,
+                              agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
+    finally:
+        AdaptiveCancel.VISCOUS_RIDGE = shipped_ridge
     loop = TeleopLoop(loop_cfg, agent, PathLeader(path))
     loop.reset(0)
     err, theta = [], []
@@ -80,10 +89,10 @@ def main() -> None:
     limit_threads()
     rows = []
     for plant in PLANTS:
-        for name, viscous, joints in DESIGNS:
-            r = run_arm(plant, viscous, joints, args.duration)
+        for name, viscous, joints, prior in DESIGNS:
+            r = run_arm(plant, viscous, joints, prior, args.duration)
             rows.append({"plant": plant, "design": name, **r})
-            print(f"{plant:24s} {name:52s} {r['mean_error_mm']:6.2f} mm  read {r['reading']} "
+            print(f"{plant:24s} {name:66s} {r['mean_error_mm']:6.2f} mm  read {r['reading']} "
                   f"(true {r['truth']})", flush=True)  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"trajectory": "lissajous", "delay": "paper-var", "seed": 0,
