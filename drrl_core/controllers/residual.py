@@ -300,9 +300,10 @@ class AdaptiveCancel:
     viscous equations and 1 s of a 0.2 Hz one's: on the nominal plant a slow path's small,
     poorly excited velocities read as -0.17 of the model's viscous friction without it
     (-0.05 with it), which the cancel then took away. With it `drrl-nominal-adapt` fell on
-    every cell of a one-seed check (slow circle 0.31 -> 0.22 mm under `paper-var`,
-    `damping:3` 4.68 -> 4.62 on `lissajous`), although it shrinks a real viscous term
-    (tripled damping reads 1.5 of its 2 on the fast circle)."""
+    every cell of a one-seed check but the nominal plant on `lissajous` (+0.006 mm): slow
+    circle 0.31 -> 0.22 mm under `paper-var`, `damping:3` 4.68 -> 4.62 on `lissajous`,
+    although it shrinks a real viscous term (tripled damping reads 1.5 of its 2 on the
+    fast circle)."""
 
     def __init__(self, basis: MismatchBasis, period_s: float, joints: int = N):
         self.basis = basis
