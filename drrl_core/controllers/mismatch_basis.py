@@ -43,6 +43,8 @@ COULOMB_UNIT = PlantParams(friction_scale=2.0, damping_scale=0.5)
 friction by friction x damping)."""
 VISCOUS_UNIT = PlantParams(damping_scale=2.0)
 """+100 % viscous friction; its column is D qd (the model's identified D), computed directly."""
+VISCOUS_COLUMN = N_BASIS
+"""The viscous column's index in theta (after payload, mass and Coulomb friction)."""
 
 
 def unit_plants(viscous: bool) -> tuple[PlantParams, ...]:
@@ -105,7 +107,7 @@ class MismatchBasis:
         for i, (m, d) in enumerate(self._plants):
             out[i] = inverse_nm(m, d, q, qd, qdd) - base
         if self.viscous:
-            out[3] = self.dyn.damping * qd
+            out[VISCOUS_COLUMN] = self.dyn.damping * qd
         return out, base
 
     def step(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:

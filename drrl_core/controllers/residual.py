@@ -33,7 +33,7 @@ from drrl_core.controllers import weights
 from drrl_core.controllers.innovation import InnovationTracker
 from drrl_core.controllers.lag_replay import LaggedReplay
 from drrl_core.controllers.learned import agent_estimator
-from drrl_core.controllers.mismatch_basis import MismatchBasis, unit_plants
+from drrl_core.controllers.mismatch_basis import VISCOUS_COLUMN, MismatchBasis, unit_plants
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
 from drrl_core.controllers.observation import (
     AGE_SCALE_PER_STEP,
@@ -313,7 +313,7 @@ class AdaptiveCancel:
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
         ridge = [self.RIDGE] * basis.n
         if basis.viscous:
-            ridge[3] = self.VISCOUS_RIDGE
+            ridge[VISCOUS_COLUMN] = self.VISCOUS_RIDGE
         self._ridge = np.diag(ridge + [self.LAG_RIDGE])
         self._theta_range = THETA_RANGE[: basis.n]
 
