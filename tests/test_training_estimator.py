@@ -190,6 +190,12 @@ def test_the_edge_reference_has_the_evaluation_curves_speed_and_not_its_path():
     assert validation_refs(_tiny()) == validation_refs(_tiny())[:3]
     assert validation_refs(_tiny(val_edge=True))[-1] == EDGE_REF
     assert validation_protocol(_tiny(val_edge=True)) != validation_protocol(_tiny())
+    six = _tiny(val_edge=True, val_edge_draws=6)
+    assert validation_refs(six)[3] == EDGE_REF and len(set(validation_refs(six))) == 9
+    protocols = {validation_protocol(_tiny(val_edge=True, val_edge_draws=n)) for n in (1, 2, 6)}
+    assert len(protocols) == 3  # a resume never keeps a best scored on other draws
+    with pytest.raises(ValueError, match="val_edge_draws must be an integer >= 1, got 0"):
+        _tiny(val_edge=True, val_edge_draws=0)
 
 
 @pytest.mark.slow
@@ -216,3 +222,52 @@ def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
         for name, f in (("shipped", WEIGHTS_DIR / "estimator.pt"), ("read", read))
     }
     assert score["shipped"] < 0.9 * score["read"], score
+
+
+def test_a_fine_tune_starts_from_its_init_and_keeps_its_normaliser(tmp_path, cache):
+    first = tmp_path / "first"
+    train(_tiny(updates=10), first, cache_dir=cache, log=lambda *a: None)
+    init_sd, _, init_meta = load_weights(first / "best.pt")
+    # Zero updates past the start: the fine-tune's best checkpoint is its init, to the bit,
+    # though its own seed draws another bank (and so another bank normaliser).
+    ft = tmp_path / "ft"
+    cfg = _tiny(updates=1, lr=1e-12, seed=5, init=str(first / "best.pt"))
+    train(cfg, ft, cache_dir=cache, log=lambda *a: None)
+    sd, _, meta = load_weights(ft / "best.pt")
+    assert meta["normaliser"] == init_meta["normaliser"]
+    assert meta["training"]["config"]["init"] == str(first / "best.pt")
+    for k in ("state_mean", "state_std", "delta_scale"):
+        assert torch.equal(sd[k], init_sd[k])
+    drift = max(float((sd[k] - init_sd[k]).abs().max()) for k in sd)
+    assert drift < 1e-6
+    # A different shape is refused before any bank is solved, naming what differs.
+    wide = _tiny(net=LSTMNetCfg(hidden=16, head_hidden=8, window_steps=8), init=cfg.init)
+    with pytest.raises(ValueError, match=r"different network .*'hidden': \(8, 16\)"):
+        train(wide, tmp_path / "wide", cache_dir=tmp_path / "no-cache", log=lambda *a: None)
+    assert not (tmp_path / "no-cache").exists()
+    with pytest.raises(ValueError, match="--init: estimator weights file not found"):
+        train(_tiny(init=str(tmp_path / "none.pt")), tmp_path / "none", cache_dir=cache)
+
+
+def test_cli_fine_tune_flags_reach_the_config(tmp_path, monkeypatch):
+    from app.devtools.cli import main
+    from drrl_core.training import estimator
+
+    seen = {}
+    monkeypatch.setattr(estimator, "train", lambda cfg, *a, **k: seen.setdefault("cfg", cfg) and {})
+    main(["train-estimator", "--out", str(tmp_path), "--init", "w.pt", "--lr", "2e-4",
+          "--teacher-decay", "0.99", "--updates", "3"])  # fmt: skip
+    c = seen["cfg"]
+    assert (c.init, c.lr, c.teacher_decay, c.updates) == ("w.pt", 2e-4, 0.99, 3)
+    assert PRESETS["cpu"].init is None
+    seen.clear()
+    main(["train-estimator", "--out", str(tmp_path), "--val-edge", "--val-edge-draws", "6"])
+    assert (seen["cfg"].val_edge, seen["cfg"].val_edge_draws) == (True, 6)
+
+
+def test_cli_edge_draws_without_the_edge_validation_are_refused(tmp_path, capsys):
+    from app.devtools.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["train-estimator", "--out", str(tmp_path), "--val-edge-draws", "6"])
+    assert e.value.code == 2 and "--val-edge-draws needs --val-edge" in capsys.readouterr().err

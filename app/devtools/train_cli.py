@@ -69,7 +69,16 @@ def train_estimator_parser(sub) -> None:
                    "(default 0: uniform over the rollout)")  # fmt: skip
     p.add_argument("--val-edge", action="store_true",
                    help="validate on the evaluation curve's speed too (a fourth reference) "
-                   "and keep the best checkpoint by the mean over all four")  # fmt: skip
+                   "and keep the best checkpoint by the mean over every reference")  # fmt: skip
+    p.add_argument("--val-edge-draws", type=int, default=None, metavar="N",
+                   help="with --val-edge: N draws of the fast reference (default 1)")  # fmt: skip
+    p.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
+                   help="fine-tune from this estimator weights file (same network shape; "
+                   "its normaliser is kept)")  # fmt: skip
+    p.add_argument("--lr", type=float, default=None, help="override the preset's learning rate")
+    p.add_argument("--teacher-decay", type=float, default=None, metavar="F",
+                   help="per-update factor of the teacher-forcing probability (a fine-tune: "
+                   "small, to roll out freely at once)")  # fmt: skip
     add_device_flag(p)
     add_run_flags(p, "weights", "runs/estimator", None, "last.pt")
     p.set_defaults(func=cmd_train_estimator)
@@ -149,7 +158,13 @@ def cmd_train_estimator(args, parser) -> int:
     over = {k: v for k, v in (("seed", args.seed), ("updates", args.updates),
                               ("device", args.device), ("read_weight", args.read_weight),
                               ("max_wall_min", args.max_wall_min),
-                              ("val_edge", args.val_edge or None)) if v is not None}  # fmt: skip
+                              ("val_edge", args.val_edge or None), ("lr", args.lr),
+                              ("val_edge_draws", args.val_edge_draws),
+                              ("teacher_decay", args.teacher_decay),
+                              ("init", None if args.init is None else str(args.init)))
+            if v is not None}  # fmt: skip
+    if args.val_edge_draws is not None and not args.val_edge:
+        parser.error("--val-edge-draws needs --val-edge")
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
     except ValueError as e:

@@ -31,7 +31,14 @@ from drrl_core.controllers import learned
 from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.weights import ESTIMATOR_FILE
 from drrl_core.estimators.lstm import FastARLSTM
-from drrl_core.estimators.lstm_net import LSTMNetCfg, build_torch_net, load_weights, save_weights
+from drrl_core.estimators.lstm_net import (
+    LSTMNetCfg,
+    Normaliser,
+    WeightsError,
+    build_torch_net,
+    load_weights,
+    save_weights,
+)
 from drrl_core.evaluate import LOOKAHEAD_STEPS, simulate
 from drrl_core.loop import LoopCfg
 from drrl_core.timing import CONTROL_PERIOD_S, steps_of
@@ -46,11 +53,16 @@ VALIDATION_REFS = (f"figure8/seed{VALIDATION_SEEDS[0]}",
                    f"random-reaches/seed{VALIDATION_SEEDS[1]}")  # fmt: skip
 VALIDATION_PROTOCOL = 3  # bumped when the validation's meaning changes (resume resets best)
 EDGE_SEED = 300
-EDGE_REF = f"edge-lissajous/seed{EDGE_SEED}"
+EDGE_REF = f"edge-lissajous/seed{EDGE_SEED}"  # edge_ref(0)
 """The validation's optional fourth reference (``TrainCfg.val_edge``): the training
 Lissajous family near its fast end, at the evaluation curve's speed (:func:`edge_lissajous`)."""
 EDGE_PROTOCOL = 4
-"""The validation protocol with :data:`EDGE_REF` among the references."""
+"""The validation protocol with :data:`EDGE_REF` among the references (one draw)."""
+
+
+def edge_ref(draw: int) -> str:
+    """The name of the fast edge reference of ``draw`` (numpy seed ``EDGE_SEED + draw``)."""
+    return f"edge-lissajous/seed{EDGE_SEED + draw}"
 
 
 BANK_FIELDS = tuple(f"bank_{k}" for k in FAMILIES)
@@ -118,6 +130,15 @@ class TrainCfg:
     weights on all four read 51-56 % worse on the evaluation curve (README, "The estimator"):
     a help, not yet a predictor. Off by default: the shipped weights were chosen without it,
     and their command still reproduces them."""
+    val_edge_draws: int = 1
+    """Edge references drawn with ``val_edge`` (``--val-edge-draws``; numpy seeds 300 to
+    300 + N - 1). One draw ranked a seed 2 % ahead that read 51-56 % worse on the evaluation
+    curve; six ranked it, and the read-loss network, 12-14 % behind, the table's way
+    (``tools/estimator_fast_draws.py``; README, "The estimator")."""
+    init: str | None = None
+    """Fine-tune from this weights file (``--init``): its network (shape and normaliser,
+    which then replaces the bank's) is the starting point; None: fresh weights from ``seed``.
+    Its own command and budget are recorded in its .json; the run's adds to them."""
 
     def __post_init__(self) -> None:
         ints = ("rollout_steps", "batch", "updates", "streams", "refresh_every")
@@ -139,6 +160,12 @@ class TrainCfg:
             raise ValueError(
                 f"TrainCfg.lead_steps must be an integer >= 0, got {self.lead_steps!r}"
             )
+        if not (isinstance(self.val_edge_draws, int) and self.val_edge_draws >= 1):
+            raise ValueError(
+                f"TrainCfg.val_edge_draws must be an integer >= 1, got {self.val_edge_draws!r}"
+            )
+        if self.init is not None and not isinstance(self.init, str):
+            raise ValueError(f"TrainCfg.init must be a weights file path, got {self.init!r}")
         if not (0 < self.teacher_decay <= 1):
             raise ValueError(f"TrainCfg.teacher_decay must be in (0, 1], got {self.teacher_decay}")
         min_steps = self.net.window_steps + self.net.window_jitter_steps + self.rollout_steps + 80
@@ -170,6 +197,8 @@ class TrainCfg:
         for k in BANK_FIELDS[2:]:  # configs written before the operator families: none
             d.setdefault(k, 0)
         d.setdefault("read_weight", 0.0)  # configs written before the read loss: uniform
+        d.setdefault("val_edge_draws", 1)  # configs written before several draws: one
+        d.setdefault("init", None)  # configs written before fine-tuning: fresh weights
         return cls(**d)
 
 
@@ -225,21 +254,26 @@ def edge_lissajous(rng: np.random.Generator) -> references.Reference:
 
 
 def validation_refs(cfg: TrainCfg) -> tuple[str, ...]:
-    """The names of the validation's references (:data:`EDGE_REF` last, with ``val_edge``)."""
-    return VALIDATION_REFS + ((EDGE_REF,) if cfg.val_edge else ())
+    """The names of the validation's references (the edge draws last, with ``val_edge``;
+    the first is :data:`EDGE_REF`)."""
+    edges = tuple(edge_ref(i) for i in range(cfg.val_edge_draws)) if cfg.val_edge else ()
+    return VALIDATION_REFS + edges
 
 
-def validation_protocol(cfg: TrainCfg) -> int:
-    return EDGE_PROTOCOL if cfg.val_edge else VALIDATION_PROTOCOL
+def validation_protocol(cfg: TrainCfg) -> int | str:
+    """What a checkpoint's best score was measured by (resume keeps it only if the same)."""
+    if not cfg.val_edge:
+        return VALIDATION_PROTOCOL
+    return EDGE_PROTOCOL if cfg.val_edge_draws == 1 else f"{EDGE_PROTOCOL}x{cfg.val_edge_draws}"
 
 
 def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, ik.LeaderPath]]:
     """A figure-8, a randomized Lissajous curve and operator reaches (and, with
-    ``val_edge``, the fast :func:`edge_lissajous`), from seeds the evaluation never
-    uses."""
+    ``val_edge``, ``val_edge_draws`` of the fast :func:`edge_lissajous`), from seeds the
+    evaluation never uses."""
     steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
     names = list(validation_refs(cfg))
-    tag = "e" if cfg.val_edge else ""
+    tag = ("e" if cfg.val_edge_draws == 1 else f"e{cfg.val_edge_draws}") if cfg.val_edge else ""
     cache = cache_dir / f"val_paths_v3{tag}_T{steps}.npz" if cache_dir is not None else None
     if cache is not None and cache.is_file():
         return list(zip(names, load_paths(cache)[0], strict=True))
@@ -250,7 +284,8 @@ def validation_paths(cfg: TrainCfg, cache_dir: Path | None) -> list[tuple[str, i
         references.random_reaches(np.random.default_rng([VALIDATION_SEEDS[1], 0x12])),
     ]
     if cfg.val_edge:
-        refs.append(edge_lissajous(np.random.default_rng([EDGE_SEED, 0x13])))
+        refs += [edge_lissajous(np.random.default_rng([EDGE_SEED + i, 0x13]))
+                 for i in range(cfg.val_edge_draws)]  # fmt: skip
     paths = [ik.solve_path(r, steps, CONTROL_PERIOD_S, solver) for r in refs]
     if cache is not None:
         save_paths(cache, paths, names)
@@ -301,13 +336,16 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
         cfg = TrainCfg.from_dict({**saved.to_dict(), **budget})
     rd.write_json("config.json", cfg.to_dict())
 
+    init_sd, init_norm = _initial_weights(cfg)  # first: a bad --init fails before the bank
     bank = solve_bank(
         cfg, cache_dir, progress=lambda i, n: log(f"IK bank {i}/{n}") if i % 12 == 0 else None
     )
-    norm = normaliser_from_bank(bank)
+    norm = init_norm or normaliser_from_bank(bank)
     torch.manual_seed(cfg.seed)
     device = run.pick_device(cfg.device)
     net = build_torch_net(cfg.net, norm).to(device)
+    if init_sd is not None:
+        net.load_state_dict(init_sd)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     rng = np.random.default_rng([cfg.seed, 0x7A1])
     update, prior_s, validated = 0, 0.0, -1
@@ -396,6 +434,22 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
                "best": best.info, "seed": cfg.seed}  # fmt: skip
     rd.write_json("summary.json", summary)
     return summary
+
+
+def _initial_weights(cfg: TrainCfg) -> tuple[dict | None, Normaliser | None]:
+    """(state dict, normaliser) to start from: ``cfg.init``'s, or (None, None). The
+    init's network must have ``cfg.net``'s shape (a ``ValueError`` names what differs)."""
+    if cfg.init is None:
+        return None, None
+    try:
+        sd, net_cfg, meta = load_weights(Path(cfg.init))
+    except WeightsError as e:
+        raise ValueError(f"--init: {e}") from None
+    if net_cfg != cfg.net:
+        diff = {k: (v, getattr(cfg.net, k)) for k, v in asdict(net_cfg).items()
+                if getattr(cfg.net, k) != v}  # fmt: skip
+        raise ValueError(f"--init: {cfg.init} is a different network (its, this run's): {diff}")
+    return sd, Normaliser(**meta["normaliser"])
 
 
 def _meta(cfg: TrainCfg, best_info: dict, update: int, wall_s: float) -> dict:
