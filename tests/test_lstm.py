@@ -20,6 +20,7 @@ from drrl_core.estimators.lstm_net import (
     load_weights,
     save_weights,
 )
+from drrl_core.training.estimator_data import kalman_stream
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 
@@ -27,15 +28,20 @@ Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 def _norm():
     rng = np.random.default_rng(3)
     return Normaliser(
-        rng.normal(size=14) * 0.3, rng.uniform(0.2, 1.0, 14), rng.uniform(1e-3, 1e-2, 14)
+        rng.normal(size=14) * 0.3,
+        rng.uniform(0.2, 1.0, 14),
+        rng.uniform(1e-3, 1e-2, 14),
+        rng.uniform(0.1, 0.5, 7),
     )
 
 
-@pytest.fixture(params=[(16, 1), (12, 2)], ids=["1layer", "2layers"])
+@pytest.fixture(params=[(16, 1, False), (12, 2, False), (16, 1, True)],
+                ids=["1layer", "2layers", "kalman"])  # fmt: skip
 def net_cfg(request):
     torch.manual_seed(0)
-    h, layers = request.param
-    cfg = LSTMNetCfg(hidden=h, layers=layers, head_hidden=10, window_steps=6, window_jitter_steps=3)
+    h, layers, kalman = request.param
+    cfg = LSTMNetCfg(hidden=h, layers=layers, head_hidden=10, window_steps=6,
+                     window_jitter_steps=3, kalman_inputs=kalman)  # fmt: skip
     net = build_torch_net(cfg, _norm())
     with torch.no_grad():  # make the increment large enough to see in comparisons
         net.log_alpha.fill_(math.log(3.0))
@@ -43,28 +49,30 @@ def net_cfg(request):
 
 
 def test_shapes(net_cfg):
-    net, _ = net_cfg
-    out = net(torch.randn(5, 9, INPUT_DIM), torch.randn(5, 7))
+    net, cfg = net_cfg
+    n = cfg.input_dim
+    assert n == INPUT_DIM + (7 if cfg.kalman_inputs else 0)
+    out = net(torch.randn(5, 9, n), torch.randn(5, 7))
     assert out.shape == (5, 7, STATE_DIM)
-    tf = net(torch.randn(5, 9, INPUT_DIM), torch.randn(5, 7), torch.randn(5, 7, 14), 0.5)
+    tf = net(torch.randn(5, 9, n), torch.randn(5, 7), torch.randn(5, 7, 14), 0.5)
     assert tf.shape == (5, 7, STATE_DIM)
 
 
 def test_zero_head_output_leaves_state_unchanged(net_cfg):
     """Eq. (8): s_k = s_{k-1} + alpha v_k, so v = 0 must keep the anchor's state."""
-    net, _ = net_cfg
+    net, cfg = net_cfg
     with torch.no_grad():
         net.head[2].weight.zero_()
         net.head[2].bias.zero_()
         net.skip.weight.zero_()
-    win = torch.randn(3, 6, INPUT_DIM)
+    win = torch.randn(3, 6, cfg.input_dim)
     out = net(win, torch.randn(3, 4))
     assert torch.allclose(out, win[:, -1:, :STATE_DIM].expand(-1, 4, -1))
 
 
 def test_alpha_scales_the_increment(net_cfg):
-    net, _ = net_cfg
-    win, om = torch.randn(2, 5, INPUT_DIM), torch.randn(2, 1)
+    net, cfg = net_cfg
+    win, om = torch.randn(2, 5, cfg.input_dim), torch.randn(2, 1)
     d1 = net(win, om)[:, 0] - win[:, -1, :STATE_DIM]
     with torch.no_grad():
         net.log_alpha.add_(math.log(2.0))
@@ -76,8 +84,8 @@ def test_alpha_scales_the_increment(net_cfg):
 def test_full_teacher_forcing_feeds_the_truth(net_cfg):
     """With teacher probability 1, step i's prediction depends on the truth, not on step
     i-1's prediction: changing the truth at i-1 changes step i only from there on."""
-    net, _ = net_cfg
-    win, om, tgt = torch.randn(2, 5, INPUT_DIM), torch.randn(2, 6), torch.randn(2, 6, 14)
+    net, cfg = net_cfg
+    win, om, tgt = torch.randn(2, 5, cfg.input_dim), torch.randn(2, 6), torch.randn(2, 6, 14)
     a = net(win, om, tgt, 1.0)
     tgt2 = tgt.clone()
     tgt2[:, 2] += 1.0
@@ -90,7 +98,7 @@ def test_fast_path_matches_torch(net_cfg):
     net, cfg = net_cfg
     fast = FastARLSTM(net.state_dict(), cfg)
     g = torch.Generator().manual_seed(1)
-    win = torch.randn(1, 20, INPUT_DIM, generator=g, dtype=torch.float64)
+    win = torch.randn(1, 20, cfg.input_dim, generator=g, dtype=torch.float64)
     om = torch.randn(1, 30, generator=g, dtype=torch.float64)
     with torch.no_grad():
         ref = net.double()(win, om)[0].numpy()
@@ -115,7 +123,8 @@ def _stream(n, rng):
 def test_estimator_equals_the_torch_rollout_from_the_window(net_cfg):
     """At a re-anchor the estimate is the torch model's rollout from the window of the
     stream ending there (W to W + d - 1 ticks, as in training), ``age + lead`` steps from
-    the anchor (Sec. 3.1.2)."""
+    the anchor (Sec. 3.1.2); with ``kalman_inputs`` each input carries the acceleration of
+    the training data's Kalman filter (``kalman_stream``) at its anchor."""
     net, cfg = net_cfg
     net = net.double()
     fast = FastARLSTM(net.state_dict(), cfg)
@@ -124,8 +133,14 @@ def test_estimator_equals_the_torch_rollout_from_the_window(net_cfg):
     rng = np.random.default_rng(0)
     q, qd, sent = _stream(25, rng)
     lead = 5
+    kal = kalman_stream(q, qd, sent) / fast.accel_std if cfg.kalman_inputs else None
+    extra = (lambda k: kal[k] if k >= 0 else np.zeros(7)) if kal is not None else (
+        lambda k: np.zeros(0))  # fmt: skip
+    if kal is not None:
+        assert np.abs(kal).max() > 0.5  # the path accelerates: the input carries something
     # Before step 0 the stream is the rest state (the estimator pre-fills its encoders).
-    window = [np.concatenate([fast.normalise(Q0, np.zeros(7)), [cfg.omega_per_step]])] * 9
+    rest = np.concatenate([fast.normalise(Q0, np.zeros(7)), [cfg.omega_per_step], extra(-1)])
+    window = [rest] * 9
     anchor = -1
     checked = set()
     for k in range(25):
@@ -135,7 +150,7 @@ def test_estimator_equals_the_torch_rollout_from_the_window(net_cfg):
             anchor = j
         qa, qda = (Q0, np.zeros(7)) if anchor < 0 else (q[anchor], qd[anchor])
         e = est.estimate(EstimatorInput(k, _sample(qa, qda, anchor, k), lead))
-        x = np.concatenate([fast.normalise(qa, qda), [(k - anchor) * cfg.omega_per_step]])
+        x = np.concatenate([fast.normalise(qa, qda), [(k - anchor) * cfg.omega_per_step], extra(k)])
         window.append(x)
         if fresh and k > 3:  # a re-anchor this step
             age = k - anchor
@@ -158,7 +173,7 @@ def test_batched_cell_equals_single_cells(net_cfg):
     fast = FastARLSTM(net.state_dict(), cfg)
     rng = np.random.default_rng(2)
     h, c = rng.normal(size=(2, cfg.layers, 4, cfg.hidden))
-    x = rng.normal(size=INPUT_DIM)
+    x = rng.normal(size=cfg.input_dim)
     hb, cb = h.copy(), c.copy()
     fast.cell_batch(x, hb, cb)
     for m in range(4):

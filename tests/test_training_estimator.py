@@ -92,7 +92,7 @@ def test_the_read_mask_marks_the_steps_deployment_reads(cache):
     cfg = _tiny(rollout_steps=80, lead_steps=3, bank_duration_s=1.6, streams=1)
     bank = solve_bank(cfg, cache)
     buf = StreamBuffer(bank, normaliser_from_bank(bank), cfg, np.random.default_rng(0))
-    p, newest, events = buf.items[0]
+    p, newest, events, _ = buf.items[0]
     _, omega, _, read = buf.sample(64, cfg.net.window_steps)
     assert read.shape == (64, 80) and set(np.unique(read)) <= {0.0, 1.0}
     expected = set()
@@ -271,3 +271,40 @@ def test_cli_edge_draws_without_the_edge_validation_are_refused(tmp_path, capsys
     with pytest.raises(SystemExit) as e:
         main(["train-estimator", "--out", str(tmp_path), "--val-edge-draws", "6"])
     assert e.value.code == 2 and "--val-edge-draws needs --val-edge" in capsys.readouterr().err
+
+
+def test_the_kalman_stream_reads_a_constant_acceleration():
+    """Known answer: on q = q0 + a t^2 / 2 (per joint a), every newly fused sample moves the
+    filter's acceleration toward a; a tick holding an old sample keeps the last value."""
+    from drrl_core.training.estimator_data import kalman_stream
+
+    a = np.linspace(-2.0, 3.0, 7)
+    t = np.arange(600) * 0.004
+    q, qd = 0.1 + 0.5 * a * t[:, None] ** 2, a * t[:, None]
+    newest = np.maximum(np.arange(600) - 20, -1)
+    newest[300:310] = newest[299]  # an outage: no news for ten ticks
+    acc = kalman_stream(q, qd, newest)
+    assert np.all(acc[:21] == 0.0)  # nothing received yet: the filter rests
+    np.testing.assert_allclose(acc[-1], a, atol=0.02 * np.abs(a).max())
+    assert np.all(acc[300:310] == acc[299])
+
+
+def test_a_kalman_input_network_trains_and_runs_as_an_estimator(tmp_path, cache):
+    from drrl_core import ik
+    from drrl_core.controllers import learned
+    from drrl_core.estimators.lstm import FastARLSTM
+    from drrl_core.evaluate import simulate
+    from drrl_core.loop import LoopCfg
+    from drrl_core.references import parse_trajectory
+
+    net = LSTMNetCfg(hidden=8, head_hidden=8, window_steps=8, kalman_inputs=True)
+    cfg = _tiny(net=net, updates=12)
+    train(cfg, tmp_path, cache_dir=cache, log=lambda *a: None)
+    sd, net_cfg, meta = load_weights(tmp_path / "best.pt")
+    assert net_cfg.kalman_inputs and len(meta["normaliser"]["accel_std"]) == 7
+    assert sd["lstm.weight_ih_l0"].shape[1] == 22
+    fast = FastARLSTM(sd, net_cfg)
+    path = ik.solve_path(parse_trajectory("figure8", 0), 400, 0.004, ik.LeaderIK())
+    with learned.using_net(fast):
+        r = simulate("drrl-nominal-lstm", LoopCfg(), path, 300, 0)
+    assert r.metrics["steps"] == 300 and np.isfinite(r.metrics["mean_m"])

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 PLANT_HELP = ("the simulated follower (the agent's model stays nominal): nominal, sim2real, "
@@ -72,6 +73,9 @@ def train_estimator_parser(sub) -> None:
                    "and keep the best checkpoint by the mean over every reference")  # fmt: skip
     p.add_argument("--val-edge-draws", type=int, default=None, metavar="N",
                    help="with --val-edge: N draws of the fast reference (default 1)")  # fmt: skip
+    p.add_argument("--kalman-inputs", action="store_true",
+                   help="the network also reads the Kalman filter's acceleration at the "
+                   "anchor (a new network: not a fine-tune of the shipped one)")  # fmt: skip
     p.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
                    help="fine-tune from this estimator weights file (same network shape; "
                    "its normaliser is kept)")  # fmt: skip
@@ -167,6 +171,8 @@ def cmd_train_estimator(args, parser) -> int:
         parser.error("--val-edge-draws needs --val-edge")
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
+        if args.kalman_inputs:
+            cfg = replace(cfg, net=replace(cfg.net, kalman_inputs=True))
     except ValueError as e:
         parser.error(str(e))
 

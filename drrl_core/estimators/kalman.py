@@ -96,10 +96,14 @@ class KalmanExtrapolator:
         self.P = (np.eye(3) - K @ self._H) @ P
         self.t_step = j
 
-    def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
-        s = inp.sample
+    def observe(self, s) -> None:
+        """Fuse the sample ``s`` (a channel sample: ``sent_step``, ``q``, ``qd``) if it is
+        newer than every one fused so far; ``x`` is then the filtered state at its send time."""
         if s.sent_step > self.t_step:
             self._fuse(s.sent_step, s.q, s.qd)
+
+    def estimate(self, inp: EstimatorInput) -> LeaderEstimate:
+        self.observe(inp.sample)
         h = inp.step + inp.lead_steps - self.t_step
         if h <= 0:
             return LeaderEstimate(self.x[:, 0].copy(), self.x[:, 1].copy(), self.x[:, 2].copy())

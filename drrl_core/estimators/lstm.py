@@ -23,7 +23,10 @@ The horizon from the anchor is capped (``max_horizon_steps``: the maximum delay 
 lead); past it the estimate holds, so an outage stays safe. During the rollout the input's
 omega is the predicted state's age relative to the anchor's arrival tick (negative past
 "now"). The acceleration for Eq. (4)'s feed-forward is the rollout's last finite difference
-of qd.
+of qd. A network trained with ``kalman_inputs`` also reads the acceleration of a Kalman filter
+(:class:`~drrl_core.estimators.kalman.KalmanExtrapolator`, its own instance, fed the same
+samples) at the anchor, with every stream input and held through the rollout, as in
+training.
 
 ``FastARLSTM`` is the same network as fused numpy matrix-vector products (one ``tanh`` for
 all four gates, one stacked projection of each input for the gates, head and skip, alpha
@@ -40,7 +43,8 @@ import numpy as np
 
 from drrl_core.estimators.base import EstimatorInput, LeaderEstimate
 from drrl_core.estimators.blend import ReanchorBlend
-from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, LSTMNetCfg
+from drrl_core.estimators.kalman import KalmanExtrapolator
+from drrl_core.estimators.lstm_net import INPUT_DIM, KALMAN_DIM, STATE_DIM, LSTMNetCfg
 
 
 class FastARLSTM:
@@ -63,7 +67,7 @@ class FastARLSTM:
             b = sd[f"lstm.bias_ih_l{layer}"] + sd[f"lstm.bias_hh_l{layer}"]
             self.W.append(np.ascontiguousarray(w * gate_scale[:, None]))
             self.b.append(b * gate_scale)
-        n_in = [INPUT_DIM] + [H] * (cfg.layers - 1)
+        n_in = [cfg.input_dim] + [H] * (cfg.layers - 1)
         self._Wx = [w[:, :n] for w, n in zip(self.W, n_in, strict=True)]
         self._WhT = [np.ascontiguousarray(w[:, n:].T) for w, n in zip(self.W, n_in, strict=True)]
         W1, self.b1 = sd["head.0.weight"], sd["head.0.bias"]
@@ -72,6 +76,7 @@ class FastARLSTM:
         self.b2 = sd["head.2.bias"] * scale
         wskip = sd["skip.weight"] * scale[:, None]
         self.state_mean, self.state_std = sd["state_mean"], sd["state_std"]
+        self.accel_std = sd.get("accel_std")  # with kalman_inputs: the Kalman input's unit
         self._Wh = [np.ascontiguousarray(w[:, n:]) for w, n in zip(self.W, n_in, strict=True)]
         self._W1h = np.ascontiguousarray(W1[:, :H])
         # Every matrix that reads an input x (layer 0's gates, the head's first layer, the
@@ -133,23 +138,29 @@ class FastARLSTM:
     def normalise(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return (np.concatenate((q, qd)) - self.state_mean) / self.state_std
 
+    def kalman_input(self, qdd: np.ndarray) -> np.ndarray:
+        """The Kalman acceleration as the network reads it (empty without kalman_inputs)."""
+        if self.accel_std is None:
+            return np.zeros(0)
+        return np.asarray(qdd, float) / self.accel_std
+
     def denormalise(self, s: np.ndarray) -> np.ndarray:
         return s * self.state_std + self.state_mean
 
     def rollout(self, window: np.ndarray, omega_roll: np.ndarray) -> np.ndarray:
-        """The torch ``forward`` without teacher forcing, for one window (W, 15)."""
+        """The torch ``forward`` without teacher forcing, for one window (W, input_dim)."""
         h, c = self.zero_state()
         for x in window:
             h, c = self.cell(x, h, c)
         x = window[-1]
-        s = x[:STATE_DIM]
+        s, held = x[:STATE_DIM], x[INPUT_DIM:]
         out = []
         for i in range(len(omega_roll)):
             s = s + self.increment(h[-1], x)
             out.append(s)
             if i == len(omega_roll) - 1:
                 break
-            x = np.concatenate((s, omega_roll[i : i + 1]))
+            x = np.concatenate((s, omega_roll[i : i + 1], held))
             h, c = self.cell(x, h, c)
         return np.array(out)
 
@@ -204,8 +215,12 @@ class LSTMEstimator:
         self._anchor_step = -1  # the pre-filled start state counts as sent at step -1
         self._anchor = self.net.normalise(q0, np.zeros_like(q0))
         self._anchor_q, self._anchor_qd = q0.copy(), np.zeros_like(q0)
+        self._kf = KalmanExtrapolator(period_s=self._dt) if nc.kalman_inputs else None
+        if self._kf is not None:
+            self._kf.reset(q0)
+        self._held = self.net.kalman_input(np.zeros(KALMAN_DIM)) if self._kf else np.zeros(0)
         # Before step 0 the leader rests in q0: fill the encoders with that stream.
-        x_rest = np.concatenate((self._anchor, [self._w]))
+        x_rest = np.concatenate((self._anchor, [self._w], self._held))
         for t in range(-self._period, 0):
             self._encode(t, x_rest)
         self._start_rollout(0)
@@ -233,7 +248,9 @@ class LSTMEstimator:
     def _start_rollout(self, step: int) -> None:
         """Discard the old rollout and restart it at the anchor (Sec. 3.1.2)."""
         self._r_h, self._r_c = self._window_state(step)  # the window ending at the anchor
-        self._r_x = np.concatenate((self._anchor, [(step - self._anchor_step) * self._w]))
+        self._r_x = np.concatenate(
+            (self._anchor, [(step - self._anchor_step) * self._w], self._held)
+        )
         self._r_s = self._anchor
         self._r_prev = self._anchor
         self._r_len = 0  # steps rolled past the anchor
@@ -246,7 +263,7 @@ class LSTMEstimator:
         if self._r_len > 0:
             # The input of step i is the predicted state i with its age at the anchor tick.
             age = self._r_origin - (self._anchor_step + self._r_len)
-            self._r_x = np.concatenate((self._r_s, [age * self._w]))
+            self._r_x = np.concatenate((self._r_s, [age * self._w], self._held))
             px = self.net.project(self._r_x)
             self._r_h, self._r_c = self.net.cell_p(px, self._r_h, self._r_c)
         else:
@@ -273,8 +290,12 @@ class LSTMEstimator:
             self._anchor_step = s.sent_step
             self._anchor_q, self._anchor_qd = np.asarray(s.q, float), np.asarray(s.qd, float)
             self._anchor = self.net.normalise(self._anchor_q, self._anchor_qd)
+            if self._kf is not None:
+                self._kf.observe(s)
+                self._held = self.net.kalman_input(self._kf.x[:, 2])
         # The stream: the newest sample with its age now, one LSTM step per tick.
-        self._encode(k, np.concatenate((self._anchor, [(k - self._anchor_step) * self._w])))
+        age_in = [(k - self._anchor_step) * self._w]
+        self._encode(k, np.concatenate((self._anchor, age_in, self._held)))
         if new:
             self._start_rollout(k)
             self.rollouts += 1

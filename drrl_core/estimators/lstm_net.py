@@ -12,6 +12,12 @@ both to make a small CPU-trained network precise:
   kinematic part of the increment (q += qd dt) is a linear map of the input and needs no
   trip through the LSTM's saturating gates.
 
+With ``kalman_inputs`` every input also carries the Kalman filter's acceleration at the
+anchor (:mod:`drrl_core.estimators.kalman`, 7 numbers in units of the training data's
+acceleration spread ``accel_std``), held through the rollout: the estimator issue's "the
+Kalman filter's acceleration" as an input (its velocity is the sample's, which the input
+carries already).
+
 Inputs are normalised with joint-wise statistics saved with the weights. The real-time
 estimator (:mod:`drrl_core.estimators.lstm`) runs the same network as fused numpy products;
 torch is needed only to train and to read a weights file.
@@ -31,6 +37,7 @@ from drrl_core.timing import CONTROL_PERIOD_S
 
 STATE_DIM = 2 * NUM_JOINTS  # (q, qd)
 INPUT_DIM = STATE_DIM + 1  # (q, qd, omega)
+KALMAN_DIM = NUM_JOINTS  # the Kalman filter's acceleration at the anchor (kalman_inputs)
 OMEGA_UNIT_S = 0.1  # omega_s in units of 100 ms (Sec. 3.1.1)
 
 
@@ -57,6 +64,9 @@ class LSTMNetCfg:
     window_jitter_steps: int = 4
     """Windows are ``window_steps`` to ``window_steps + window_jitter_steps - 1`` long, in
     training and at run time (the staggered encoders of :class:`LSTMEstimator`)."""
+    kalman_inputs: bool = False
+    """Append the Kalman filter's acceleration at the anchor to every input (the module
+    doc). False: the paper's inputs (the shipped weights)."""
 
     def __post_init__(self) -> None:
         for k in ("hidden", "layers", "head_hidden", "window_steps", "window_jitter_steps"):
@@ -67,6 +77,12 @@ class LSTMNetCfg:
             raise ValueError(f"LSTMNetCfg.alpha_init must be > 0, got {self.alpha_init}")
         if not self.period_s > 0:
             raise ValueError(f"LSTMNetCfg.period_s must be > 0, got {self.period_s}")
+
+    @property
+    def input_dim(self) -> int:
+        """Numbers per input: (q, qd, omega), and the Kalman acceleration with
+        ``kalman_inputs``."""
+        return INPUT_DIM + (KALMAN_DIM if self.kalman_inputs else 0)
 
     @property
     def omega_per_step(self) -> float:
@@ -90,6 +106,9 @@ class Normaliser:
     """Standard deviation of (q, qd)."""
     delta_std: np.ndarray
     """Standard deviation of the one-step change of (q, qd): the unit of the increment."""
+    accel_std: np.ndarray | None = None
+    """Standard deviation of the joint accelerations (rad/s^2, 7 numbers): the unit of the
+    Kalman input (``kalman_inputs``); None without it."""
 
     def __post_init__(self) -> None:
         for k in ("state_mean", "state_std", "delta_std"):
@@ -99,6 +118,11 @@ class Normaliser:
             setattr(self, k, v)
         if np.any(self.state_std <= 0) or np.any(self.delta_std <= 0):
             raise ValueError("Normaliser state_std and delta_std must be > 0")
+        if self.accel_std is not None:
+            a = np.asarray(self.accel_std, dtype=np.float64)
+            if a.shape != (KALMAN_DIM,) or not np.all(np.isfinite(a) & (a > 0)):
+                raise ValueError(f"Normaliser.accel_std must be {KALMAN_DIM} finite numbers > 0")
+            self.accel_std = a
 
     @property
     def delta_scale(self) -> np.ndarray:
@@ -123,26 +147,32 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
         def __init__(self):
             super().__init__()
             self.cfg = cfg
-            self.lstm = nn.LSTM(INPUT_DIM, cfg.hidden, cfg.layers, batch_first=True)
+            n_in = cfg.input_dim
+            self.lstm = nn.LSTM(n_in, cfg.hidden, cfg.layers, batch_first=True)
             self.head = nn.Sequential(
-                nn.Linear(cfg.hidden + INPUT_DIM, cfg.head_hidden),
+                nn.Linear(cfg.hidden + n_in, cfg.head_hidden),
                 nn.Mish(),
                 nn.Linear(cfg.head_hidden, STATE_DIM),
             )
-            self.skip = nn.Linear(INPUT_DIM, STATE_DIM, bias=False)
+            self.skip = nn.Linear(n_in, STATE_DIM, bias=False)
             # alpha > 0 (Eq. 8): learned through its logarithm.
             self.log_alpha = nn.Parameter(torch.tensor(math.log(cfg.alpha_init)))
             f32 = torch.float32
             self.register_buffer("state_mean", torch.as_tensor(norm.state_mean, dtype=f32))
             self.register_buffer("state_std", torch.as_tensor(norm.state_std, dtype=f32))
             self.register_buffer("delta_scale", torch.as_tensor(norm.delta_scale, dtype=f32))
+            if cfg.kalman_inputs:
+                if norm.accel_std is None:
+                    raise ValueError("kalman_inputs needs the normaliser's accel_std")
+                self.register_buffer("accel_std", torch.as_tensor(norm.accel_std, dtype=f32))
 
         @property
         def alpha(self):
             return self.log_alpha.exp()
 
         def increment(self, h, x):
-            """Delta s_k = alpha * v_k (Eq. 8), normalised units; x is the input (B, 15)."""
+            """Delta s_k = alpha * v_k (Eq. 8), normalised units; x is the input (B, 15 or
+            22)."""
             v = self.head(torch.cat([h, x], dim=-1)) + self.skip(x)
             return self.alpha * v * self.delta_scale
 
@@ -169,8 +199,9 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
             return s * self.state_std + self.state_mean
 
         def forward(self, window, omega_roll, teacher=None, teacher_prob: float = 0.0):
-            """Encode ``window`` (B, W, 15; normalised (q, qd) and omega) and roll
-            ``omega_roll.shape[1]`` steps from its last sample (the anchor).
+            """Encode ``window`` (B, W, input_dim; normalised (q, qd), omega and, with
+            ``kalman_inputs``, the Kalman acceleration) and roll ``omega_roll.shape[1]``
+            steps from its last sample (the anchor), the anchor's Kalman input held.
 
             ``omega_roll[:, i]`` is the omega fed with the i-th predicted state. With
             ``teacher`` (B, H, 14) each input is the true state with probability
@@ -180,6 +211,7 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
             h, x = out[:, -1], window[:, -1]
             hs, cs = list(hn), list(cn)
             s = x[:, :STATE_DIM]
+            held = x[:, INPUT_DIM:]  # the anchor's Kalman acceleration (empty without)
             preds = []
             horizon = omega_roll.shape[1]
             for i in range(horizon):
@@ -191,7 +223,7 @@ def build_torch_net(cfg: LSTMNetCfg, norm: Normaliser):
                 if teacher is not None and teacher_prob > 0:
                     use = torch.rand(s.shape[0], 1, device=s.device) < teacher_prob
                     s = torch.where(use, teacher[:, i], s_next)
-                x = torch.cat([s, omega_roll[:, i : i + 1]], dim=-1)
+                x = torch.cat([s, omega_roll[:, i : i + 1], held], dim=-1)
                 h = self.cell(x, hs, cs)
             return torch.stack(preds, dim=1)
 
@@ -214,9 +246,10 @@ def save_weights(net, norm: Normaliser, cfg: LSTMNetCfg, path: Path, meta: dict 
 
 
 def _norm_dict(norm: Normaliser) -> dict:
-    return {
-        k: np.round(getattr(norm, k), 8).tolist() for k in ("state_mean", "state_std", "delta_std")
-    }
+    keys = ("state_mean", "state_std", "delta_std") + (
+        () if norm.accel_std is None else ("accel_std",)
+    )
+    return {k: np.round(getattr(norm, k), 8).tolist() for k in keys}
 
 
 def load_weights(path: Path):
@@ -242,7 +275,10 @@ def load_weights(path: Path):
         raise WeightsError(f"estimator weights file {path} is corrupt or unreadable: {e}") from e
     if not isinstance(sd, dict):
         raise WeightsError(f"estimator weights file {path} does not hold a state dict")
-    net = build_torch_net(cfg, norm)
+    try:
+        net = build_torch_net(cfg, norm)
+    except ValueError as e:
+        raise WeightsError(f"estimator config file {cfg_path} is unreadable: {e}") from e
     try:
         net.load_state_dict(sd)
     except RuntimeError as e:

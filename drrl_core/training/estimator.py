@@ -340,7 +340,7 @@ def train(cfg: TrainCfg, out: Path, resume: bool = False, cache_dir: Path | None
     bank = solve_bank(
         cfg, cache_dir, progress=lambda i, n: log(f"IK bank {i}/{n}") if i % 12 == 0 else None
     )
-    norm = init_norm or normaliser_from_bank(bank)
+    norm = init_norm or normaliser_from_bank(bank, cfg.net.kalman_inputs)
     torch.manual_seed(cfg.seed)
     device = run.pick_device(cfg.device)
     net = build_torch_net(cfg.net, norm).to(device)

@@ -15,12 +15,15 @@ never read.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Protocol
 
 import numpy as np
 
 from drrl_core.channel import PAPER_DELAYS, RECEIVERS, ChannelCfg, StateChannel
+from drrl_core.estimators.kalman import KalmanExtrapolator
 from drrl_core.estimators.lstm_net import INPUT_DIM, STATE_DIM, LSTMNetCfg, Normaliser
+from drrl_core.panda import NUM_JOINTS
 from drrl_core.timing import CONTROL_PERIOD_S
 
 
@@ -35,11 +38,32 @@ class StreamCfg(Protocol):
     lead_steps: int
 
 
-def normaliser_from_bank(bank: dict) -> Normaliser:
+def normaliser_from_bank(bank: dict, kalman_inputs: bool = False) -> Normaliser:
+    """Joint-wise statistics of the bank (with ``kalman_inputs``, its accelerations' spread
+    too: the unit of the Kalman input)."""
     s = np.concatenate([bank["q"], bank["qd"]], axis=-1).astype(np.float64)
     d = np.diff(s, axis=1).reshape(-1, STATE_DIM)
     s = s.reshape(-1, STATE_DIM)
-    return Normaliser(s.mean(0), s.std(0) + 1e-6, d.std(0) + 1e-9)
+    accel_std = None
+    if kalman_inputs:
+        qdd = d[:, NUM_JOINTS:] / CONTROL_PERIOD_S
+        accel_std = qdd.std(0) + 1e-6
+    return Normaliser(s.mean(0), s.std(0) + 1e-6, d.std(0) + 1e-9, accel_std)
+
+
+def kalman_stream(q: np.ndarray, qd: np.ndarray, newest: np.ndarray) -> np.ndarray:
+    """(T, 7): the acceleration of the deployed Kalman filter after it has fused the newest
+    sample of each tick (what :class:`~drrl_core.estimators.lstm.LSTMEstimator` feeds a
+    ``kalman_inputs`` network), from a filter at rest in ``q[0]``."""
+    kf = KalmanExtrapolator(period_s=CONTROL_PERIOD_S)
+    kf.reset(np.asarray(q[0], np.float64))
+    out = np.zeros((len(newest), q.shape[1]))
+    for k, a in enumerate(newest):
+        if a > kf.t_step:
+            kf.observe(SimpleNamespace(sent_step=int(a), q=q[a].astype(np.float64),
+                                       qd=qd[a].astype(np.float64)))  # fmt: skip
+        out[k] = kf.x[:, 2]
+    return out
 
 
 def anchor_stream(q: np.ndarray, qd: np.ndarray, delay: str, receiver: str, seed: int):
@@ -65,7 +89,10 @@ class StreamBuffer:
         self.s = ((s - norm.state_mean) / norm.state_std).astype(np.float32)  # (P, T, 14)
         self.T = self.s.shape[1]
         self.w = cfg.net.omega_per_step
-        self.items: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.accel_std = norm.accel_std if cfg.net.kalman_inputs else None
+        if cfg.net.kalman_inputs and self.accel_std is None:
+            raise ValueError("kalman_inputs needs the normaliser's accel_std")
+        self.items: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
         self._next = 0
         self._count = 0
         for _ in range(cfg.streams):
@@ -83,7 +110,11 @@ class StreamBuffer:
         lo = self.cfg.net.window_steps + self.cfg.net.window_jitter_steps - 2
         hi = self.T - self.cfg.rollout_steps - 1
         event = np.nonzero((np.diff(newest, prepend=-2) > 0) & (k >= lo) & (k < hi))[0]
-        item = (p, newest, event)
+        kal = None
+        if self.accel_std is not None:
+            acc = kalman_stream(self.q[p], self.qd[p], newest) / self.accel_std
+            kal = acc.astype(np.float32)
+        item = (p, newest, event, kal)
         if len(self.items) < self.cfg.streams:
             self.items.append(item)
         else:
@@ -91,21 +122,23 @@ class StreamBuffer:
             self._next = (self._next + 1) % self.cfg.streams
 
     def sample(self, batch: int, window_steps: int):
-        """(window (B, W, 15), omega_roll (B, H), target (B, H, 14), read (B, H)) as float32
-        arrays; ``read`` is 1 on the rollout steps deployment reads (the module doc)."""
+        """(window (B, W, input_dim), omega_roll (B, H), target (B, H, 14), read (B, H)) as
+        float32 arrays; ``read`` is 1 on the rollout steps deployment reads (the module doc)."""
         W, H = window_steps, self.cfg.rollout_steps
         idx = self.rng.integers(len(self.items), size=batch)
-        win = np.empty((batch, W, INPUT_DIM), np.float32)
+        win = np.empty((batch, W, self.cfg.net.input_dim), np.float32)
         omega = np.empty((batch, H), np.float32)
         tgt = np.empty((batch, H, STATE_DIM), np.float32)
         read = np.zeros((batch, H), np.float32)
         for b, i in enumerate(idx):
-            p, newest, event = self.items[i]
+            p, newest, event, kal = self.items[i]
             k = int(event[self.rng.integers(len(event))])
             ticks = np.arange(k - W + 1, k + 1)
             j = newest[ticks]
             win[b, :, :STATE_DIM] = self.s[p, np.maximum(j, 0)]
             win[b, :, STATE_DIM] = (ticks - j) * self.w
+            if kal is not None:
+                win[b, :, INPUT_DIM:] = kal[ticks]
             a = int(newest[k])
             age = k - a
             omega[b] = (age - 1 - np.arange(H)) * self.w
