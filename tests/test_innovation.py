@@ -146,40 +146,39 @@ def test_the_adaptive_cancel_reads_an_actuator_lag_as_a_lag_not_as_friction():
     assert rough.lag < nominal.lag + 0.03  # friction adds no lag to the start's reading
 
 
-def test_the_adaptive_cancel_reads_coulomb_and_viscous_friction_apart(monkeypatch):
+def test_the_adaptive_cancel_reads_coulomb_and_viscous_friction_apart():
     """Known answers of the least squares (theta = payload, mass, Coulomb, viscous; each
     scale - 1; the viscous column's prior off): doubled friction reads (1, 1), doubled
     Coulomb friction alone (1, 0), tripled viscous friction alone (0, 2). The wrist roll,
     which the cancel does not drive, stalls under a doubled friction, so the basis's sliding
     friction is not what its plant applies: read with the other six joints, Coulomb friction
     fell to a tenth of its size."""
-    from drrl_core.controllers.residual import AdaptiveCancel
-
-    monkeypatch.setattr(AdaptiveCancel, "VISCOUS_RIDGE", AdaptiveCancel.RIDGE)
-    both = _moving("friction:2").theta
+    both = _moving("friction:2", viscous_prior=False).theta
     assert both[2] == pytest.approx(1.0, abs=0.2) and both[3] == pytest.approx(1.0, abs=0.3)
-    coulomb = _moving("friction:2+damping:0.5").theta
+    coulomb = _moving("friction:2+damping:0.5", viscous_prior=False).theta
     assert coulomb[2] == pytest.approx(1.0, abs=0.2) and abs(coulomb[3]) < 0.3
-    viscous = _moving("damping:3").theta
+    viscous = _moving("damping:3", viscous_prior=False).theta
     assert abs(viscous[2]) < 0.2 and viscous[3] == pytest.approx(2.0, abs=0.3)
-    with_wrist = _moving("friction:2+damping:0.5", cancel_joints=7).theta
+    with_wrist = _moving("friction:2+damping:0.5", cancel_joints=7, viscous_prior=False).theta
     assert with_wrist[2] < 0.3
 
 
-def test_the_viscous_prior_keeps_a_slow_paths_reading_at_the_model(monkeypatch):
+def test_the_viscous_prior_keeps_a_slow_paths_reading_at_the_model():
     """On the nominal plant a slow circle's small velocities read as about -0.17 of the
     model's viscous friction without the prior; with it the reading stays near zero, and a
     tripled viscous friction still reads as most of its size (the prior shrinks it)."""
-    from drrl_core.controllers.residual import LEARNED_RESIDUAL, AdaptiveCancel
+    from dataclasses import replace
 
-    def viscous(plant: str, path_spec: str) -> float:
-        agent, _ = _run(plant, 1500, cancel=True, rcfg=LEARNED_RESIDUAL, path_spec=path_spec)
+    from drrl_core.controllers.residual import LEARNED_RESIDUAL
+
+    def viscous(plant: str, path_spec: str, prior: bool = True) -> float:
+        rcfg = replace(LEARNED_RESIDUAL, viscous_prior=prior)
+        agent, _ = _run(plant, 1500, cancel=True, rcfg=rcfg, path_spec=path_spec)
         return float(agent.adaptive.theta[3])
 
     assert abs(viscous("nominal", "circle:0.1:0.2")) < 0.08
     assert viscous("damping:3", "circle:0.15:0.5") > 1.2
-    monkeypatch.setattr(AdaptiveCancel, "VISCOUS_RIDGE", AdaptiveCancel.RIDGE)
-    assert viscous("nominal", "circle:0.1:0.2") < -0.12
+    assert viscous("nominal", "circle:0.1:0.2", prior=False) < -0.12
 
 
 def test_the_plant_action_is_the_basis_times_its_span_within_the_bound():

@@ -271,6 +271,9 @@ def test_cli_edge_draws_without_the_edge_validation_are_refused(tmp_path, capsys
     with pytest.raises(SystemExit) as e:
         main(["train-estimator", "--out", str(tmp_path), "--val-edge-draws", "6"])
     assert e.value.code == 2 and "--val-edge-draws needs --val-edge" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["train-estimator", "--out", str(tmp_path), "--init", "w.pt", "--ray"])
+    assert e.value.code == 2 and "Ray tasks are not sent" in capsys.readouterr().err
 
 
 def test_the_kalman_stream_reads_a_constant_acceleration():

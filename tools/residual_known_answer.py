@@ -10,7 +10,7 @@ joints or of joints 1-6. The plants: the nominal one, doubled friction (Coulomb 
 +1.0 each), doubled Coulomb friction alone (the viscous part unchanged) and tripled viscous
 friction alone (+2.0). ``lissajous``, ``paper-var``, seed 0; the reading is the mean of
 theta and the error the mean TCP error, both after the first 2 s. The four column designs
-run without the viscous column's prior (``AdaptiveCancel.VISCOUS_RIDGE`` set to the other
+run without the viscous column's prior (``ResidualCfg.viscous_prior`` off: the ridge of the other
 columns' ``RIDGE`` for the arm); the shipped design is two columns on joints 1-6 with it.
 """
 
@@ -27,7 +27,6 @@ from drrl_core.controllers import AgentContext
 from drrl_core.controllers.mismatch_basis import plant_sizes
 from drrl_core.controllers.residual import (
     LEARNED_RESIDUAL,
-    AdaptiveCancel,
     ResidualAgent,
     agent_dynamics,
     make_estimator,
@@ -55,15 +54,10 @@ def run_arm(plant: str, viscous: bool, joints: int, prior: bool, duration_s: flo
     loop_cfg = cfg.loop_cfg(cfg.delays[0], cfg.plants[0])
     path, _ = PathCache().get(cfg.trajectory, 0, cfg.num_steps, loop_cfg.period_s)
     ctx = AgentContext.for_loop(loop_cfg)
-    rcfg = replace(LEARNED_RESIDUAL, viscous_basis=viscous, cancel_joints=joints)
-    shipped_ridge = AdaptiveCancel.VISCOUS_RIDGE
-    try:
-        if not prior:
-            AdaptiveCancel.VISCOUS_RIDGE = AdaptiveCancel.RIDGE  # read at construction
-        agent = ResidualAgent("known-answer", make_estimator("lstm", ctx), ctx.nominal,
-                              agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
-    finally:
-        AdaptiveCancel.VISCOUS_RIDGE = shipped_ridge
+    rcfg = replace(LEARNED_RESIDUAL, viscous_basis=viscous, cancel_joints=joints,
+                   viscous_prior=prior)  # fmt: skip
+    agent = ResidualAgent("known-answer", make_estimator("lstm", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rcfg), rcfg)  # fmt: skip
     loop = TeleopLoop(loop_cfg, agent, PathLeader(path))
     loop.reset(0)
     err, theta = [], []

@@ -169,6 +169,9 @@ def cmd_train_estimator(args, parser) -> int:
             if v is not None}  # fmt: skip
     if args.val_edge_draws is not None and not args.val_edge:
         parser.error("--val-edge-draws needs --val-edge")
+    if args.init is not None and args.ray is not None:
+        parser.error("--init reads a file on this machine, which Ray tasks are not sent: "
+                     "fine-tune with local --workers")  # fmt: skip
     try:
         cfg = run.pick_preset(estimator.PRESETS, args.preset, **over)
         if args.kalman_inputs:

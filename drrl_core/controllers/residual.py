@@ -134,6 +134,10 @@ class ResidualCfg:
     (:func:`~drrl_core.controllers.mismatch_basis.unit_plants`): the adaptive cancel reads
     each, and ``plant_terms`` index 2 is the Coulomb part. Off: one friction column (the
     policies trained before it)."""
+    viscous_prior: bool = True
+    """With ``viscous_basis``: the adaptive cancel's prior toward the model's viscous
+    friction (:attr:`AdaptiveCancel.VISCOUS_RIDGE`). Off: that column's ridge is the
+    others' (the known-answer cases of the least squares alone)."""
     cancel_joints: int = N
     """The adaptive cancel's least squares reads the disturbance estimate of the first
     ``cancel_joints`` joints. 6: not the wrist roll, which the cancel does not drive: it is
@@ -305,7 +309,9 @@ class AdaptiveCancel:
     although it shrinks a real viscous term (tripled damping reads 1.5 of its 2 on the
     fast circle)."""
 
-    def __init__(self, basis: MismatchBasis, period_s: float, joints: int = N):
+    def __init__(self, basis: MismatchBasis, period_s: float, joints: int = N,
+                 viscous_ridge: float | None = None):  # fmt: skip
+        """``viscous_ridge``: the viscous column's ridge (None: :attr:`VISCOUS_RIDGE`)."""
         self.basis = basis
         self.period_s = period_s
         self.joints = joints
@@ -313,7 +319,7 @@ class AdaptiveCancel:
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
         ridge = [self.RIDGE] * basis.n
         if basis.viscous:
-            ridge[VISCOUS_COLUMN] = self.VISCOUS_RIDGE
+            ridge[VISCOUS_COLUMN] = self.VISCOUS_RIDGE if viscous_ridge is None else viscous_ridge
         self._ridge = np.diag(ridge + [self.LAG_RIDGE])
         self._theta_range = THETA_RANGE[: basis.n]
 
@@ -419,7 +425,8 @@ class ResidualAgent(NominalAgent):
         if uses_basis:
             basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps,
                                   rcfg.viscous_basis)  # fmt: skip
-            self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints)
+            ridge = None if rcfg.viscous_prior else AdaptiveCancel.RIDGE
+            self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints, ridge)
         self.lag_replay = None
         if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
                 and self.horizon_steps >= 1):  # fmt: skip
