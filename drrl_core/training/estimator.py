@@ -53,9 +53,6 @@ VALIDATION_REFS = (f"figure8/seed{VALIDATION_SEEDS[0]}",
                    f"random-reaches/seed{VALIDATION_SEEDS[1]}")  # fmt: skip
 VALIDATION_PROTOCOL = 3  # bumped when the validation's meaning changes (resume resets best)
 EDGE_SEED = 300
-EDGE_REF = f"edge-lissajous/seed{EDGE_SEED}"  # edge_ref(0)
-"""The validation's optional fourth reference (``TrainCfg.val_edge``): the training
-Lissajous family near its fast end, at the evaluation curve's speed (:func:`edge_lissajous`)."""
 EDGE_PROTOCOL = 4
 """The validation protocol with :data:`EDGE_REF` among the references (one draw)."""
 
@@ -63,6 +60,11 @@ EDGE_PROTOCOL = 4
 def edge_ref(draw: int) -> str:
     """The name of the fast edge reference of ``draw`` (numpy seed ``EDGE_SEED + draw``)."""
     return f"edge-lissajous/seed{EDGE_SEED + draw}"
+
+
+EDGE_REF = edge_ref(0)
+"""The validation's optional fourth reference (``TrainCfg.val_edge``): the training
+Lissajous family near its fast end, at the evaluation curve's speed (:func:`edge_lissajous`)."""
 
 
 BANK_FIELDS = tuple(f"bank_{k}" for k in FAMILIES)
