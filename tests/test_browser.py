@@ -127,6 +127,7 @@ def _diagnosis() -> str:
         pg = _DIAG[0]
         try:
             out.append(f"view_clients={pg.runner.view_clients} view_frames={pg.runner.view_frames}"
+                       f" view_hz={pg.runner.view_hz:.1f} view_lag_s={pg.runner.view_lag_s:.2f}"
                        f" rtf={pg.runner.realtime_factor:.2f}")  # fmt: skip
         except Exception as e:  # the diagnosis must not hide the failure
             out.append(f"no server counters: {e}")
@@ -299,6 +300,49 @@ def test_the_header_keeps_up_with_the_views_readout(page, playground):
     behind.sort()
     assert abs(behind[len(behind) // 2]) <= 0.5, behind  # the median
     assert max(abs(behind[0]), abs(behind[int(0.9 * len(behind))])) <= 1.0, behind
+
+
+READOUT_JS = """() => {
+  const view = document.getElementById('view').contentDocument;
+  return Array.from(view.querySelectorAll('p'))
+    .map(e => e.textContent).find(t => /^t [0-9.]+ s /.test(t)) ?? '';
+}"""
+
+
+def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, playground):
+    """A second page whose CPU is throttled 25x paints far slower than the view sends. The
+    view waits for it (app.view.lag): its readout stays within a few of its own frames of the
+    server (4-9 s here, at a frame every few seconds). Without the wait the queue only grew:
+    5, 34 then 118 s behind within the 45 s, three readings (36 s in CI, where the loop kept
+    real time and so the view its full rate)."""
+    import re
+
+    from app.view.pacer import VIEW_HZ
+
+    other = page.context.browser.new_page(viewport=VIEWPORT)
+    try:
+        other.goto(playground.url, timeout=60_000)
+        wait_for_robots(other)
+        cdp = other.context.new_cdp_session(other)
+        cdp.send("Emulation.setCPUThrottlingRate", {"rate": 25})
+        behind, rates = [], []
+        t_end = time.monotonic() + 45
+        while time.monotonic() < t_end:
+            readout = other.evaluate(READOUT_JS)  # slow itself on a throttled page
+            t_server = _api(playground, "GET", "/api/state")["t"]
+            m = re.search(r"^t ([0-9.]+) s", readout)
+            if m:
+                behind.append(t_server - float(m.group(1)))
+            rates.append(playground.runner.view_hz)
+            time.sleep(0.5)
+        last = behind[len(behind) // 2 :]
+        assert len(last) >= 5, behind
+        assert max(last) <= 15.0, behind
+        assert min(rates) < VIEW_HZ, rates  # the view slowed down for it
+    finally:
+        other.close()
+    # The throttled page gone, nothing holds the view back: its lag falls back.
+    _wait_for(lambda: playground.runner.view_lag_s < 1.0, timeout_s=30)
 
 
 HEADER_BOXES_JS = """() => {

@@ -25,13 +25,15 @@ def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
     assert len(measured) >= 5  # pd, hold, oracle, oracle-ahead, extrapolate at least
     for row in measured:
         assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms",
-                            "min_window_realtime_factor", "view_fps", "browser_fps"}  # fmt: skip
+                            "min_window_realtime_factor", "view_fps", "browser_fps",
+                            "view_lag_max_s"}  # fmt: skip
         # Never faster than real time on average, but a stall is made up at once: a 0.2 s
         # window may hold up to CATCH_UP_S more of steps (a new controller's first steps
         # stall the loop now and then, even after the settle).
         assert row["steps"] > 0 and 0 < row["realtime_factor"] <= 1.05 + CATCH_UP_S / 0.2
         # A run shorter than a window is one window; no browser, no painted frames.
         assert len(row["window_realtime_factors"]) == 1 and row["browser_fps"] is None
+        assert row["view_lag_max_s"] == 0.0  # no browser, nothing to wait for
     for row in res["controllers"].values():
         assert "error" not in row or "could not be built" in row["error"]
     assert res["view_frames"] > 0

@@ -1,6 +1,13 @@
 import pytest
 
-from app.view.pacer import DECIDE_EVERY_S, MIN_VIEW_HZ, VIEW_HZ, ViewPacer
+from app.view.pacer import (
+    DECIDE_EVERY_S,
+    LAG_BEHIND_S,
+    LAG_KEEPING_S,
+    MIN_VIEW_HZ,
+    VIEW_HZ,
+    ViewPacer,
+)
 
 _clock = {"t": 0.0}
 
@@ -29,6 +36,19 @@ def test_decisions_come_once_a_second_and_a_paused_loop_is_not_behind():
     assert 1.0 / p.period_s(0.5, 0.5) == VIEW_HZ  # too soon to decide
     assert 1.0 / p.period_s(0.5, 1.0) == VIEW_HZ / 2
     assert 1.0 / p.period_s(0.0, 2.0) == VIEW_HZ / 2 + 1.0  # paused (0): may rise
+
+
+def test_a_browser_behind_the_view_halves_it_even_while_the_loop_keeps_real_time():
+    p = ViewPacer()
+    p.period_s(1.0, 0.0)
+    assert 1.0 / p.period_s(1.0, 1.0, lag_s=LAG_BEHIND_S + 0.1) == VIEW_HZ / 2
+    assert 1.0 / p.period_s(1.0, 2.0, lag_s=LAG_BEHIND_S + 0.1) == VIEW_HZ / 4
+    # Between the two marks: held; at or below the lower one: a step up again.
+    mid = (LAG_BEHIND_S + LAG_KEEPING_S) / 2
+    assert 1.0 / p.period_s(1.0, 3.0, lag_s=mid) == VIEW_HZ / 4
+    assert 1.0 / p.period_s(1.0, 4.0, lag_s=LAG_KEEPING_S) == VIEW_HZ / 4 + 1.0
+    # A paused loop with a lagging browser is behind too.
+    assert 1.0 / p.period_s(0.0, 5.0, lag_s=LAG_BEHIND_S + 0.1) == (VIEW_HZ / 4 + 1.0) / 2
 
 
 def test_bad_bounds_are_refused_by_name():

@@ -10,6 +10,7 @@ Each controller's run is cut into windows of ``window_s`` (5 s by default): the 
 issue's target is the worst window, not the mean. Beside each window's real-time factor
 stand the view's own frame rates: the frames the server drew (``view_fps``) and those the
 browser painted (``browser_fps``); they may drop when the machine is short, the loop may not.
+``view_lag_max_s`` is the most the browser's view ran behind the server (app.view.lag).
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
     k0, w0 = _fresh_steps(pg)
     d0 = pg.runner.divergences
     v0, b0 = pg.runner.view_frames, page_frames(page)
-    windows = _windows(pg, duration_s, window_s)
+    windows, lag_max_s = _windows(pg, duration_s, window_s)
     # A run too short to see a published step (a busy machine, a controller still building)
     # is extended until one shows, up to 5 s more.
     while pg.runner.total_steps == k0 and time.perf_counter() - w0 < duration_s + 5:
@@ -109,6 +110,7 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
         "window_realtime_factors": windows,
         "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
         "browser_fps": None if page is None else (page_frames(page) - b0) / (w1 - w0),
+        "view_lag_max_s": lag_max_s,
         "steps": k1 - k0,
         "divergences": d1 - d0,
         "step_cost_median_ms": m["step_cost_median_ms"],
@@ -138,19 +140,26 @@ def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: fl
             return
 
 
-def _windows(pg: Playground, duration_s: float, window_s: float) -> list[float]:
+LAG_SAMPLE_S = 0.1
+"""How often the view's lag is read during a window."""
+
+
+def _windows(pg: Playground, duration_s: float, window_s: float) -> tuple[list[float], float]:
     """The real-time factor of each whole ``window_s`` window in ``duration_s`` (a run shorter
-    than one window is one window)."""
+    than one window is one window), and the largest view lag read meanwhile (seconds)."""
     n = max(1, int(duration_s / window_s + 1e-9))  # 0.6 // 0.2 is 2 in floating point
     span = duration_s / n
-    out = []
+    out, lag_max_s = [], 0.0
     k, w = _fresh_steps(pg)
     for _ in range(n):
-        time.sleep(span)
+        t_end = time.perf_counter() + span
+        while (left := t_end - time.perf_counter()) > 0:
+            lag_max_s = max(lag_max_s, pg.runner.view_lag_s)
+            time.sleep(min(LAG_SAMPLE_S, left))
         k1, w1 = _fresh_steps(pg)
         out.append(_rtf(pg, (k, w), (k1, w1)))
         k, w = k1, w1
-    return out
+    return out, lag_max_s
 
 
 def _rtf(pg: Playground, start: tuple[int, float], end: tuple[int, float]) -> float:

@@ -62,6 +62,8 @@ def _state(runner, viewer, with_stats: bool) -> dict:
     out["snapshot"] = runner.snapshot()
     out["view_clients"] = 0 if viewer is None else len(viewer.server.get_clients())
     out["view_frames"] = 0 if viewer is None else viewer.frames
+    out["view_hz"] = 0.0 if viewer is None else viewer.pacer.hz
+    out["view_lag_s"] = 0.0 if viewer is None else viewer.lag.lag_s
     if with_stats:
         out["metrics"] = runner.metrics()
         out["chart"] = runner.chart_data()
@@ -225,6 +227,16 @@ class SimClient:
     def view_frames(self) -> int:
         """Frames the view has drawn."""
         return self._state["view_frames"]
+
+    @property
+    def view_hz(self) -> float:
+        """The view's frame rate now (:mod:`app.view.pacer`)."""
+        return self._state["view_hz"]
+
+    @property
+    def view_lag_s(self) -> float:
+        """How far behind the server the slowest browser's view runs (:mod:`app.view.lag`)."""
+        return self._state["view_lag_s"]
 
     @property
     def pid(self) -> int | None:

@@ -21,6 +21,7 @@ from mjviser import ViserMujocoScene
 from app.sim.daemon import DaemonLoop
 from app.sim.runner import LiveRunner
 from app.view.gui import ViewerGui
+from app.view.lag import ViewLag
 from app.view.pacer import VIEW_HZ, ViewPacer
 from app.view.scene import (
     COMPARE_RGB,
@@ -41,6 +42,8 @@ from app.web.proxy import VISER_HOST
 from drrl_core.operator import clamp_target
 
 TRAIL_S = 4.0
+HOLD_AFTER_S = 1.0
+"""No frame is drawn while a lag probe (app.view.lag) has waited longer than this."""
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 
@@ -72,6 +75,7 @@ class Viewer(ViewerGui):
         self._dragging = False
         self._syncing = False
         self.pacer = ViewPacer()
+        self.lag = ViewLag(self.server)
         self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_f: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
         self._trail_c: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))
@@ -257,11 +261,14 @@ class Viewer(ViewerGui):
             # The simulation first: the view's rate follows the loop's real time (see
             # app.view.pacer); motion matters more than frame rate.
             rtf = 0.0 if self.runner.paused else self.runner.realtime_factor
-            period = self.pacer.period_s(rtf, time.perf_counter())
-            try:
-                self.draw_frame()
-            except Exception as e:  # a drawing glitch must not stop the view
-                self._error_msg = f"view: {type(e).__name__}: {e}"
+            period = self.pacer.period_s(rtf, time.perf_counter(), self.lag.lag_s)
+            # A browser still working through what it was sent gets nothing more until it is
+            # through: the queue (and what the view shows) stays within HOLD_AFTER_S of now.
+            if self.lag.pending_s <= HOLD_AFTER_S:
+                try:
+                    self.draw_frame()
+                except Exception as e:  # a drawing glitch must not stop the view
+                    self._error_msg = f"view: {type(e).__name__}: {e}"
             next_t += period
             delay = next_t - time.perf_counter()
             if delay > 0:
@@ -271,7 +278,9 @@ class Viewer(ViewerGui):
 
     def start(self) -> None:
         self._thread.start()
+        self.lag.start()
 
     def stop(self) -> None:
         self._thread.stop()
+        self.lag.stop()
         self.server.stop()
