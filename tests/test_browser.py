@@ -312,9 +312,9 @@ READOUT_JS = """() => {
 def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, playground):
     """A second page whose CPU is throttled 25x paints far slower than the view sends. The
     view waits for it (app.view.lag): its readout stays within a few of its own frames of the
-    server (4-9 s here, at a frame every few seconds). Without the wait the queue only grew:
-    5, 34 then 118 s behind within the 45 s, three readings (36 s in CI, where the loop kept
-    real time and so the view its full rate)."""
+    server (a frame every few seconds). Without the wait the queue only grew: 5, 34 then
+    118 s behind within the 45 s, three readings (36 s in CI, where the loop kept real time
+    and so the view its full rate)."""
     import re
 
     from app.view.pacer import VIEW_HZ
@@ -335,9 +335,12 @@ def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, play
                 behind.append(t_server - float(m.group(1)))
             rates.append(playground.runner.view_hz)
             time.sleep(0.5)
-        last = behind[len(behind) // 2 :]
-        assert len(last) >= 5, behind
-        assert max(last) <= 15.0, behind
+        # Its second half: a queue that grows reads 34 and 118 s there (and, each reading
+        # slower than the last, fewer than three of them); held, 4-9 s here on an idle
+        # machine, 6-16 s with another process on one core.
+        last = sorted(behind[len(behind) // 2 :])
+        assert len(last) >= 3, behind
+        assert last[len(last) // 2] <= 20.0, behind  # the median
         assert min(rates) < VIEW_HZ, rates  # the view slowed down for it
     finally:
         other.close()

@@ -282,5 +282,5 @@ class Viewer(ViewerGui):
 
     def stop(self) -> None:
         self._thread.stop()
+        self.server.stop()  # first: a probe waiting on a client then ends as it disconnects
         self.lag.stop()
-        self.server.stop()
