@@ -98,7 +98,7 @@ class MotionLimits:
         return pos + vel * dt_s, vel
 
 
-def _interp(s: np.ndarray, t: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+def interp_points(s: np.ndarray, t: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     """Points ``xyz`` (N, 3) sampled at times ``t``, linearly interpolated at ``s`` (held past
     either end)."""
     return np.stack([np.interp(s, t, xyz[:, j]) for j in range(3)], axis=-1)
@@ -200,7 +200,7 @@ def from_csv(path: str | Path) -> Reference:
     t0 = t[0]
 
     def path_fn(s):
-        return _interp(np.asarray(s, dtype=float) + t0, t, xyz)
+        return interp_points(np.asarray(s, dtype=float) + t0, t, xyz)
 
     return Reference("csv", path_fn, {"file": str(p), "rows": len(rows)})
 
@@ -248,7 +248,7 @@ def jumps(
     def path(s):
         s = np.asarray(s, dtype=float)
         extend(float(np.max(s, initial=0.0)) + dt_s)
-        return _interp(s, np.arange(len(xs)) * dt_s, np.asarray(xs))
+        return interp_points(s, np.arange(len(xs)) * dt_s, np.asarray(xs))
 
     params = {"dwell_s": dwell_s, "first_goals_m": np.round(first_goals, 4).tolist(),
               "speed_m_s": limits.speed_m_s, "accel_m_s2": limits.accel_m_s2}  # fmt: skip

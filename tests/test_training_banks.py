@@ -29,12 +29,12 @@ def test_empty_bank_is_refused():
 
 
 def test_a_bank_with_the_operator_families_solves_each_and_keys_its_cache_by_them(tmp_path):
-    cfg = BankCfg(seed=3, figure8=0, lissajous=0, circle=1, reaches=1, spline=1,
+    cfg = BankCfg(seed=3, figure8=0, lissajous=0, circle=1, reaches=1, spline=1, drag=1,
                   cache_dir=str(tmp_path))  # fmt: skip
     bank = PathBank(cfg, steps=250)
-    assert bank.kinds == ["circle", "reaches", "spline"]
+    assert bank.kinds == ["circle", "reaches", "spline", "drag"]
     (cache,) = tmp_path.glob("*.npz")
-    assert "_c1_r1_s1_" in cache.name
+    assert "_c1_r1_s1_d1_" in cache.name
     # A bank of the paper's families keeps the cache name it had before the new families.
     assert BankCfg(seed=3).plan == ["figure8"] * 8 + ["lissajous"] * 24
     with pytest.raises(ValueError, match="negative"):

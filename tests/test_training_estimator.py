@@ -263,6 +263,10 @@ def test_cli_fine_tune_flags_reach_the_config(tmp_path, monkeypatch):
     seen.clear()
     main(["train-estimator", "--out", str(tmp_path), "--val-edge", "--val-edge-draws", "6"])
     assert (seen["cfg"].val_edge, seen["cfg"].val_edge_draws) == (True, 6)
+    assert seen["cfg"].bank.drag == 0  # the shipped weights' bank
+    seen.clear()
+    main(["train-estimator", "--out", str(tmp_path), "--bank-drag", "12"])
+    assert seen["cfg"].bank_drag == 12 and seen["cfg"].bank.counts["drag"] == 12
 
 
 def test_cli_edge_draws_without_the_edge_validation_are_refused(tmp_path, capsys):

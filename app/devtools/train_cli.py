@@ -76,6 +76,9 @@ def train_estimator_parser(sub) -> None:
     p.add_argument("--kalman-inputs", action="store_true",
                    help="the network also reads the Kalman filter's acceleration at the "
                    "anchor (a new network: not a fine-tune of the shipped one)")  # fmt: skip
+    p.add_argument("--bank-drag", type=int, default=None, metavar="N",
+                   help="N paths of a hand dragging the gizmo in the IK bank (default 0: "
+                   "the shipped weights' bank)")  # fmt: skip
     p.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
                    help="fine-tune from this estimator weights file (same network shape; "
                    "its normaliser is kept)")  # fmt: skip
@@ -165,6 +168,7 @@ def cmd_train_estimator(args, parser) -> int:
                               ("val_edge", args.val_edge or None), ("lr", args.lr),
                               ("val_edge_draws", args.val_edge_draws),
                               ("teacher_decay", args.teacher_decay),
+                              ("bank_drag", args.bank_drag),
                               ("init", None if args.init is None else str(args.init)))
             if v is not None}  # fmt: skip
     if args.val_edge_draws is not None and not args.val_edge:

@@ -5,8 +5,9 @@ IK costs about 0.2 ms a control step, so every trainer solves its references onc
 realisations over them are cheap and drawn afresh. A bank mixes the paper's randomized
 figure-8s (:func:`references.figure8`, DR-RL Appendix A), the randomized Lissajous-type
 family (:func:`references.random_lissajous`) and what operators do (tilted circles,
-minimum-jerk reaches with pauses, random splines), each drawn from the bank's own seed (never
-an evaluation seed: the evaluation's references are named specs with seeds 0-2 and 100-102).
+minimum-jerk reaches with pauses, random splines, a hand dragging the gizmo), each drawn
+from the bank's own seed (never an evaluation seed: the evaluation's references are named
+specs with seeds 0-2 and 100-102).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drrl_core import ik, references
+from drrl_core import hand, ik, references
 from drrl_core.timing import CONTROL_PERIOD_S
 
 _FIELDS = ("q", "qd", "qdd", "x_m", "x_ref_m")
@@ -27,6 +28,7 @@ _FAMILIES: dict[str, Callable[[np.random.Generator], references.Reference]] = {
     "circle": references.random_circle,
     "reaches": references.random_reaches,
     "spline": references.random_spline,
+    "drag": hand.random_drag,
 }
 FAMILIES = tuple(_FAMILIES)
 """The reference families a bank draws, in its plan's order (a count field each)."""
@@ -48,6 +50,9 @@ class BankCfg:
     """Minimum-jerk reaches between workspace points, with pauses."""
     spline: int = 0
     """Random smooth splines through workspace points."""
+    drag: int = 0
+    """A hand dragging the playground's gizmo (:mod:`drrl_core.hand`: tremor, 30 Hz updates,
+    overshoots and corrections)."""
     cache_dir: str | None = "runs/cache"
     """Where solved banks are cached (None: solve every time)."""
 

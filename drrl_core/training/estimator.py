@@ -108,6 +108,9 @@ class TrainCfg:
     """Minimum-jerk reaches between workspace points with pauses (slow drifts and stops)."""
     bank_spline: int = 12
     """Random smooth splines through workspace points."""
+    bank_drag: int = 0
+    """A hand dragging the gizmo (``--bank-drag``; :mod:`drrl_core.hand`). The shipped
+    weights were trained without it."""
     bank_duration_s: float = 30.0
     """Length of each bank path."""
     streams: int = 96
