@@ -156,20 +156,41 @@ def _wait_for(pred, timeout_s: float = 10.0):
         time.sleep(0.1)
 
 
+def _view(page):
+    """The 3D view's frame (viser's client). Its locators skip the iframe's lookup that a
+    ``frame_locator`` repeats each call (2 of the 6 s a click takes on a busy renderer)."""
+    return next(f for f in page.frames if "/viser/" in f.url)
+
+
+_TAB_JS = """(name) => {
+    const tab = [...document.querySelectorAll('[role=tab]')].find(
+        e => e.textContent.trim() === name && e.getClientRects().length > 0);
+    if (!tab) return null;
+    if (tab.getAttribute('aria-selected') === 'true') return true;
+    tab.focus();
+    return false;
+}"""
+"""Whether the tab named is open (null: not drawn yet); focuses it when it is not."""
+
+
 def _tab(page, name: str) -> None:
     """Open a tab of the controls (Agent, Network, Leader, View, Run, Lessons) or of the
     charts panel (Tracking, A/B, Torques, Delay)."""
-    # force: no waiting for "stable" frames of the busy software renderer (seconds a click).
-    page.frame_locator("#view").get_by_role("tab", name=name, exact=True).click(
-        force=True, timeout=90_000
-    )
+    # The keyboard, as a user could (focus and Enter): tabs are how a test gets to the
+    # control it means, and Playwright's click (actionability, scroll, mouse events) takes
+    # 4-7 s a tab on a software renderer against about 1 s. Controls get real clicks.
+    deadline = time.monotonic() + 90
+    while (opened := _view(page).evaluate(_TAB_JS, name)) is not True:
+        assert time.monotonic() < deadline, f"tab {name} not opened ({_diagnosis()})"
+        if opened is False:
+            page.keyboard.press("Enter")
+        time.sleep(0.1)
 
 
 def _charts(page) -> dict:
     """The uPlot charts drawn now, by title: their series' labels and data (viser's client
     registers every chart it draws under ``window.__viserTestpoints``)."""
-    frame = next(f for f in page.frames if "/viser/" in f.url)
-    return frame.evaluate(
+    return _view(page).evaluate(
         """() => Object.fromEntries(Object.values(window.__viserTestpoints?.uplots ?? {})
             .filter(u => u.chart.root.isConnected && u.chart.width > 0)
             .map(u => [u.chart.root.querySelector('.u-title')?.textContent ?? '',
@@ -217,7 +238,7 @@ def test_the_page_shows_both_robots(page, playground):
 def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
     wait_for_robots(page)  # the viewer's loading overlay is gone
     _tab(page, "Network")
-    box = page.frame_locator("#view").get_by_label("State delay", exact=True)
+    box = _view(page).get_by_label("State delay", exact=True)
     assert box.input_value() == "paper-var"
     # The keyboard, as a user could: open the list, one up from paper-var (the options are
     # paper-low, paper-high, paper-var, ...), Enter. Clicking an option is flaky here: the
@@ -238,7 +259,7 @@ def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
 def test_an_api_change_shows_in_the_browser_gui(page, playground):
     _api(playground, "PUT", "/api/config", json={"controller": "oracle-ahead"})
     _tab(page, "Agent")
-    box = page.frame_locator("#view").get_by_label("Controller", exact=True)
+    box = _view(page).get_by_label("Controller", exact=True)
     _wait_for(lambda: box.input_value() == "oracle-ahead")
 
 
@@ -254,14 +275,14 @@ def test_moving_the_target_moves_the_leader(page, playground):
     _wait_for(near, timeout_s=15)
     assert np.linalg.norm(before - goal) > 0.05  # it really moved there
     _tab(page, "Leader")
-    mode = page.frame_locator("#view").get_by_label("Mode", exact=True)
+    mode = _view(page).get_by_label("Mode", exact=True)
     _wait_for(lambda: mode.input_value() == "drag")
 
 
 def test_an_api_plant_change_shows_in_the_browser_gui(page, playground):
     _api(playground, "PUT", "/api/config", json={"plant": "sim2real"})
     _tab(page, "Agent")
-    box = page.frame_locator("#view").get_by_label("Follower plant", exact=True)
+    box = _view(page).get_by_label("Follower plant", exact=True)
     _wait_for(lambda: box.input_value() == "sim2real", timeout_s=20)
     _api(playground, "PUT", "/api/config", json={"plant": "payload:0.3"})  # not a preset
     _wait_for(lambda: box.input_value() == "custom", timeout_s=20)
@@ -385,7 +406,7 @@ def test_a_fault_button_reaches_the_simulation(page, playground):
     _api(playground, "DELETE", "/api/fault")
     _tab(page, "Run")
     _tab(page, "Tracking")
-    button = page.frame_locator("#view").get_by_role("button", name="Outage 2 s")
+    button = _view(page).get_by_role("button", name="Outage 2 s")
     button.click(timeout=90_000)
 
     def specs() -> list[str]:
@@ -444,7 +465,7 @@ def test_ab_compare_from_the_page_reaches_the_simulation_and_shows(page, playgro
     # An API change shows in both GUIs (viser's dropdown and the page's).
     _api(playground, "PUT", "/api/config", json={"compare": "oracle"})
     _tab(page, "Agent")
-    box = page.frame_locator("#view").get_by_label("Compare with", exact=True)
+    box = _view(page).get_by_label("Compare with", exact=True)
     _wait_for(lambda: box.input_value() == "oracle", timeout_s=20)
     _wait_for(lambda: select.input_value() == "oracle", timeout_s=20)
     assert _api(playground, "GET", "/api/state")["divergences"] == 0
@@ -563,8 +584,9 @@ def test_the_header_shows_recording_lengths_as_the_server_has_them(page, playgro
     rec = _api(playground, "GET", "/api/recordings")[0]
     entry = page.locator(f"#recordings .rec[data-id='{rec['id']}']")
     want = f"{rec['duration_s']:.1f} s"
-    _wait_for(lambda: entry.count() == 1 and want in entry.inner_text(), 20)
-    assert "recording" not in entry.inner_text()
+    # Wait for the finished entry: the live one can already read the final length.
+    _wait_for(lambda: entry.count() == 1 and "recording" not in entry.inner_text(), 20)
+    assert want in entry.inner_text()
 
 
 def _orange_pixels(page) -> int:
@@ -582,7 +604,7 @@ def test_belief_arms_from_the_gui_reach_the_view_and_api_changes_show(page, play
                                                "rollout": False})  # fmt: skip
     page.wait_for_timeout(1000)
     before = _orange_pixels(page)
-    view = page.frame_locator("#view")
+    view = _view(page)
     _tab(page, "View")
     box = view.get_by_label("Arm at its sample", exact=True)
     box.check(timeout=90_000)  # the GUI's checkbox reaches the simulation process
@@ -641,7 +663,7 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     from app.sim.lessons import lesson
 
     wait_for_robots(page)
-    frame = page.frame_locator("#view")
+    frame = _view(page)
     _tab(page, "Lessons")
     les = lesson("variance")  # the third of the list
     box = frame.get_by_label("Lesson", exact=True)
@@ -673,7 +695,7 @@ def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, pl
     wait_for_robots(page)
     _api(playground, "PUT", "/api/config", json={"receiver": "resample", "loss": 0.0,
                                                  "delay": "paper-var"})  # fmt: skip
-    frame = page.frame_locator("#view")
+    frame = _view(page)
     _tab(page, "Delay")
     hist, packets = "Sample ages held vs the configured delay", "Packets, last 2 s: arrival (s) "
     packets += "against send"
@@ -710,7 +732,7 @@ def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, pl
 def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground):
     wait_for_robots(page)
     _api(playground, "PUT", "/api/config", json={"controller": "drrl", "compare": None})
-    frame = page.frame_locator("#view")
+    frame = _view(page)
     _tab(page, "View")
     _tab(page, "Torques")
     box = frame.get_by_label("Show torques", exact=True)
@@ -754,7 +776,7 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
 
 def test_slow_motion_from_the_gui_reaches_the_simulation_and_api_changes_show(page, playground):
     wait_for_robots(page)
-    frame = page.frame_locator("#view")
+    frame = _view(page)
     _tab(page, "Run")
     slider = frame.locator("label", has_text="Slow motion").get_attribute("for", timeout=60_000)
     thumb = frame.locator(f"[id='{slider}'] [role=slider]")
@@ -780,15 +802,32 @@ def _number_box(frame, label: str):
     return row.locator("input.mantine-NumberInput-input").last
 
 
+NOTE_JS = """() => {
+    const e = document.getElementById('drrl-refused');
+    return e && e.checkVisibility() ? e.innerText : '';
+}"""
+"""The note beside the GUI's boxes ("" while hidden), read in one call."""
+
+
+def _type_into(page, box, text: str, leave: bool = True) -> None:
+    """Click into ``box`` (an element handle), replace its text by typing ``text`` key by
+    key and, with ``leave``, Tab out of it, as a user would."""
+    box.click(force=True, timeout=60_000)
+    page.keyboard.press("Control+a")
+    page.keyboard.type(text, delay=50)
+    if leave:
+        page.keyboard.press("Tab")
+
+
 def test_refused_gui_input_says_what_and_why(page, playground):
     """The boxes beside the sliders put back a keystroke past the range or the decimals, and
     clamp on leaving, without a word (loss "2", "-0.5", "0.999", "0.125"; slow motion "abc"):
     the page says what was refused and why, beside the box and in the header."""
     wait_for_robots(page)
-    frame = page.frame_locator("#view")
+    frame = _view(page)
     _tab(page, "Network")
-    loss = _number_box(frame, "Packet loss")
-    note = frame.locator("#drrl-refused")
+    # One lookup of the box (a locator repeats its :has() search for every key).
+    loss = _number_box(frame, "Packet loss").element_handle(timeout=60_000)
     cases = {
         "2": "Packet loss: 2 is above its maximum 0.95",
         "-0.5": "Packet loss: negative values are below its minimum 0",
@@ -796,20 +835,15 @@ def test_refused_gui_input_says_what_and_why(page, playground):
         "0.125": "Packet loss: 0.125 has more decimals than the control takes",
     }
     for typed, why in cases.items():
-        loss.click(force=True, timeout=60_000)
-        loss.press("Control+a")
-        loss.press_sequentially(typed, delay=50)
-        loss.press("Tab")
-        _wait_for(lambda w=why: note.is_visible() and w in note.inner_text(), timeout_s=20)
+        _type_into(page, loss, typed)
+        _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
         assert why in page.locator("#refused").inner_text()
     assert _api(playground, "GET", "/api/config")["loss"] <= 0.95
     _tab(page, "Run")
-    slow = _number_box(frame, "Slow motion")
-    slow.click(force=True, timeout=60_000)
-    slow.press("Control+a")
-    slow.press_sequentially("abc", delay=50)
-    _wait_for(lambda: "Slow motion: " in note.inner_text() and "is not a number" in
-              note.inner_text(), timeout_s=20)  # fmt: skip
+    slow = _number_box(frame, "Slow motion").element_handle(timeout=60_000)
+    _type_into(page, slow, "abc", leave=False)
+    _wait_for(lambda: "Slow motion: " in (n := frame.evaluate(NOTE_JS)) and "is not a number" in
+              n, timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["sim_speed"] == pytest.approx(1.0)
     _api(playground, "PUT", "/api/config", json={"loss": 0.0})
 
@@ -831,8 +865,8 @@ TITLE_FIT_JS = """(titles) => {
 def test_lesson_titles_fit_their_dropdown(page, playground):
     wait_for_robots(page)
     _tab(page, "Lessons")
-    _wait_for(lambda: page.frame_locator("#view").locator("label", has_text="Lesson").count(), 30)
-    view = next(f for f in page.frames if "/viser" in f.url)
+    view = _view(page)
+    _wait_for(lambda: view.locator("label", has_text="Lesson").count(), 30)
     assert view.evaluate(TITLE_FIT_JS, [les.title for les in lessons.LESSONS]) == []
 
 
@@ -876,8 +910,7 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
     """At 1280 x 800 and 1920 x 1080: every control of each tab, the readout and both
     charts inside the window (the panels unscrolled), and legends naming every colour."""
     wait_for_robots(page)
-    frame = page.frame_locator("#view")
-    view = next(f for f in page.frames if "/viser/" in f.url)
+    frame = view = _view(page)
     titles = ["Tracking error", "Age of the agent's sample"]
     chart_heights = {}
     try:
@@ -904,8 +937,7 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             r = dict(out["items"])["the chart " + titles[0]]
             chart_heights[w] = r[3] - r[1]
             for tab, labels in CONTROL_TABS.items():
-                # force: no waiting for the busy software renderer's "stable" frames.
-                frame.get_by_role("tab", name=tab, exact=True).click(force=True, timeout=60_000)
+                _tab(page, tab)
                 out = view.evaluate(LAYOUT_JS, {"labels": labels, "titles": titles})
                 for what, r in out["items"]:
                     assert r is not None, f"{tab}: {what} is not drawn at {w} x {h}"

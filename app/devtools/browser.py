@@ -8,6 +8,7 @@ Playwright is a development dependency: it is imported only when a browser is wa
 
 from __future__ import annotations
 
+import base64
 import shutil
 from contextlib import contextmanager
 from pathlib import Path
@@ -87,17 +88,28 @@ def page_frames(page) -> int:
     return _view_counter(page, "__drrlFrames")
 
 
+_VIEW_BOX_JS = """() => { const r = document.getElementById('view').getBoundingClientRect();
+                         return [r.left, r.top, r.right, r.bottom, innerWidth]; }"""
+
+
 def view_pixels(page) -> np.ndarray:
     """The iframe's current pixels, (H, W, 3) uint8."""
     import io
 
     from PIL import Image
 
-    # A clip of the page rather than an element screenshot: that one waits for the element
-    # to be "stable", which a live canvas under a software renderer can take long to be.
-    box = page.locator("#view").bounding_box()
-    png = page.screenshot(clip=box, timeout=30_000)
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    # The box from one evaluate and the window from one DevTools capture, cropped here: a
+    # locator's box and Playwright's clipped screenshot wait for "stable" frames of the live
+    # canvas, 6 s a reading under a software renderer on 2 busy cores against 1.5 s.
+    *box, width = page.evaluate(_VIEW_BOX_JS)
+    shot = page.context.new_cdp_session(page)
+    try:
+        png = shot.send("Page.captureScreenshot", {"format": "png", "optimizeForSpeed": True})
+    finally:
+        shot.detach()
+    rgb = np.asarray(Image.open(io.BytesIO(base64.b64decode(png["data"]))).convert("RGB"))
+    x0, y0, x1, y1 = (max(0, round(v * rgb.shape[1] / width)) for v in box)  # CSS to pixels
+    return rgb[y0:y1, x0:x1]
 
 
 def scene_region(rgb: np.ndarray) -> np.ndarray:
