@@ -95,9 +95,46 @@ def test_the_measurement_waits_out_a_catch_up_after_a_controller_switch(monkeypa
             fast = min(t, 0.4)
             return int((3 * fast + max(0.0, t - 0.4)) / self.period_s)
 
+        @property
+        def steps_stamp(self) -> tuple[int, float]:
+            return self.total_steps, time.perf_counter()
+
     class _Pg:
         runner = _Runner()
 
     pg = _Pg()
     bench_serve._settle(pg, settle_s=0.0, probe_s=0.05)
     assert time.perf_counter() - pg.runner.t0 >= 0.4  # not while it made up steps
+
+
+def test_the_measurement_waits_out_a_stall_in_what_is_published(monkeypatch):
+    """A controller's build may hold the loop or its publisher: no step is published for a
+    while, then the backlog all at once (956 steps in a 0.77 s window, real time 4.9, in a
+    CI-like run). A probe that sees no step is a stall, not a settled loop: here nothing is
+    published for the first 1.5 s (longer than a fresh reading waits), then steps at real
+    time."""
+    import time
+
+    from app.devtools import bench_serve
+
+    class _Runner:
+        period_s = 0.004
+
+        def __init__(self):
+            self.t0 = time.perf_counter()
+
+        @property
+        def total_steps(self) -> int:
+            t = time.perf_counter() - self.t0
+            return 0 if t < 1.5 else int(t / self.period_s)
+
+        @property
+        def steps_stamp(self) -> tuple[int, float]:
+            return self.total_steps, time.perf_counter()
+
+    class _Pg:
+        runner = _Runner()
+
+    pg = _Pg()
+    bench_serve._settle(pg, settle_s=0.0, probe_s=0.05)
+    assert time.perf_counter() - pg.runner.t0 >= 1.5  # not while nothing was published

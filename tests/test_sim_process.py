@@ -11,6 +11,7 @@ import pytest
 from app.sim.config import LiveCfg
 from app.sim.process import SimClient, SimProcessError
 from app.sim.protocol import COMMANDS, PUBLISHED, Runner
+from app.sim.realtime import CATCH_UP_S
 from app.sim.runner import LiveRunner
 from drrl_core.operator import WorkspaceError
 
@@ -67,6 +68,19 @@ def test_reads_come_from_the_running_child(sim):
     t, e, a, ce, fault = sim.chart_data(max_points=50)
     assert len(t) == len(e) == len(a) == len(ce) <= 50
     assert np.isnan(ce).all()  # no compare follower: its error column is empty
+
+
+def test_a_step_count_carries_the_childs_time_of_it(sim):
+    """``steps_stamp`` is when the child read its count, on the clock both processes share:
+    never in the parent's future, and two readings give the loop's own rate (the loop keeps
+    real time within its catch-up, so not far above 1 over a second)."""
+    k0, t0 = sim.steps_stamp
+    assert t0 <= time.perf_counter()
+    time.sleep(1.0)
+    _wait(lambda: sim.steps_stamp[0] > k0)
+    k1, t1 = sim.steps_stamp
+    assert t0 < t1 <= time.perf_counter()
+    assert 0 < (k1 - k0) * sim.period_s / (t1 - t0) <= 1.0 + CATCH_UP_S / (t1 - t0) + 0.05
 
 
 def test_a_change_is_in_the_answer_and_in_the_next_read(sim):

@@ -104,12 +104,13 @@ def _measure(pg: Playground, name: str, page, duration_s: float, window_s: float
     k1, w1 = _fresh_steps(pg)
     d1 = pg.runner.divergences
     m = pg.runner.metrics()
+    span_s = max(w1 - w0, 1e-9)  # one state read twice when no step came in duration_s + 5 s
     row = {
         "realtime_factor": _rtf(pg, (k0, w0), (k1, w1)),
         "min_window_realtime_factor": min(windows) if windows else None,
         "window_realtime_factors": windows,
-        "view_fps": (pg.runner.view_frames - v0) / (w1 - w0),
-        "browser_fps": None if page is None else (page_frames(page) - b0) / (w1 - w0),
+        "view_fps": (pg.runner.view_frames - v0) / span_s,
+        "browser_fps": None if page is None else (page_frames(page) - b0) / span_s,
         "view_lag_max_s": lag_max_s,
         "steps": k1 - k0,
         "divergences": d1 - d0,
@@ -125,7 +126,7 @@ CAUGHT_UP_RTF = 1.1
 """A short probe at or under this real-time factor: the loop is not making up lost steps."""
 
 
-def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: float = 5.0):
+def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: float = 10.0):
     """Wait ``settle_s``, then until the loop no longer makes up steps at once: a new
     controller's first steps may stall the loop (its lazy set-up), and the catch-up after it
     (up to :data:`app.sim.realtime.CATCH_UP_S` of steps at once) read 2-3x real time in a
@@ -136,7 +137,10 @@ def _settle(pg: Playground, settle_s: float, probe_s: float = 0.1, timeout_s: fl
         k0, w0 = _fresh_steps(pg)
         time.sleep(probe_s)
         k1, w1 = _fresh_steps(pg)
-        if _rtf(pg, (k0, w0), (k1, w1)) <= CAUGHT_UP_RTF:
+        # No step published in a probe is a stall (a build holding the loop or its
+        # publisher), not a settled loop: its backlog arrived inside the next window
+        # (956 steps in 0.77 s, real time 4.9, on a 4x slow day).
+        if k1 > k0 and _rtf(pg, (k0, w0), (k1, w1)) <= CAUGHT_UP_RTF:
             return
 
 
@@ -163,14 +167,18 @@ def _windows(pg: Playground, duration_s: float, window_s: float) -> tuple[list[f
 
 
 def _rtf(pg: Playground, start: tuple[int, float], end: tuple[int, float]) -> float:
-    """Simulated over wall time between two ``(steps, wall time)`` readings."""
-    return (end[0] - start[0]) * pg.runner.period_s / (end[1] - start[1])
+    """Simulated over wall time between two ``(steps, wall time)`` readings (0 for one
+    reading twice: nothing published between them)."""
+    span_s = end[1] - start[1]
+    return (end[0] - start[0]) * pg.runner.period_s / span_s if span_s > 0 else 0.0
 
 
 def _fresh_steps(pg: Playground, timeout_s: float = 0.5) -> tuple[int, float]:
-    """(steps, wall time) just after a new state arrived from the simulation process: a count
-    read between two publishes may be a period old, which a short window would feel."""
+    """(steps, the child's time of that count) just after a new state arrived from the
+    simulation process. Timed by the child (``SimClient.steps_stamp``): timed on arrival, a
+    state held up in the pipe read as a burst (514 steps in a 0.55 s window, real time 3.7,
+    with the other core busy)."""
     k, t_end = pg.runner.total_steps, time.perf_counter() + timeout_s
     while pg.runner.total_steps == k and time.perf_counter() < t_end:
         time.sleep(0.001)
-    return pg.runner.total_steps, time.perf_counter()
+    return pg.runner.steps_stamp

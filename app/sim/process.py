@@ -26,6 +26,7 @@ import itertools
 import multiprocessing as mp
 import signal
 import threading
+import time
 from typing import Any
 
 from app.sim.config import LiveCfg
@@ -59,6 +60,9 @@ def _state(runner, viewer, with_stats: bool) -> dict:
     with _SEQ_LOCK:
         seq = next(_SEQ)
     out = {"seq": seq, **{name: getattr(runner, name) for name in PUBLISHED}}
+    # When ``total_steps`` was read, on the child's clock (CLOCK_MONOTONIC, shared by the
+    # processes of one machine): a rate over two readings is then the loop's, not the pipe's.
+    out["stamp_s"] = time.perf_counter()
     out["snapshot"] = runner.snapshot()
     out["view_clients"] = 0 if viewer is None else len(viewer.server.get_clients())
     out["view_frames"] = 0 if viewer is None else viewer.frames
@@ -237,6 +241,13 @@ class SimClient:
     def view_lag_s(self) -> float:
         """How far behind the server the slowest browser's view runs (:mod:`app.view.lag`)."""
         return self._state["view_lag_s"]
+
+    @property
+    def steps_stamp(self) -> tuple[int, float]:
+        """``(total_steps, time.perf_counter() in the child when it was read)``, from one
+        publish: a state delivered late keeps the time it was true at."""
+        state = self._state  # one dict: both from the same publish
+        return state["total_steps"], state["stamp_s"]
 
     @property
     def pid(self) -> int | None:
