@@ -1,4 +1,6 @@
 import json
+import time
+import types
 
 import pytest
 
@@ -75,66 +77,47 @@ def test_bench_serve_refuses_an_unknown_compare(capsys):
     assert e.value.code == 2 and "nope" in capsys.readouterr().err
 
 
-def test_the_measurement_waits_out_a_catch_up_after_a_controller_switch(monkeypatch):
+class _FakeRunner:
+    """A simulation whose count of published steps is ``steps_at(t)``, ``t`` seconds after
+    it started, each count timed when it is read."""
+
+    period_s = 0.004
+
+    def __init__(self, steps_at):
+        self.steps_at, self.t0 = steps_at, time.perf_counter()
+
+    @property
+    def total_steps(self) -> int:
+        return self.steps_at(time.perf_counter() - self.t0)
+
+    @property
+    def steps_stamp(self) -> tuple[int, float]:
+        return self.total_steps, time.perf_counter()
+
+
+def _fake_playground(steps_at):
+    return types.SimpleNamespace(runner=_FakeRunner(steps_at))
+
+
+def test_the_measurement_waits_out_a_catch_up_after_a_controller_switch():
     """A new controller's first steps may stall the loop; the steps made up at once after
     it read 2-3x real time in a 0.2 s window. ``_settle`` returns only once a probe reads
     real time: here the fake loop runs at 3x for its first 0.4 s, then at real time."""
-    import time
-
     from app.devtools import bench_serve
 
-    class _Runner:
-        period_s = 0.004
-
-        def __init__(self):
-            self.t0 = time.perf_counter()
-
-        @property
-        def total_steps(self) -> int:
-            t = time.perf_counter() - self.t0
-            fast = min(t, 0.4)
-            return int((3 * fast + max(0.0, t - 0.4)) / self.period_s)
-
-        @property
-        def steps_stamp(self) -> tuple[int, float]:
-            return self.total_steps, time.perf_counter()
-
-    class _Pg:
-        runner = _Runner()
-
-    pg = _Pg()
+    pg = _fake_playground(lambda t: int((3 * min(t, 0.4) + max(0.0, t - 0.4)) / 0.004))
     bench_serve._settle(pg, settle_s=0.0, probe_s=0.05)
     assert time.perf_counter() - pg.runner.t0 >= 0.4  # not while it made up steps
 
 
-def test_the_measurement_waits_out_a_stall_in_what_is_published(monkeypatch):
+def test_the_measurement_waits_out_a_stall_in_what_is_published():
     """A controller's build may hold the loop or its publisher: no step is published for a
     while, then the backlog all at once (956 steps in a 0.77 s window, real time 4.9, in a
     CI-like run). A probe that sees no step is a stall, not a settled loop: here nothing is
     published for the first 1.5 s (longer than a fresh reading waits), then steps at real
     time."""
-    import time
-
     from app.devtools import bench_serve
 
-    class _Runner:
-        period_s = 0.004
-
-        def __init__(self):
-            self.t0 = time.perf_counter()
-
-        @property
-        def total_steps(self) -> int:
-            t = time.perf_counter() - self.t0
-            return 0 if t < 1.5 else int(t / self.period_s)
-
-        @property
-        def steps_stamp(self) -> tuple[int, float]:
-            return self.total_steps, time.perf_counter()
-
-    class _Pg:
-        runner = _Runner()
-
-    pg = _Pg()
+    pg = _fake_playground(lambda t: 0 if t < 1.5 else int(t / 0.004))
     bench_serve._settle(pg, settle_s=0.0, probe_s=0.05)
     assert time.perf_counter() - pg.runner.t0 >= 1.5  # not while nothing was published
