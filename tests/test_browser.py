@@ -347,8 +347,10 @@ def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, play
         cdp = other.context.new_cdp_session(other)
         cdp.send("Emulation.setCPUThrottlingRate", {"rate": 25})
         behind, rates = [], []
-        t_end = time.monotonic() + 45
-        while time.monotonic() < t_end:
+        # 45 s, longer (up to 90) until six readings: each one takes seconds on the throttled
+        # page, 11 s on a slow day with the other core busy (four in 45 s, all held: 11-17 s).
+        t0 = time.monotonic()
+        while (t := time.monotonic() - t0) < 45 or (len(behind) < 6 and t < 90):
             readout = other.evaluate(READOUT_JS)  # slow itself on a throttled page
             t_server = _api(playground, "GET", "/api/state")["t"]
             m = re.search(r"^t ([0-9.]+) s", readout)
