@@ -26,6 +26,7 @@ from app.devtools.browser import (
     save_screenshot,
     scene_colours,
     scene_region,
+    view_frame,
     wait_for_robots,
 )
 from app.sim import lessons
@@ -157,9 +158,11 @@ def _wait_for(pred, timeout_s: float = 10.0):
 
 
 def _view(page):
-    """The 3D view's frame (viser's client). Its locators skip the iframe's lookup that a
-    ``frame_locator`` repeats each call (2 of the 6 s a click takes on a busy renderer)."""
-    return next(f for f in page.frames if "/viser/" in f.url)
+    """The 3D view's frame, loaded (:func:`app.devtools.browser.view_frame`; its locators
+    save 2 of the 6 s a click takes on a busy renderer)."""
+    frame = view_frame(page)
+    assert frame is not None, "the page holds no 3D view"
+    return frame
 
 
 _TAB_JS = """(name) => {
@@ -176,15 +179,17 @@ _TAB_JS = """(name) => {
 def _tab(page, name: str) -> None:
     """Open a tab of the controls (Agent, Network, Leader, View, Run, Lessons) or of the
     charts panel (Tracking, A/B, Torques, Delay)."""
+
     # The keyboard, as a user could (focus and Enter): tabs are how a test gets to the
     # control it means, and Playwright's click (actionability, scroll, mouse events) takes
     # 4-7 s a tab on a software renderer against about 1 s. Controls get real clicks.
-    deadline = time.monotonic() + 90
-    while (opened := _view(page).evaluate(_TAB_JS, name)) is not True:
-        assert time.monotonic() < deadline, f"tab {name} not opened ({_diagnosis()})"
-        if opened is False:
+    def opened() -> bool:
+        state = _view(page).evaluate(_TAB_JS, name)
+        if state is False:
             page.keyboard.press("Enter")
-        time.sleep(0.1)
+        return state is True
+
+    _wait_for(opened, timeout_s=90)
 
 
 def _charts(page) -> dict:

@@ -72,9 +72,15 @@ def open_page(url: str, timeout_s: float = 60.0):
             browser.close()
 
 
+def view_frame(page):
+    """The 3D view's frame (viser's client) of the playground page, ``None`` before it loads.
+    Its locators skip the iframe's lookup that a ``frame_locator`` repeats on every call."""
+    return None if page is None else next((f for f in page.frames if "/viser/" in f.url), None)
+
+
 def _view_counter(page, name: str) -> int:
     """One of ``GL_WATCH_JS``'s counters in the 3D view's frame (0 before it loads)."""
-    frame = None if page is None else next((f for f in page.frames if "/viser/" in f.url), None)
+    frame = view_frame(page)
     return 0 if frame is None else int(frame.evaluate(f"() => window.{name} || 0"))
 
 
