@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import mujoco
 import numpy as np
@@ -163,6 +163,7 @@ class TeleopLoop:
         a randomised plant draws this episode's follower from ``seed``."""
         if self.cfg.plant.randomised:
             self._build_plant(self.cfg.plant.draw(np.random.default_rng([seed, 0x914])))
+        self.plant_params = replace(self.plant_params, run_seed=seed)  # (the ripple's phases)
         self.leader.reset()
         self.leader.advance(0)
         q0 = np.array(self.leader.state(0)[0], dtype=float)
@@ -241,9 +242,8 @@ class TeleopLoop:
         k = self.step_index
         t3 = time.perf_counter()
         arriving = self.plant.command(self._act.push(tau))
-        for _ in range(self.cfg.substeps):
-            self.data.ctrl[:] = self.plant.actuate(arriving)
-            mujoco.mj_step(self.model, self.data)
+        self.plant.carry(self.model, k * self.cfg.period_s)
+        _advance(self.model, self.data, self.plant, arriving, self.cfg.substeps)
         t4 = time.perf_counter()
         t_leader, t_channel, t_obs = self._t_observe
         agent_t = self.controller.info.timing_s
@@ -269,6 +269,15 @@ class TeleopLoop:
         why = divergence_reason(self.data, q, qd, err, self.error_sum_m / (self.step_index + 1))
         if why:
             self.diverged, self.diverged_reason = True, why
+
+
+def _advance(model: mujoco.MjModel, data: mujoco.MjData, plant: PlantEffects,
+             arriving: np.ndarray, substeps: int) -> None:  # fmt: skip
+    """One control period of the follower's physics under the arriving command."""
+    for _ in range(substeps):
+        data.ctrl[:] = plant.actuate(arriving)
+        plant.apply_state_torques(data)
+        mujoco.mj_step(model, data)
 
 
 def divergence_reason(
@@ -365,9 +374,8 @@ class CompareFollower:
         try:
             tau = np.asarray(self.controller.act(mine), dtype=float)
             arriving = self.plant.command(self._act.push(tau))
-            for _ in range(self.cfg.substeps):
-                self.data.ctrl[:] = self.plant.actuate(arriving)
-                mujoco.mj_step(self.model, self.data)
+            # (the model is the loop's: its pickup's mass is already set for this step)
+            _advance(self.model, self.data, self.plant, arriving, self.cfg.substeps)
         except Exception as e:  # its failure is its own: the main follower runs on
             tau = np.full(n, np.nan)
             self.diverged, self.diverged_reason = True, f"{type(e).__name__}: {e}"

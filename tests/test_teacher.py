@@ -108,3 +108,39 @@ def test_the_filtered_basis_lags_by_the_innovations_window(dyn):
         basis.step(q, Z, Z)
     want = np.mean([basis.at(q, Z, Z) for q in qs[:2]], axis=0)
     np.testing.assert_allclose(basis.filtered, want)
+
+
+def test_a_tilted_base_needs_the_tilted_gravity_minus_the_level_one(dyn):
+    from drrl_core.plants import follower_spec
+
+    p = parse_plant("tilt:3:90").draw()
+    t = MismatchTeacher(p, dyn)
+    m = follower_spec(p, dyn.cfg.timestep_s, joint_limits=False).compile()
+    d = mujoco.MjData(m)
+    d.qpos[:] = Q
+    mujoco.mj_inverse(m, d)
+    want = d.qfrc_inverse - dyn.gravity(Q)
+    assert abs(want[0]) > 0.3  # joint 1 carries gravity the level model says is zero
+    np.testing.assert_allclose(t.torque_nm(Q, Z, Z), want, atol=1e-6)
+
+
+def test_state_torques_are_what_the_teacher_takes_away(dyn):
+    """A ripple adds NM sin(PER_RAD q + phase) to the motors: the teacher asks that much less;
+    Gaz et al.'s friction takes its sigmoid: the teacher gives it back (minus the model's own
+    friction there, which the plant no longer has on joints 1-6)."""
+    from drrl_core.plants import gaz_friction_nm, ripple_phases
+
+    rip = parse_plant("ripple:0.4:32").draw()
+    t = MismatchTeacher(rip, dyn)
+    want = -0.4 * np.sin(32 * Q + ripple_phases(rip.run_seed, 7))
+    np.testing.assert_allclose(t.torque_nm(Q, Z, Z), want, atol=1e-9)
+    other = MismatchTeacher(rip, dyn)
+    other.params = parse_plant("ripple:0.4:32").draw().__class__(**{**rip.to_dict(), "run_seed": 5})
+    assert not np.allclose(other.torque_nm(Q, Z, Z), want)  # another run, other phases
+    qd = np.array([0.5, -0.5, 0.3, 0.4, -0.2, 0.6, 0.0])
+    gaz = MismatchTeacher(parse_plant("gaz-friction").draw(), dyn)
+    nominal = MismatchTeacher(PlantParams(), dyn)
+    got = gaz.torque_nm(Q, qd, Z) - nominal.torque_nm(Q, qd, Z)
+    model_friction = dyn.damping * qd + panda.COULOMB_FRICTION_NM * np.sign(qd)
+    want = gaz_friction_nm(qd) - model_friction
+    np.testing.assert_allclose(got[:6], want[:6], atol=0.02)

@@ -114,12 +114,14 @@ class _Teachers:
         self._by_structure: dict = {}
 
     def __call__(self, env: TeleopEnv) -> MismatchTeacher:
-        params = env.loop.plant_params
+        loop = env.loop
+        params = loop.plant_params.at(loop.step_index * loop.cfg.period_s)
         key = params.structural
         if key not in self._by_structure:
             self._by_structure[key] = MismatchTeacher(params, env.agent.dyn)
         t = self._by_structure[key]
         t.agent_dyn = env.agent.dyn
+        t.params = params  # (the run's own state torques: its ripple's phases)
         return t
 
 
