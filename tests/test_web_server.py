@@ -73,7 +73,9 @@ OPENAPI = Path(__file__).parent / "data" / "openapi.json"
 """The API's schema as served before the playground was split into rooms (issue 22): every
 route with its request and answer shapes, and since then two additions of the lecture
 issue (a recording's ``uploaded``; the view's ``window_px``, the page's window the charts
-are sized for). A deliberate API change rewrites this file."""
+are sized for), and the persistent recordings of issue 40 (a recording's ``saved``, ``file``,
+``saving``, ``save_error``, ``dropped``; ``GET /api/recordings/storage``). A deliberate API
+change rewrites this file."""
 
 
 def test_the_api_schema_is_the_recorded_one(client):

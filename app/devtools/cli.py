@@ -131,7 +131,39 @@ def _serve_parser(sub) -> None:
     )
     p.add_argument("--controller", default=None, metavar="NAME", help="initial controller")
     p.add_argument("--delay", default=None, metavar="SPEC", help="initial state delay spec")
+    p.add_argument("--data-dir", type=Path, default=None, metavar="DIR",
+                   help="where finished recordings are saved (DIR/recordings/) and loaded "
+                   "again at the next start (default $XDG_DATA_HOME/drrl, else "
+                   "~/.local/share/drrl)")  # fmt: skip
+    p.add_argument(
+        "--no-data-dir",
+        action="store_true",
+        help="keep recordings in memory only (lost when the server stops)",
+    )
+    # Defaults from app.sim.recording (not imported here: it loads the simulation).
+    p.add_argument("--max-recordings", type=int, default=None, metavar="N",
+                   help="recordings kept, in memory and in the data folder; the oldest is "
+                   "dropped beyond, with a log line (default 8)")  # fmt: skip
+    p.add_argument("--max-recording-s", type=float, default=None, metavar="S",
+                   help="a recording stops itself after S simulated seconds, and an upload may "
+                   "be at most that long (default 60; about 132 kB of memory a "
+                   "second)")  # fmt: skip
     p.set_defaults(func=_cmd_serve)
+
+
+def _recording_settings(args):
+    from app.sim.recording import MAX_RECORDING_S, RECORDINGS_KEPT
+    from app.sim.recording_files import RecordingSettings, default_data_dir
+
+    if args.no_data_dir and args.data_dir is not None:
+        raise ValueError("give --data-dir or --no-data-dir, not both")
+    data_dir = None if args.no_data_dir else (args.data_dir or default_data_dir())
+    kept, max_s = args.max_recordings, args.max_recording_s
+    return RecordingSettings(
+        data_dir=data_dir,
+        max_recordings=RECORDINGS_KEPT if kept is None else kept,
+        max_recording_s=MAX_RECORDING_S if max_s is None else max_s,
+    )
 
 
 def _cmd_serve(args, parser) -> int:
@@ -140,7 +172,7 @@ def _cmd_serve(args, parser) -> int:
 
     try:
         cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port,
-                       token=args.token)  # fmt: skip
+                       token=args.token, recordings=_recording_settings(args))  # fmt: skip
         patch = {k: v for k, v in (("controller", args.controller), ("delay", args.delay)) if v}
         live = LiveCfg().patched(patch)
     except ValueError as e:

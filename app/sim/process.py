@@ -32,6 +32,7 @@ from typing import Any
 from app.sim.config import LiveCfg
 from app.sim.protocol import COMMANDS, PUBLISHED, Runner
 from app.sim.recording import RecordingNotFound
+from app.sim.recording_files import RecordingSettings
 from drrl_core.operator import WorkspaceError
 from drrl_core.threads import limit_threads
 
@@ -74,7 +75,8 @@ def _state(runner, viewer, with_stats: bool) -> dict:
     return out
 
 
-def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
+def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub,
+           recordings: RecordingSettings | None = None) -> None:  # fmt: skip
     """The simulation process: runner, view, publisher, command loop."""
     import sys
 
@@ -93,7 +95,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     from app.sim.runner import LiveRunner
 
     try:
-        runner = LiveRunner(live_cfg)
+        runner = LiveRunner(live_cfg, recordings=recordings)
         viewer = None
         if viser_port is not None:
             from app.view.viewer import Viewer
@@ -155,6 +157,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub) -> None:
     finally:
         stop.set()
         runner.stop()
+        runner.finish_recordings()  # the one running saved too, with a data folder
         if viewer is not None:
             viewer.stop()
 
@@ -166,13 +169,15 @@ class SimClient:
     (:data:`~app.sim.protocol.COMMANDS`), plus the process's own counters."""
 
     def __init__(self, live_cfg: LiveCfg | None = None, viser_port: int | None = 8080,
-                 start_timeout_s: float = 90.0):  # fmt: skip
+                 start_timeout_s: float = 90.0,
+                 recordings: RecordingSettings | None = None):  # fmt: skip
         # spawn: a fresh interpreter, so no lock held by a thread of this one is copied.
         ctx = mp.get_context("spawn")
         self._cmd, cmd_child = ctx.Pipe()
         pub_parent, pub_child = ctx.Pipe(duplex=False)
         self._pub = pub_parent
-        self._proc = ctx.Process(target=_child, args=(live_cfg, viser_port, cmd_child, pub_child),
+        self._proc = ctx.Process(target=_child, args=(live_cfg, viser_port, cmd_child, pub_child,
+                                                           recordings),
                                  name="drrl-sim", daemon=True)  # fmt: skip
         self._proc.start()
         cmd_child.close()

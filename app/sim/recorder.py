@@ -5,7 +5,7 @@ generator's, or in a replay the recorded one), hands it each finished step
 (:meth:`Recorder.after_step`: a row of the recording, the replay's check) and tells it each
 change (:meth:`Recorder.event`); starting, replaying and seeking stay the runner's, since
 they rebuild its loop. The recordings themselves (model, export, upload) are
-:mod:`app.sim.recording`.
+:mod:`app.sim.recording`; their files in the data folder :mod:`app.sim.recording_files`.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 
 from app.sim.config import LiveCfg
 from app.sim.recording import COL, Recording, RecordingStore, row_of
+from app.sim.recording_files import SAVE_WAIT_S, RecordingFiles, RecordingSettings, log_line
 from app.sim.replay import Replay
 from drrl_core.loop import StepRecord
 
@@ -25,11 +26,22 @@ TARGET_RING = 256
 
 
 class Recorder:
-    """The recordings in memory, the one being recorded and the replay running (if any)."""
+    """The recordings in memory (and in the data folder, with one), the one being recorded and
+    the replay running (if any)."""
 
-    def __init__(self, period_s: float):
+    def __init__(self, period_s: float, settings: RecordingSettings | None = None,
+                 seed: int = 0, log: Callable[[str], None] = log_line):  # fmt: skip
         self.period_s = period_s
-        self.store = RecordingStore()
+        self.settings = settings or RecordingSettings()
+        self.log = log
+        self.store = RecordingStore(self.settings.max_recordings)
+        self.files: RecordingFiles | None = None
+        if self.settings.folder is not None:
+            self.files = RecordingFiles(self.settings.folder, log)
+            loaded, highest = self.files.load(period_s, seed, self.settings.max_recording_s)
+            self.store.ids_after(highest)
+            for rec in loaded:
+                self._add(rec)
         self.recording: Recording | None = None
         self.replay: Replay | None = None
         self.live_cfg: LiveCfg | None = None
@@ -65,19 +77,69 @@ class Recorder:
         if self.recording is not None:
             self.recording.event(kind, **fields)
 
+    def _add(self, rec: Recording, keep: Recording | None = None) -> None:
+        """Into the store; those the cap drops leave the folder too, and the log says so."""
+        for old in self.store.add(rec, keep):
+            where = " and its file" if self.files is not None and old.file else ""
+            self.log(f"dropped {old.id}{where}: the oldest beyond --max-recordings "
+                     f"{self.store.kept} (to keep {rec.id})")  # fmt: skip
+            if self.files is not None:
+                self.files.delete(old.id)
+
     def start(self, cfg: LiveCfg, seed: int, t_s: float) -> Recording:
         """A new recording from now (the runner rebuilds its loop right after: its targets are
         the first recorded)."""
         rec = Recording(self.store.new_id(), cfg, seed, self.period_s,
-                        cfg.loop.action_delay_steps, t_s)  # fmt: skip
+                        cfg.loop.action_delay_steps, t_s,
+                        max_s=self.settings.max_recording_s)  # fmt: skip
         self.recording = rec
-        self.store.add(rec)
+        self._add(rec)
         return rec
 
     def stop(self, why: str) -> dict:
+        """End the recording; with a data folder its file is written (on the writer's
+        thread: :meth:`wait_saved`)."""
         rec, self.recording = self.recording, None
         rec.stopped = why
+        self._save(rec)
         return rec.summary()
+
+    def _save(self, rec: Recording) -> None:
+        if self.files is None:
+            return
+        if rec.n == 0:
+            rec.save_error = "not saved: it has no steps"
+            return
+        self.files.save(rec)
+
+    def wait_saved(self, rec: Recording, timeout_s: float = SAVE_WAIT_S) -> None:
+        """Until ``rec``'s file is written or refused (call it outside the step's lock)."""
+        if rec.saved_event is not None:
+            rec.saved_event.wait(timeout_s)
+
+    def flush(self, timeout_s: float = SAVE_WAIT_S) -> None:
+        """Until every file asked for is written."""
+        if self.files is not None:
+            self.files.flush(timeout_s)
+
+    def storage(self) -> dict:
+        """Where the recordings are saved, the caps, what they dropped and the files the start
+        refused (``GET /api/recordings/storage``)."""
+        s, f = self.settings, self.files
+        names, size = f.listing() if f is not None else ([], 0)
+        return {
+            "data_dir": None if s.data_dir is None else str(s.data_dir),
+            "folder": None if f is None else str(f.folder),
+            "persistent": f is not None and not f.error,
+            "error": "" if f is None else f.error,
+            "max_recordings": s.max_recordings,
+            "max_recording_s": s.max_recording_s,
+            "kept": len(self.store.list()),
+            "files": names,
+            "bytes": size,
+            "dropped": list(self.store.drops),
+            "refused": [] if f is None else list(f.refused),
+        }
 
     def summaries(self) -> list[dict]:
         return [r.summary() for r in reversed(self.store.list())]
@@ -91,9 +153,12 @@ class Recorder:
         return rec
 
     def keep(self, rec: Recording) -> dict:
-        """Store an uploaded recording under a new id (a running recording stays)."""
+        """Store an uploaded recording under a new id (a running recording stays); saved to
+        the data folder like one recorded here."""
         rec.id = self.store.new_id()
-        self.store.add(rec, keep=self.recording)
+        rec.max_s = self.settings.max_recording_s
+        self._add(rec, keep=self.recording)
+        self._save(rec)
         return rec.summary()
 
     def replayed_target(self) -> np.ndarray | None:

@@ -11,12 +11,15 @@ and the targets the leader's IK was given. A recording therefore keeps
   so the leader, and with it everything else, repeats to the last bit;
 - every step's state (:data:`COLUMNS`), for the export and to check a replay against.
 
-Recordings live in memory (no file is written): the last :data:`RECORDINGS_KEPT`, each at
-most :data:`MAX_RECORDING_S` long (a recording stops itself there). Ids are made here
-(``rec-0001``), never paths. A JSON export (:mod:`app.sim.recording_export`) loads back
-(:meth:`Recording.from_json`, validated by :mod:`app.sim.recording_upload`; ``POST
-/api/recordings``) under a new id, to be replayed (:mod:`app.sim.replay`) like a recording of
-this server.
+Recordings live in memory: the last :data:`RECORDINGS_KEPT`, each at most
+:data:`MAX_RECORDING_S` long (a recording stops itself there); both are settings
+(:class:`app.sim.recording_files.RecordingSettings`, ``drrl serve --max-recordings
+--max-recording-s``). With a data folder (``drrl serve --data-dir``) each finished recording is
+also written to a file there and loaded again at the next start
+(:mod:`app.sim.recording_files`). Ids are made here (``rec-0001``), never paths. A JSON
+export (:mod:`app.sim.recording_export`) loads back (:meth:`Recording.from_json`, validated
+by :mod:`app.sim.recording_upload`; ``POST /api/recordings``) under a new id, to be replayed
+(:mod:`app.sim.replay`) like a recording of this server.
 
 The CSV export is also a ``csv:`` reference of ``drrl eval`` (its first four columns, t, x,
 y, z): x, y, z are the targets of the leader's IK at each step, and t is the ramped time
@@ -30,7 +33,9 @@ was, and ``drrl eval --trajectory csv:FILE`` with the recording's config and see
 from __future__ import annotations
 
 import itertools
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,9 +44,11 @@ from app.sim.config import LiveCfg
 from drrl_core.panda import NUM_JOINTS
 
 RECORDINGS_KEPT = 8
-"""Recordings kept in memory; the oldest goes when a new one is stored."""
+"""Recordings kept (in memory, and in the data folder when there is one) by default; the
+oldest goes when a new one is stored (``--max-recordings``)."""
 MAX_RECORDING_S = 60.0
-"""A recording stops itself after this much simulated time (15,000 steps, about 8 MB)."""
+"""By default a recording stops itself after this much simulated time (15,000 steps, about
+8 MB; ``--max-recording-s``)."""
 
 
 def _joints(name: str) -> tuple[str, ...]:
@@ -96,13 +103,23 @@ class Recording:
     """Every (loop time, target) the leader's IK was given, in order."""
     events: list[dict] = field(default_factory=list)
     stopped: str = ""
-    """Why it ended ("" while it runs): ``stopped``, ``full`` (MAX_RECORDING_S)."""
+    """Why it ended ("" while it runs): ``stopped``, ``full`` (its ``max_s``), ``uploaded``."""
     _rows: np.ndarray = field(default_factory=lambda: np.empty((1024, len(COLUMNS))))
     n: int = 0
+    max_s: float = MAX_RECORDING_S
+    """It stops itself after this much simulated time (the server's ``--max-recording-s``)."""
+    file: str = ""
+    """The file it is saved in, in the data folder ("" while not saved)."""
+    save_error: str = ""
+    """Why it could not be saved ("" when saved, or while no data folder is set)."""
+    saved_event: threading.Event | None = field(default=None, repr=False, compare=False)
+    """Set once its save finished (or failed); None when no save was asked for."""
+    dropped: list[str] = field(default_factory=list)
+    """The recordings the cap dropped to make room for this one."""
 
     @property
     def max_steps(self) -> int:
-        return int(round(MAX_RECORDING_S / self.period_s))
+        return int(round(self.max_s / self.period_s))
 
     @property
     def full(self) -> bool:
@@ -135,16 +152,18 @@ class Recording:
         return not any(e["kind"] in EXACT_BREAKERS for e in self.events)
 
     @classmethod
-    def from_json(cls, d, rec_id: str, period_s: float, seed: int = 0) -> Recording:
+    def from_json(cls, d, rec_id: str, period_s: float, seed: int = 0,
+                  max_s: float = MAX_RECORDING_S) -> Recording:  # fmt: skip
         """A recording from its JSON export (:func:`to_json`, e.g. a download), validated
         completely: ``ValueError`` names the first bad field. It gets ``rec_id`` (never the
         file's id) and ``stopped = "uploaded"``; ``period_s`` and ``seed`` are this
-        playground's, and a recording made with others would not replay the same."""
+        playground's, and a recording made with others would not replay the same; it may be
+        at most ``max_s`` long (this server's longest recording)."""
         # Imported here: the upload's module builds Recordings, so it imports this one.
         from app.sim.recording_upload import from_json
 
         try:
-            return from_json(d, rec_id, period_s, seed)
+            return from_json(d, rec_id, period_s, seed, max_s)
         except ValueError as e:
             raise ValueError(f"recording upload: {e}") from None
 
@@ -164,6 +183,11 @@ class Recording:
             "recording": not self.stopped,
             "uploaded": self.stopped == "uploaded",
             "exact_for_eval": self.exact_for_eval,
+            "saved": bool(self.file),
+            "file": self.file or None,
+            "saving": self.saved_event is not None and not self.saved_event.is_set(),
+            "save_error": self.save_error,
+            "dropped": list(self.dropped),
         }
 
 
@@ -181,24 +205,45 @@ def row_of(rec, target_m, estimate_q, compare: dict | None, t_s: float, period_s
     ])  # fmt: skip
 
 
+DROPS_LISTED = 50
+"""The latest drops :attr:`RecordingStore.drops` remembers (for ``GET
+/api/recordings/storage``)."""
+
+
 class RecordingStore:
-    """The recordings in memory: the last :data:`RECORDINGS_KEPT`, by id."""
+    """The recordings in memory: the last :attr:`kept` (:data:`RECORDINGS_KEPT` by default),
+    by id, oldest first."""
 
     def __init__(self, kept: int = RECORDINGS_KEPT):
         self.kept = kept
         self._ids = itertools.count(1)
         self._items: dict[str, Recording] = {}
+        self.drops: deque[dict] = deque(maxlen=DROPS_LISTED)
+        """The latest recordings the cap dropped: ``{"id", "why", "at"}``, oldest first."""
 
     def new_id(self) -> str:
         return f"rec-{next(self._ids):04d}"
 
-    def add(self, rec: Recording, keep: Recording | None = None) -> None:
+    def ids_after(self, number: int) -> None:
+        """New ids from ``number + 1`` on (those of the files in the data folder are taken)."""
+        self._ids = itertools.count(number + 1)
+
+    def add(self, rec: Recording, keep: Recording | None = None) -> list[Recording]:
         """Store ``rec``; the oldest go beyond :attr:`kept`, never ``keep`` (the recording
-        still running, when an upload arrives during it)."""
+        still running, when an upload arrives during it) nor ``rec``. Returns those dropped
+        (their ids also in ``rec.dropped`` and :attr:`drops`)."""
         self._items[rec.id] = rec
+        out = []
         while len(self._items) > self.kept:
-            old = next(i for i, r in self._items.items() if r is not keep)
-            self._items.pop(old)
+            old = next((i for i, r in self._items.items() if r is not keep and r is not rec),
+                       None)  # fmt: skip
+            if old is None:
+                break
+            out.append(self._items.pop(old))
+            why = f"the oldest beyond the cap of {self.kept} recordings (--max-recordings)"
+            self.drops.append({"id": old, "why": why, "at": time.time()})
+        rec.dropped = [r.id for r in out]
+        return out
 
     def get(self, rec_id: str) -> Recording:
         try:

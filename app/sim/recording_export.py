@@ -65,13 +65,17 @@ def _jsonable(v):
     return v
 
 
-def to_json(rec: Recording) -> dict:
+def to_json(rec: Recording, with_data: bool = True) -> dict:
     """The summary, the config, the events, how to rerun it in ``drrl eval``, every step's
     columns (NaN as null) and what a replay needs beyond them (``target_calls``, each
-    config event's ``cfg``), so that :meth:`Recording.from_json` loads it back."""
+    config event's ``cfg``), so that :meth:`Recording.from_json` loads it back. Without
+    ``with_data``, all but the columns (``data`` is None: a file of the data folder holds
+    them as an array)."""
     rows = rec.rows
-    data = {c: [None if math.isnan(v) else float(v) for v in rows[:, i]]
-            for i, c in enumerate(COLUMNS)}  # fmt: skip
+    data = None
+    if with_data:
+        data = {c: [None if math.isnan(v) else float(v) for v in rows[:, i]]
+                for i, c in enumerate(COLUMNS)}  # fmt: skip
     return {
         **rec.summary(),
         "period_s": rec.period_s,

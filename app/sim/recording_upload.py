@@ -75,8 +75,26 @@ def _cfg_of(c, period_s: float, where: str) -> LiveCfg:
         raise ValueError(f"{where}: {e}") from None
 
 
+def _rows_checked(rows: np.ndarray, n: int) -> np.ndarray:
+    """The rows of a recording's file (:mod:`app.sim.recording_files`), checked as
+    :func:`_rows_of` checks the JSON's columns."""
+    if rows.dtype != np.float64 or rows.shape != (n, len(COLUMNS)):
+        raise ValueError(f"data: {rows.dtype} rows of shape {rows.shape}, expected float64 of "
+                         f"({n}, {len(COLUMNS)}) (steps, columns)")  # fmt: skip
+    for i, c in enumerate(COLUMNS):
+        v = rows[:, i]
+        bad = np.isinf(v) | (np.isnan(v) if c in REQUIRED_COLUMNS else False)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise ValueError(f"data.{c}[{j}]: {v[j]!r} where a finite number is needed")
+    return rows
+
+
 def _rows_of(data, n: int) -> np.ndarray:
-    """The (n, COLUMNS) rows from the export's ``data`` (null as NaN)."""
+    """The (n, COLUMNS) rows from the export's ``data`` (null as NaN); an array (never from
+    JSON: a file of the data folder) is checked as it is."""
+    if isinstance(data, np.ndarray):
+        return _rows_checked(data, n)
     if not isinstance(data, dict):
         raise ValueError(f"data: expected an object of columns, got {_what(data)}")
     unknown = sorted(set(data) - set(COLUMNS))
@@ -181,8 +199,10 @@ def _events_of(events, n: int, cfg: LiveCfg, period_s: float) -> list[dict]:
     return out
 
 
-def from_json(d, rec_id: str, period_s: float, seed: int) -> Recording:
-    """The recording of export ``d`` (see :meth:`Recording.from_json`)."""
+def from_json(d, rec_id: str, period_s: float, seed: int,
+              max_s: float = MAX_RECORDING_S) -> Recording:  # fmt: skip
+    """The recording of export ``d`` (see :meth:`Recording.from_json`), at most ``max_s``
+    long."""
     if not isinstance(d, dict):
         raise ValueError(f"expected a JSON object (a recording's JSON download), got {_what(d)}")
     missing = [k for k in UPLOAD_FIELDS if k not in d]
@@ -197,11 +217,11 @@ def from_json(d, rec_id: str, period_s: float, seed: int) -> Recording:
                          "after a divergence draws from it)")  # fmt: skip
     if d["columns"] != list(COLUMNS):
         raise ValueError("columns: not this playground's columns (app/sim/recording.py COLUMNS)")
-    max_steps = int(round(MAX_RECORDING_S / period_s))
+    max_steps = int(round(max_s / period_s))
     n = d["steps"]
     if type(n) is not int or not 1 <= n <= max_steps:
-        raise ValueError(f"steps {n!r}: expected 1 to {max_steps} ({MAX_RECORDING_S:g} s, the "
-                         "longest recording)")  # fmt: skip
+        raise ValueError(f"steps {n!r}: expected 1 to {max_steps} ({max_s:g} s, the "
+                         "longest recording here: --max-recording-s)")  # fmt: skip
     start = d["start_t_s"]
     if not (_number(start) and start >= 0):
         raise ValueError(f"start_t_s {start!r}: expected a finite time >= 0 s")
@@ -218,4 +238,5 @@ def from_json(d, rec_id: str, period_s: float, seed: int) -> Recording:
                          f"({len(targets)})")  # fmt: skip
     rows = _rows_of(d["data"], n)
     return Recording(rec_id, cfg, seed, period_s, look, float(start), targets=targets,
-                     events=events, stopped="uploaded", _rows=rows, n=n)  # fmt: skip
+                     events=events, stopped="uploaded", _rows=rows, n=n,
+                     max_s=max_s)  # fmt: skip

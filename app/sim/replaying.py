@@ -31,9 +31,12 @@ class ReplayControl:
         with self._apply_lock:
             if not on:
                 with self._lock:
-                    if self.recorder.recording is None:
+                    rec = self.recorder.recording
+                    if rec is None:
                         return {"id": None, "recording": False}
-                    return self.recorder.stop("stopped")
+                    self.recorder.stop("stopped")
+                self.recorder.wait_saved(rec)  # its file, with a data folder (not in the lock)
+                return rec.summary()
             if self.recorder.recording is not None:
                 return self.recorder.recording.summary()
             self._refuse_in_replay("recording")
@@ -43,9 +46,22 @@ class ReplayControl:
                 self._build(self.cfg, controller, compare)
                 return rec.summary()
 
+    def finish_recordings(self) -> None:
+        """At the process's end: the recording still running is stopped (``server
+        stopped``) and saved, and every file asked for written."""
+        with self._lock:
+            if self.recorder.recording is not None:
+                self.recorder.stop("server stopped")
+        self.recorder.flush()
+
     def list_recordings(self) -> list[dict]:
         with self._lock:
             return self.recorder.summaries()
+
+    def recording_storage(self) -> dict:
+        """Where recordings are saved, the caps, what they dropped, the files refused."""
+        with self._lock:
+            return self.recorder.storage()
 
     def export_recording(self, rec_id: str, fmt: str = "json"):
         """The recording as CSV text or a JSON-ready dict (``RecordingNotFound``)."""
@@ -59,7 +75,8 @@ class ReplayControl:
         """Store a recording's JSON export (a download, loaded again) under a new id, to
         replay it; returns its summary. Validated completely first (``ValueError`` names the
         field) and outside the step's lock: the running loop is never touched."""
-        rec = Recording.from_json(data, "", self.period_s, self.seed)
+        rec = Recording.from_json(data, "", self.period_s, self.seed,
+                                  self.recorder.settings.max_recording_s)  # fmt: skip
         cfgs = [("config", rec.cfg)]
         cfgs += [(f"events[{i}].cfg", e["cfg"]) for i, e in enumerate(rec.events) if "cfg" in e]
         for where, cfg in cfgs:
@@ -68,7 +85,9 @@ class ReplayControl:
                     raise ValueError(f"recording upload: {where}.{what} {name!r} is unavailable "
                                      f"here ({self.unavailable[name]})")  # fmt: skip
         with self._lock:
-            return self.recorder.keep(rec)
+            self.recorder.keep(rec)
+        self.recorder.wait_saved(rec)
+        return rec.summary()
 
     def replay(self, rec_id: str | None) -> dict | None:
         """Replay a recording from its start (its config, seed and targets), or with None

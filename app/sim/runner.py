@@ -23,6 +23,7 @@ from app.sim.leader import PlaygroundLeader
 from app.sim.readouts import Readouts
 from app.sim.realtime import RTF_WINDOW_MARKS, RealTime
 from app.sim.recorder import Recorder
+from app.sim.recording_files import RecordingSettings
 from app.sim.replaying import ReplayControl
 from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
 from drrl_core.controllers.base import Controller
@@ -61,7 +62,8 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     and locks.
     """
 
-    def __init__(self, cfg: LiveCfg | None = None, seed: int = 0):
+    def __init__(self, cfg: LiveCfg | None = None, seed: int = 0,
+                 recordings: RecordingSettings | None = None):  # fmt: skip
         self.cfg = cfg or LiveCfg()
         self.seed = seed
         self._lock = threading.RLock()  # guards the loop between steps
@@ -81,7 +83,7 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
         self.compare_resets = DivergenceLog()  # the compare follower's, counted apart (A/B)
         self.realtime_factor = 0.0
         self._rtf_marks: deque[tuple[float, int]] = deque(maxlen=RTF_WINDOW_MARKS)
-        self.recorder = Recorder(self.period_s)
+        self.recorder = Recorder(self.period_s, recordings, seed)
         self._notify_pending = False
         # ``window_px``: the browser window the page lays the view out for (it sends its
         # own; the charts' size follows); not a default a lesson resets.
@@ -101,6 +103,12 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
             self.startup_note += f"; compare {self.cfg.compare!r} is unavailable ({why}): off"
             self.cfg = replace(self.cfg, compare=None)
         self._build(self.cfg, self._make_controller(self.cfg), self._make_compare(self.cfg))
+
+    def stop(self) -> None:
+        """Stop the real-time thread; the recordings' files asked for are written before it
+        returns."""
+        super().stop()
+        self.recorder.flush()
 
     def refresh_controllers(self) -> list[str]:
         """Build every registered controller once (cached by name): the ones that work are

@@ -29,6 +29,7 @@ from app.sim.config import LiveCfg
 from app.sim.process import SimClient
 from app.sim.protocol import Runner
 from app.sim.recording import RecordingNotFound
+from app.sim.recording_files import RecordingSettings
 from app.web.api_docs import add_offline_docs
 from app.web.deps import ApiCfg
 from app.web.proxy import VISER_HOST, add_view_proxy
@@ -57,6 +58,10 @@ class ServeCfg:
     """Required on every mutating API call and by the 3D view (``/login?token=T`` once)
     when given; must be given to bind beyond loopback (``drrl serve --host 0.0.0.0 --token
     T``)."""
+    recordings: RecordingSettings = RecordingSettings()
+    """How many recordings are kept, how long each may be, and the data folder they are saved
+    in (none here: in memory only; ``drrl serve`` gives its ``--data-dir``, by default
+    :func:`app.sim.recording_files.default_data_dir`)."""
 
     def __post_init__(self) -> None:
         if not is_loopback(self.host) and not self.token:
@@ -172,7 +177,8 @@ class Playground:
         self.cfg = cfg
         # The simulation and the 3D view run in a process of their own (app/sim/process.py):
         # the API answers from the state it publishes and never waits on its interpreter.
-        self.runner = SimClient(live_cfg, viser_port=cfg.viser_port)
+        self.runner = SimClient(live_cfg, viser_port=cfg.viser_port,
+                                recordings=cfg.recordings)  # fmt: skip
         self.viser_port = self.runner.viser_port
         if cfg.viser_port and self.viser_port != cfg.viser_port:
             # viser moves to the next free port on its own; the page asks /api/health.

@@ -9,7 +9,14 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
 from app.sim.protocol import Runner
 from app.web.deps import GUARDED, ApiCfg, cfg_of, check_trace_path, runner_of
-from app.web.schemas.recordings import RecordIn, RecordingOut, ReplayIn, ReplayOut, SeekIn
+from app.web.schemas.recordings import (
+    RecordIn,
+    RecordingOut,
+    RecordingStorageOut,
+    ReplayIn,
+    ReplayOut,
+    SeekIn,
+)
 
 router = APIRouter()
 
@@ -35,14 +42,24 @@ def check_upload_traces(body, trace_root) -> None:
 @router.post("/api/record", response_model=RecordingOut, dependencies=GUARDED)
 def post_record(body: RecordIn, runner: Runner = Depends(runner_of)) -> RecordingOut:
     """Start (``{"on": true}``: the loop restarts at rest, a known start) or stop a
-    recording. Recordings are kept in memory: the last 8, each at most 60 s."""
+    recording. The last 8 recordings are kept, each at most 60 s (``drrl serve
+    --max-recordings --max-recording-s``); with a data folder (``--data-dir``) a stopped one
+    is saved there before the answer (``saved``, or ``save_error`` says why not), and
+    ``dropped`` names those the cap dropped to make room."""
     return RecordingOut(**runner.record(body.on))
 
 
 @router.get("/api/recordings", response_model=list[RecordingOut])
 def get_recordings(runner: Runner = Depends(runner_of)) -> list[RecordingOut]:
-    """The recordings in memory, newest first."""
+    """The recordings kept (those of the data folder included), newest first."""
     return [RecordingOut(**r) for r in runner.list_recordings()]
+
+
+@router.get("/api/recordings/storage", response_model=RecordingStorageOut)
+def get_recording_storage(runner: Runner = Depends(runner_of)) -> RecordingStorageOut:
+    """Where recordings are saved (or why they are not), the caps, the recordings the cap
+    dropped and the files of the folder that did not load at the start."""
+    return RecordingStorageOut(**runner.recording_storage())
 
 
 @router.post("/api/recordings", response_model=RecordingOut, dependencies=GUARDED)

@@ -50,6 +50,42 @@ class RecordingOut(BaseModel):
         False, description="drrl eval on its CSV reruns it: no change, reset, fault or "
         "divergence after its start",
     )  # fmt: skip
+    saved: bool = Field(False, description="written to the data folder (it survives a "
+                        "restart)")  # fmt: skip
+    file: str | None = Field(None, description="its file in the data folder")
+    saving: bool = Field(False, description="its file is being written")
+    save_error: str = Field("", description="why it could not be saved (a full disk, a folder "
+                            "that is not writable): it stays in memory only")  # fmt: skip
+    dropped: list[str] = Field([], description="recordings dropped to make room for this one "
+                               "(--max-recordings), from memory and the data folder")  # fmt: skip
+
+
+class DroppedOut(BaseModel):
+    id: str
+    why: str
+    at: float = Field(description="when (s since the epoch)")
+
+
+class RefusedOut(BaseModel):
+    file: str = Field(description="the file's name in the data folder (left there)")
+    reason: str
+
+
+class RecordingStorageOut(BaseModel):
+    data_dir: str | None = Field(description="the data folder (drrl serve --data-dir); null: "
+                                 "recordings are kept in memory only")  # fmt: skip
+    folder: str | None = Field(description="where the recordings' files are (DATA_DIR/recordings)")
+    persistent: bool = Field(description="recordings are being saved (false: none, or the "
+                             "folder failed: see error)")  # fmt: skip
+    error: str = Field(description="why recordings are not being saved, if they are not")
+    max_recordings: int = Field(description="kept, in memory and in the folder (the cap)")
+    max_recording_s: float = Field(description="a recording stops itself after this long")
+    kept: int = Field(description="recordings held now")
+    files: list[str] = Field(description="the recordings' files in the folder now")
+    bytes: int = Field(description="their size")
+    dropped: list[DroppedOut] = Field(description="the latest recordings the cap dropped")
+    refused: list[RefusedOut] = Field(description="files of the folder that did not load at the "
+                                      "start (truncated, damaged, foreign)")  # fmt: skip
 
 
 class ReplayIn(_Strict):
