@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.drrl-installed
 HOST ?= 127.0.0.1
 
-.PHONY: venv run test lint format eval readme bench
+.PHONY: venv run test lint format eval readme bench docs docs-serve
 
 venv: $(STAMP)
 
@@ -13,7 +13,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev,ray]"
+	$(PY) -m pip install -q -e ".[dev,ray,docs]"
 	touch $(STAMP)
 
 run: venv
@@ -33,8 +33,8 @@ format: venv
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-# Every table of the README; `make readme` pastes them in. Each command spreads its runs over
-# the cores (--workers) and skips runs already finished in its --out (OUT/.runs).
+# Every table of the README and the docs; `make readme` pastes them in. Each command spreads
+# its runs over the cores (--workers) and skips runs already finished in its --out (OUT/.runs).
 ALL := pd hold oracle oracle-ahead extrapolate pmdc drrl-nominal drrl
 PAPER := --delay paper-low paper-high paper-var --seeds 0 1 2
 # Out-of-family references (the estimator issue): the classical predictor, the agent's
@@ -84,15 +84,24 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-now drrl-nominal-hold pmdc-fixed --delay paper-var \
 	  --seeds 0 1 2 --duration 20 --fault outage:8:2 --fault spike:0.02:500 --out results/faults
 
+# The generated tables of README.md and docs/*.md, pasted from results/ between their markers.
 readme: venv
 	$(VENV)/bin/python tools/readme_tables.py
 
+# The documentation site (mkdocs.yml, docs/): built offline and strict into site/ (git-ignored).
+# (NO_MKDOCS_2_WARNING: Material's banner about MkDocs 2, printed on every build, left out.)
+docs: venv
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
+docs-serve: venv
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs serve --dev-addr 127.0.0.1:8001
+
 bench: venv
+	mkdir -p results/bench/against
 	for c in pd oracle-ahead extrapolate pmdc drrl-nominal drrl-nominal-ff drrl-nominal-adapt drrl; do \
-	  $(VENV)/bin/drrl bench --controller $$c --json results/bench_$$c.json; done
+	  $(VENV)/bin/drrl bench --controller $$c --json results/bench/$$c.json; done
 	# Ratios of two steps, each pair stepped in turn in one run (the same load on both).
-	mkdir -p results/bench-against
 	$(VENV)/bin/drrl bench --controller drrl --against drrl-nominal \
-	  --json results/bench-against/drrl_drrl-nominal.json
+	  --json results/bench/against/drrl_drrl-nominal.json
 	$(VENV)/bin/drrl bench --controller drrl-nominal --against extrapolate \
-	  --json results/bench-against/drrl-nominal_extrapolate.json
+	  --json results/bench/against/drrl-nominal_extrapolate.json

@@ -9,7 +9,7 @@ steps): its horizon is the held sample's age plus 13 steps. The error is the too
 between the estimate's and the true leader's configuration at the target time (forward
 kinematics, every fifth step after the first 2 s), pooled over the three settings and
 averaged per 40 ms of horizon. A second table, constant delays of 40 and 120 ms, is in the
-JSON only (one horizon each). Writes results/estimator-horizon.png and .json.
+JSON only (one horizon each). Writes results/estimator-horizon/horizon.png and .json.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def errors(est, path, steps: int, delay: str, fk: TcpKinematics) -> tuple[list, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0)
-    ap.add_argument("--out", type=Path, default=Path("results/estimator-horizon"))
+    ap.add_argument("--out", type=Path, default=Path("results/estimator-horizon/horizon"))
     args = ap.parse_args()
     steps = int(args.duration / CONTROL_PERIOD_S)
     ctx = AgentContext(NominalCfg())

@@ -1,9 +1,15 @@
-"""Paste ``drrl eval`` tables into README.md between ``<!-- table:DIR -->`` markers.
+"""Paste the generated tables into README.md and every docs/*.md page, between their markers.
 
-    python tools/readme_tables.py        # every marked block, from DIR/results.md
+    python tools/readme_tables.py          # rewrite every page whose marked blocks are stale
+    python tools/readme_tables.py --check  # exit 1, naming the pages, if any is stale
 
-The numbers are never typed by hand: each block is the ``results.md`` that the command shown
-above it in the README wrote.
+The markers: ``<!-- table:DIR -->`` (DIR/results.md as ``drrl eval`` wrote it),
+``<!-- headline:DIR -->`` and ``<!-- sim2real:DIR -->`` (computed from DIR/results.json,
+beside the paper's quoted rows), ``<!-- known-answer:DIR -->`` (DIR/known-answer.json of
+tools/residual_known_answer.py) and ``<!-- bench -->`` (one row per results/bench/*.json of
+``drrl bench --json``); each block ends at its closing marker. The numbers are never typed by
+hand: each block is what the command shown beside it wrote. ``render`` computes a page's text
+without writing it (tests/test_docs.py compares it with the file).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ BENCH = re.compile(r"(<!-- bench -->\n)(.*?)(<!-- /bench -->)", re.S)
 PARTS = ("leader", "channel", "estimator", "controller", "physics", "total")
 HEADLINE = re.compile(r"(<!-- headline:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /headline -->)", re.S)
 SIM2REAL = re.compile(r"(<!-- sim2real:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /sim2real -->)", re.S)
+KNOWN = re.compile(r"(<!-- known-answer:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /known-answer -->)", re.S)
 # The paper's Table "Sim-to-real tracking error comparison of DR-RL" (90-290 ms, m): quoted.
 PAPER_SIM2REAL = {"mean": (0.037, 0.045), "max": (0.063, 0.078)}
 DELAYS = ("paper-low", "paper-high", "paper-var")
@@ -79,11 +86,41 @@ def sim2real_table(results_dir: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def known_answer_table(results_dir: Path) -> str:
+    """The adaptive cancel's friction reading and mean error per design and plant, from the
+    ``known-answer.json`` of ``tools/residual_known_answer.py``: the Coulomb (or single
+    friction) reading, then the viscous one where the design has that column, each as
+    scale - 1."""
+    rows = json.loads((results_dir / "known-answer.json").read_text())["rows"]
+    plants = list(dict.fromkeys(r["plant"] for r in rows))
+    truth = {r["plant"]: r["truth"][2:] for r in rows if len(r["truth"]) == 4}
+    designs = list(dict.fromkeys(r["design"] for r in rows))
+    cell = {(r["design"], r["plant"]): r for r in rows}
+
+    def head(p: str) -> str:
+        t = truth.get(p)
+        return f"`{p}` (true {t[0]:+.0f} / {t[1]:+.0f})" if t else f"`{p}`"
+
+    lines = ["| design | " + " | ".join(head(p) for p in plants) + " |",
+             "|---" * (len(plants) + 1) + "|"]  # fmt: skip
+    for d in designs:
+        cells = []
+        for p in plants:
+            r = cell.get((d, p))
+            if r is None:
+                cells.append("-")
+                continue
+            reading = " / ".join(f"{v:+.2f}" for v in r["reading"][2:])
+            cells.append(f"{reading}, {r['mean_error_mm']:.2f} mm")
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def bench_table() -> str:
-    """One row per ``results/bench_*.json`` written by ``drrl bench --json``."""
+    """One row per ``results/bench/*.json`` written by ``drrl bench --json``."""
     head = "| controller | " + " | ".join(PARTS) + " | realtime_factor |"
     lines = [head, "|" + "---|" * (len(PARTS) + 2)]
-    for f in sorted((ROOT / "results").glob("bench_*.json")):
+    for f in sorted((ROOT / "results" / "bench").glob("*.json")):
         b = json.loads(f.read_text())
         cells = [f"{b['parts'][p]['median_ms']:.3f}" for p in PARTS]
         lines.append(
@@ -92,10 +129,15 @@ def bench_table() -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
-    readme = ROOT / "README.md"
-    text = readme.read_text()
-    missing = []
+def pages() -> list[Path]:
+    """Every page the markers may appear in: the README and the documentation site's."""
+    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def render(text: str) -> tuple[str, list[str]]:
+    """``text`` with every marked block filled from results/; and the sources that are missing
+    (their blocks are left as they are)."""
+    missing: list[str] = []
 
     def fill(m: re.Match) -> str:
         src = ROOT / m.group("dir") / "results.md"
@@ -107,13 +149,13 @@ def main() -> int:
     text = BLOCK.sub(fill, text)
     text = BENCH.sub(lambda m: m.group(1) + bench_table() + m.group(3), text)
 
-    def from_json(table):
-        """A block filled by ``table(dir)`` from the ``results.json`` its marker names."""
+    def from_json(table, name="results.json"):
+        """A block filled by ``table(dir)`` from the JSON file its marker's folder holds."""
 
         def fill_block(m: re.Match) -> str:
             src = ROOT / m.group("dir")
-            if not (src / "results.json").is_file():
-                missing.append(str(src / "results.json"))
+            if not (src / name).is_file():
+                missing.append(str(src / name))
                 return m.group(0)
             return m.group(1) + table(src) + m.group(4)
 
@@ -121,11 +163,27 @@ def main() -> int:
 
     text = HEADLINE.sub(from_json(headline_table), text)
     text = SIM2REAL.sub(from_json(sim2real_table), text)
-    readme.write_text(text)
+    text = KNOWN.sub(from_json(known_answer_table, "known-answer.json"), text)
+    return text, missing
+
+
+def main(argv: list[str] | None = None) -> int:
+    check = "--check" in (sys.argv[1:] if argv is None else argv)
+    missing: list[str] = []
+    stale: list[str] = []
+    for page in pages():
+        text = page.read_text()
+        new, miss = render(text)
+        missing += miss
+        if new != text:
+            stale.append(str(page.relative_to(ROOT)))
+            if not check:
+                page.write_text(new)
+    if stale:
+        print(("stale: " if check else "rewrote: ") + " ".join(stale), file=sys.stderr)
     if missing:
         print("missing:", *missing, file=sys.stderr)
-        return 1
-    return 0
+    return 1 if missing or (check and stale) else 0
 
 
 if __name__ == "__main__":

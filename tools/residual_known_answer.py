@@ -1,7 +1,9 @@
 """The adaptive cancel's known-answer case: what its least squares reads on plants whose
 friction is known, by design of the cancel.
 
-    python tools/residual_known_answer.py [--duration 20] [--out results/residual-known-answer.json]
+    python tools/residual_known_answer.py [--duration 20] [--out FILE]
+
+FILE defaults to results/residual-known-answer/known-answer.json.
 
 Each arm runs ``drrl-nominal-adapt``'s agent (the fused estimator, the friction feed-forward
 law, the adaptive cancel, no policy) with the cancel's basis holding one friction column or
@@ -76,7 +78,9 @@ def run_arm(plant: str, viscous: bool, joints: int, prior: bool, duration_s: flo
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--out", type=Path, default=Path("results/residual-known-answer.json"))
+    ap.add_argument(
+        "--out", type=Path, default=Path("results/residual-known-answer/known-answer.json")
+    )
     args = ap.parse_args()
     if not args.duration > SKIP_S:
         ap.error(f"--duration must be more than the {SKIP_S} s skipped, got {args.duration}")
