@@ -10,7 +10,7 @@ references of ``drrl train-estimator --val-edge --val-edge-draws N``
 (:func:`drrl_core.training.estimator.edge_lissajous`, numpy seeds 300 to 300 + N - 1: the
 evaluation curve's speed, a centre and phases drawn, never its path): one drawn edge
 reference ranked a seed 2 % ahead that read 51-56 % worse on the evaluation curve
-(README, "The estimator"), so the decision reads the mean over the draws.
+(docs/changelog.md, "The estimator"), so the decision reads the mean over the draws.
 """
 
 import argparse
