@@ -10,10 +10,10 @@ from drrl_core import ik, references
 from drrl_core.ik import LeaderIK
 from drrl_core.operator import (
     LEADER_MODES,
-    REACH_M,
     SHOULDER_M,
     START_TARGET_M,
     TARGET_LIMITS,
+    WORKSPACE_WRIST_M,
     WRIST_ABOVE_TCP_M,
     WRIST_REACH_M,
     TargetGenerator,
@@ -59,7 +59,8 @@ def test_the_live_box_lies_inside_the_ik_reach():
     rng = np.random.default_rng(0)
     pts = np.array([clamp_target(p) for p in rng.uniform([-1, -1, -0.5], [1, 1, 1.5], (500, 3))])
     check_reachable(np.zeros(len(pts)), pts)
-    assert np.linalg.norm(pts - SHOULDER_M, axis=1).max() <= REACH_M + 1e-9
+    wrist = pts + np.array([0.0, 0.0, WRIST_ABOVE_TCP_M])
+    assert np.linalg.norm(wrist - SHOULDER_M, axis=1).max() <= WORKSPACE_WRIST_M
 
 
 def test_check_reachable_names_the_first_bad_point():

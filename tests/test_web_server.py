@@ -74,8 +74,8 @@ OPENAPI = Path(__file__).parent / "data" / "openapi.json"
 route with its request and answer shapes, and since then two additions of the lecture
 issue (a recording's ``uploaded``; the view's ``window_px``, the page's window the charts
 are sized for), and the persistent recordings of issue 40 (a recording's ``saved``, ``file``,
-``saving``, ``save_error``, ``dropped``; ``GET /api/recordings/storage``). A deliberate API
-change rewrites this file."""
+``saving``, ``save_error``, ``dropped``; ``GET /api/recordings/storage``) and the weight sets
+(``GET /api/weights``). A deliberate API change rewrites this file."""
 
 
 def test_the_api_schema_is_the_recorded_one(client):
@@ -327,7 +327,9 @@ def test_gui_and_api_change_the_same_state(client, runner):
         viewer.gizmo.position = (3.0, 0.0, 3.0)  # far outside: clamped, never refused
         viewer._on_gizmo(SimpleNamespace(phase="end"))
         goal = runner.target.goal_m
-        assert goal[2] <= 0.8 and np.linalg.norm(goal - [0, 0, 0.333]) <= 0.7 + 1e-9
+        from drrl_core.operator import workspace_violation
+
+        assert goal[2] <= 0.8 and workspace_violation(goal) == ""
     finally:
         viewer.stop()
 
