@@ -224,11 +224,14 @@ def trial(controller: str, loop: LoopCfg, path: ik.LeaderPath, num_steps: int, s
 
 
 def weights_hashes() -> dict[str, str]:
-    """SHA-256 of every shipped weights file (``drrl_core/weights``)."""
+    """SHA-256 of every weights file the controllers load, by its shipped name: the package's
+    (``drrl_core/weights``), or the file of the ``--weights`` folder that replaces it
+    (:func:`drrl_core.controllers.weights.use_set`)."""
     wdir = WEIGHTS_DIR
-    if not wdir.is_dir():
-        return {}
-    return {p.name: file_sha256(p) for p in sorted(wdir.glob("*.pt"))}
+    names = sorted({p.name for p in wdir.glob("*.pt")} if wdir.is_dir() else set())
+    ws = weights.current_set()
+    names = sorted(set(names) | (set(ws.files) if ws is not None else set()))
+    return {n: file_sha256(weights.shipped(n)) for n in names if weights.shipped(n).is_file()}
 
 
 @dataclass
@@ -336,6 +339,9 @@ def run_eval(
         "references": protocol_refs,
         "ramp_s": references.RAMP_S,
         "weights_sha256": weights_hashes(),
+        # --weights DIR: the folder, and for each weights file the file loaded (yours or
+        # shipped); None with the shipped weights.
+        "weights": None if weights.current_set() is None else weights.current_set().listing(),
         "versions": {
             "drrl": drrl_core.__version__,
             "mujoco": mujoco.__version__,

@@ -26,6 +26,14 @@ from app.devtools.train_cli import (
 from drrl_core.channel import PAPER_DELAYS, RECEIVERS
 from drrl_core.loop import FOLLOWER_PREDICTORS
 
+WEIGHTS_HELP = (
+    "load the learned parts from DIR instead of the shipped ones: a training run's --out "
+    "folder (its best.pt, best_policy.pt or pmdc_*.pt), a sweep's (its best seed) or a folder "
+    "of weights files named as drrl_core/weights/'s; the parts DIR holds replace the shipped "
+    "ones, the rest stay shipped"
+)
+"""``--weights`` of ``drrl eval`` and ``drrl serve``."""
+
 
 def _eval_parser(sub) -> None:
     p = sub.add_parser("eval", help="run the benchmark grid and write results.json/.md + plots")
@@ -80,6 +88,7 @@ def _eval_parser(sub) -> None:
     p.add_argument("--plant", nargs="+", default=["nominal"], metavar="SPEC", help=PLANT_HELP)
     p.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--weights", type=Path, default=None, metavar="DIR", help=WEIGHTS_HELP)
     add_scale_flags(p, "runs")
     p.set_defaults(func=_cmd_eval)
 
@@ -135,6 +144,9 @@ def _serve_parser(sub) -> None:
                    help="where finished recordings are saved (DIR/recordings/) and loaded "
                    "again at the next start (default $XDG_DATA_HOME/drrl, else "
                    "~/.local/share/drrl)")  # fmt: skip
+    p.add_argument("--weights", type=Path, default=None, metavar="DIR",
+                   help=WEIGHTS_HELP + " (without --controller: starts on a controller that "
+                   "loads them)")  # fmt: skip
     p.add_argument(
         "--no-data-dir",
         action="store_true",
@@ -166,14 +178,43 @@ def _recording_settings(args):
     )
 
 
+def _weight_set(args, parser, controllers: list[str] | None = None):
+    """``--weights DIR`` read and checked (None without it): every controller of
+    ``controllers`` (default: all) that loads one of its files is built on them, and a file
+    that is missing or from another architecture exits 2 naming it."""
+    if args.weights is None:
+        return None, []
+    from drrl_core.controllers import weights
+
+    try:
+        ws = weights.weight_set(args.weights)
+        used = weights.check_set(ws, controllers)
+    except ValueError as e:
+        parser.error(str(e))
+    if not used:
+        every = weights.users(ws)
+        parser.error(f"--weights {args.weights}: none of the controllers "
+                     f"({', '.join(controllers or [])}) loads its files "
+                     f"({', '.join(sorted(ws.files))}); these do: {', '.join(every)}")  # fmt: skip
+    src = ", ".join(f"{n} <- {p}" for n, p in sorted(ws.files.items()))
+    print(f"weights from {ws.dir} ({ws.what}): {src}; the rest shipped; used by "
+          f"{', '.join(used)}", file=sys.stderr)  # fmt: skip
+    return ws, used
+
+
 def _cmd_serve(args, parser) -> int:
     from app.sim.config import LiveCfg
     from app.web.server import ServeCfg, serve
 
+    ws, used = _weight_set(args, parser)
     try:
         cfg = ServeCfg(host=args.host, port=args.port, viser_port=args.viser_port,
-                       token=args.token, recordings=_recording_settings(args))  # fmt: skip
-        patch = {k: v for k, v in (("controller", args.controller), ("delay", args.delay)) if v}
+                       token=args.token, recordings=_recording_settings(args),
+                       weights=ws)  # fmt: skip
+        controller = args.controller
+        if controller is None and used:
+            controller = "drrl" if "drrl" in used else used[0]
+        patch = {k: v for k, v in (("controller", controller), ("delay", args.delay)) if v}
         live = LiveCfg().patched(patch)
     except ValueError as e:
         parser.error(str(e))
@@ -216,11 +257,9 @@ def _cmd_eval(args, parser) -> int:
             tag = " [privileged: reads the true leader]" if spec.privileged else ""
             print(f"{name:14s} {spec.description}{tag}")
         return 0
-    from tqdm import tqdm
-
-    from drrl_core.evaluate import EvalCfg, results_markdown, run_eval, write_results
+    from drrl_core.controllers import weights
+    from drrl_core.evaluate import EvalCfg
     from drrl_core.loop import LoopCfg
-    from drrl_core.plots import write_plots
 
     try:
         loop = LoopCfg(
@@ -241,7 +280,21 @@ def _cmd_eval(args, parser) -> int:
             loop=loop,
             plants=tuple(args.plant),
         )
-        cfg.check()  # before any run starts
+    except ValueError as e:
+        parser.error(str(e))
+    ws, _ = _weight_set(args, parser, list(cfg.controllers))
+    with weights.use_set(ws):  # every run, its identity and results.json's protocol
+        return _run_eval(cfg, args, parser)
+
+
+def _run_eval(cfg, args, parser) -> int:
+    from tqdm import tqdm
+
+    from drrl_core.evaluate import results_markdown, run_eval, write_results
+    from drrl_core.plots import write_plots
+
+    try:
+        cfg.check()  # before any run starts (on --weights' files, with them)
     except ValueError as e:
         parser.error(str(e))
     check_scale(args, parser)

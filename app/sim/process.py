@@ -33,6 +33,7 @@ from app.sim.config import LiveCfg
 from app.sim.protocol import COMMANDS, PUBLISHED, Runner
 from app.sim.recording import RecordingNotFound
 from app.sim.recording_files import RecordingSettings
+from drrl_core.controllers.weights import WeightSet
 from drrl_core.operator import WorkspaceError
 from drrl_core.threads import limit_threads
 
@@ -76,7 +77,8 @@ def _state(runner, viewer, with_stats: bool) -> dict:
 
 
 def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub,
-           recordings: RecordingSettings | None = None) -> None:  # fmt: skip
+           recordings: RecordingSettings | None = None,
+           weight_set: WeightSet | None = None) -> None:  # fmt: skip
     """The simulation process: runner, view, publisher, command loop."""
     import sys
 
@@ -95,7 +97,7 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub,
     from app.sim.runner import LiveRunner
 
     try:
-        runner = LiveRunner(live_cfg, recordings=recordings)
+        runner = LiveRunner(live_cfg, recordings=recordings, weight_set=weight_set)
         viewer = None
         if viser_port is not None:
             from app.view.viewer import Viewer
@@ -128,8 +130,9 @@ def _child(live_cfg: LiveCfg | None, viser_port: int | None, cmd, pub,
         if viewer is not None:
             viewer.start()
         hello = {"viser_port": None if viewer is None else viewer.port,
-                 "period_s": runner.period_s, "available": list(runner.available),
-                 "unavailable": dict(runner.unavailable), "startup_note": runner.startup_note,
+                 "period_s": runner.period_s, "weights": runner.weights,
+                 "available": list(runner.available), "unavailable": dict(runner.unavailable),
+                 "startup_note": runner.startup_note,
                  **_state(runner, viewer, True)}  # fmt: skip
         send(("hello", hello))
         threading.Thread(target=publish, name="drrl-publish", daemon=True).start()
@@ -170,14 +173,15 @@ class SimClient:
 
     def __init__(self, live_cfg: LiveCfg | None = None, viser_port: int | None = 8080,
                  start_timeout_s: float = 90.0,
-                 recordings: RecordingSettings | None = None):  # fmt: skip
+                 recordings: RecordingSettings | None = None,
+                 weight_set: WeightSet | None = None):  # fmt: skip
         # spawn: a fresh interpreter, so no lock held by a thread of this one is copied.
         ctx = mp.get_context("spawn")
         self._cmd, cmd_child = ctx.Pipe()
         pub_parent, pub_child = ctx.Pipe(duplex=False)
         self._pub = pub_parent
         self._proc = ctx.Process(target=_child, args=(live_cfg, viser_port, cmd_child, pub_child,
-                                                           recordings),
+                                                           recordings, weight_set),
                                  name="drrl-sim", daemon=True)  # fmt: skip
         self._proc.start()
         cmd_child.close()
@@ -194,6 +198,7 @@ class SimClient:
             raise SimProcessError(f"the simulation could not start: {payload}")
         self.viser_port = payload.pop("viser_port")
         self.period_s = payload.pop("period_s")
+        self.weights = payload.pop("weights")
         self.startup_note = payload.pop("startup_note")
         self.available = payload.pop("available")
         self.unavailable = payload.pop("unavailable")

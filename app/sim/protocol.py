@@ -62,6 +62,9 @@ class Runner(Protocol):
     # Fixed at the start (the controllers' lists: after every command too).
     period_s: float
     startup_note: str
+    weights: dict
+    """The weight sets it was given and where each learned part comes from (``GET
+    /api/weights``)."""
     available: list[str]
     unavailable: dict[str, str]
 

@@ -25,7 +25,14 @@ from app.sim.realtime import RTF_WINDOW_MARKS, RealTime
 from app.sim.recorder import Recorder
 from app.sim.recording_files import RecordingSettings
 from app.sim.replaying import ReplayControl
-from drrl_core.controllers import AgentContext, controller_names, make_controller, probe_controllers
+from drrl_core.controllers import (
+    AgentContext,
+    controller_names,
+    get_spec,
+    make_controller,
+    probe_controllers,
+    weights,
+)
 from drrl_core.controllers.base import Controller
 from drrl_core.dynamics import ArmDynamics
 from drrl_core.kinematics import TcpKinematics
@@ -51,6 +58,29 @@ def _window_px(v) -> list[int] | None:
     return None if v is None else [int(x) for x in v]
 
 
+def weights_listing(ws: weights.WeightSet | None) -> dict:
+    """The weight sets the playground was given (``GET /api/weights``): the shipped one and
+    ``--weights``' (if any), which is in use, each weights file's origin and, for each
+    learned controller, where each of its files comes from."""
+    shipped = {"name": "shipped", "dir": str(weights.WEIGHTS_DIR), "what": "the package's "
+               "weights (drrl_core/weights)", "replaces": []}  # fmt: skip
+    sets = [shipped]
+    files = {n: {"from": "shipped", "file": str(weights.WEIGHTS_DIR / n)}
+             for n in weights.shipped_names()}  # fmt: skip
+    if ws is not None:
+        listing = ws.listing()
+        sets.append({"name": ws.name, "dir": listing["dir"], "what": listing["what"],
+                     "replaces": listing["replaces"]})  # fmt: skip
+        files = listing["files"]
+    controllers = {}
+    for name in controller_names():
+        used = get_spec(name).weights
+        if used:
+            controllers[name] = {f: files.get(f, {"from": "shipped"})["from"] for f in used}
+    return {"active": sets[-1]["name"], "sets": sets, "files": files,
+            "controllers": controllers}  # fmt: skip
+
+
 class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     """Owns the loop, its config and the real-time thread.
 
@@ -63,8 +93,13 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     """
 
     def __init__(self, cfg: LiveCfg | None = None, seed: int = 0,
-                 recordings: RecordingSettings | None = None):  # fmt: skip
+                 recordings: RecordingSettings | None = None,
+                 weight_set: weights.WeightSet | None = None):  # fmt: skip
         self.cfg = cfg or LiveCfg()
+        self.weight_set = weight_set
+        """``drrl serve --weights DIR``: its files replace the shipped ones of the same name in
+        every controller built here (None: the shipped weights)."""
+        self.weights = weights_listing(weight_set)
         self.seed = seed
         self._lock = threading.RLock()  # guards the loop between steps
         self._apply_lock = threading.Lock()  # serialises config changes
@@ -117,7 +152,9 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
         known = set(self.available) | set(self.unavailable)
         new = [n for n in names if n not in known]
         if new:
-            ok, failed = probe_controllers(new, AgentContext.for_loop(self.cfg.loop, self._dyn))
+            with weights.use_set(self.weight_set):
+                ok, failed = probe_controllers(new, AgentContext.for_loop(self.cfg.loop,
+                                                                          self._dyn))  # fmt: skip
             self.available = [n for n in names if n in set(self.available) | set(ok)]
             self.unavailable.update(failed)
         return self.available
@@ -128,7 +165,8 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
         """Raises ``ValueError`` when the factory fails (e.g. a learned controller whose
         weights are missing), so the caller refuses the change like any bad input."""
         try:
-            return make_controller(name, AgentContext.for_loop(cfg.loop, self._dyn))
+            with weights.use_set(self.weight_set):
+                return make_controller(name, AgentContext.for_loop(cfg.loop, self._dyn))
         except Exception as e:
             raise ValueError(f"{what} {name!r} could not be built: {type(e).__name__}: {e}") from e
 

@@ -35,6 +35,7 @@ from app.web.deps import ApiCfg
 from app.web.proxy import VISER_HOST, add_view_proxy
 from app.web.routes import faults, info, lessons, recordings, run, state, view
 from app.web.routes.state import StateJson
+from drrl_core.controllers.weights import WeightSet
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 STATIC_DIR = REPO_ROOT / "static"
@@ -58,6 +59,9 @@ class ServeCfg:
     """Required on every mutating API call and by the 3D view (``/login?token=T`` once)
     when given; must be given to bind beyond loopback (``drrl serve --host 0.0.0.0 --token
     T``)."""
+    weights: WeightSet | None = None
+    """``drrl serve --weights DIR``: the learned parts loaded from DIR instead of the shipped
+    ones (:func:`drrl_core.controllers.weights.weight_set`)."""
     recordings: RecordingSettings = RecordingSettings()
     """How many recordings are kept, how long each may be, and the data folder they are saved
     in (none here: in memory only; ``drrl serve`` gives its ``--data-dir``, by default
@@ -178,7 +182,8 @@ class Playground:
         # The simulation and the 3D view run in a process of their own (app/sim/process.py):
         # the API answers from the state it publishes and never waits on its interpreter.
         self.runner = SimClient(live_cfg, viser_port=cfg.viser_port,
-                                recordings=cfg.recordings)  # fmt: skip
+                                recordings=cfg.recordings,
+                                weight_set=cfg.weights)  # fmt: skip
         self.viser_port = self.runner.viser_port
         if cfg.viser_port and self.viser_port != cfg.viser_port:
             # viser moves to the next free port on its own; the page asks /api/health.

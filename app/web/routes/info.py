@@ -1,4 +1,5 @@
-"""Read-only listings: the controllers, the error statistics, the benchmark results."""
+"""Read-only listings: the controllers, their weights, the error statistics, the benchmark
+results."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from fastapi import APIRouter, Depends
 
 from app.sim.protocol import Runner
 from app.web.deps import ApiCfg, cfg_of, runner_of
-from app.web.schemas.info import ControllerOut, ResultsDir
+from app.web.schemas.info import ControllerOut, ResultsDir, WeightsOut
 from app.web.schemas.metrics import MetricsOut
 from drrl_core.controllers import controller_names, get_spec
 
@@ -46,6 +47,14 @@ def get_controllers(runner: Runner = Depends(runner_of)) -> list[ControllerOut]:
                                  privileged=spec.privileged, available=err is None,
                                  error=err))  # fmt: skip
     return out
+
+
+@router.get("/api/weights", response_model=WeightsOut, response_model_by_alias=True)
+def get_weights(runner: Runner = Depends(runner_of)) -> WeightsOut:
+    """The weight sets this server was given (the shipped one; ``drrl serve --weights DIR``'s
+    too): the parts ``DIR`` holds replace the shipped ones, the rest stay shipped, and for each
+    learned controller where each of its files comes from."""
+    return WeightsOut.model_validate(runner.weights)
 
 
 @router.get("/api/metrics", response_model=MetricsOut)

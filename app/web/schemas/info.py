@@ -25,3 +25,25 @@ class ResultsDir(BaseModel):
     name: str
     modified: float
     files: list[str] = Field(description="paths under /results/")
+
+
+class WeightSetOut(BaseModel):
+    name: str = Field(description="shipped, or the --weights folder's name")
+    dir: str
+    what: str = Field(description="a residual training run, a folder of weights files, ...")
+    replaces: list[str] = Field(description="the shipped files it replaces")
+
+
+class WeightFileOut(BaseModel):
+    from_: Literal["yours", "shipped"] = Field(alias="from")
+    file: str = Field(description="the file loaded")
+
+
+class WeightsOut(BaseModel):
+    active: str = Field(description="the set the controllers load (shipped without --weights)")
+    sets: list[WeightSetOut] = Field(description="the weight sets this server was given")
+    files: dict[str, WeightFileOut] = Field(description="each shipped weights file's name: the "
+                                            "file loaded for it")  # fmt: skip
+    controllers: dict[str, dict[str, Literal["yours", "shipped"]]] = Field(
+        description="each learned controller: where each of its weights files comes from"
+    )
