@@ -30,3 +30,7 @@ __all__ = [
     "probe_controllers",
     "register",
 ]
+
+# The hand-written cancels on the residual's design register after the learned controllers
+# they are built from (``drrl eval --list``'s order).
+from drrl_core.controllers import cancels  # noqa: E402, F401

@@ -8,7 +8,7 @@ prediction, loses the phase the lag takes: on `torque-lag:12` (twice the trainin
 law alone holds 3x its nominal error and the adaptive cancel tipped it into divergence.
 This keeps the torques the arm applies, u, by the lag's exact discretisation over each
 control period, for the predictor to replay; T is what the adaptive cancel reads
-(:class:`~drrl_core.controllers.residual.AdaptiveCancel`), so the arm's state stays
+(:class:`~drrl_core.controllers.adaptive_cancel.AdaptiveCancel`), so the arm's state stays
 predicted on the plant the agent has measured.
 """
 
