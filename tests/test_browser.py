@@ -1034,3 +1034,129 @@ def test_the_api_docs_render_with_the_network_off(page, playground):
         assert left == []
     finally:
         ctx.close()
+
+
+# -- the target gizmo, dragged with the mouse ---------------------------------------------
+
+GIZMO_RGB = {"x": (255, 32, 96), "y": (32, 223, 128), "z": (32, 128, 255)}
+"""The gizmo's axis colours (viser's transform controls, drawn unlit)."""
+_CANVAS_JS = """() => { const c = [...document.querySelectorAll('canvas')].sort(
+    (a, b) => b.width * b.height - a.width * a.height)[0].getBoundingClientRect();
+    const f = window.frameElement.getBoundingClientRect();
+    return [f.left + c.left, f.top + c.top, c.width, c.height, f.left, f.top]; }"""
+"""The 3D canvas's box in the page (CSS px), and the view's frame's corner."""
+
+
+def _project(world_m, canvas) -> np.ndarray:
+    """A world point's position on the page (CSS px) under the initial camera (viser's
+    perspective camera: 75 degrees vertically, z up)."""
+    from app.view.viewer import CAMERA_LOOK_AT_M, CAMERA_POSITION_M
+
+    eye, at = np.array(CAMERA_POSITION_M), np.array(CAMERA_LOOK_AT_M)
+    f = (at - eye) / np.linalg.norm(at - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = np.asarray(world_m, dtype=float) - eye
+    x0, y0, w, h = canvas[:4]
+    t = np.tan(np.radians(75.0) / 2)
+    ndc = np.array([d @ r / (d @ f * t * w / h), d @ u / (d @ f * t)])
+    return np.array([x0 + (ndc[0] + 1) / 2 * w, y0 + (1 - ndc[1]) / 2 * h])
+
+
+def _gizmo_handles(page, playground) -> dict:
+    """Where the gizmo's handles are on the page: its centre, each arrow's middle and unit
+    direction on screen (from the axis colours found along the projected axis), and the
+    square of the xy plane between the x and y arrows."""
+    from app.devtools.browser import view_pixels
+    from app.view.scene import base_offsets_m
+    from app.view.viewer import GIZMO_OFFSET_M
+
+    frame = _view(page)
+    canvas = frame.evaluate(_CANVAS_JS)
+    target = np.array(_api(playground, "GET", "/api/state")["target_m"])
+    centre_m = target + base_offsets_m(False)[0] + GIZMO_OFFSET_M
+    o = _project(centre_m, canvas)
+    rgb = view_pixels(page).astype(int)
+    fx, fy = canvas[4], canvas[5]
+    out = {"centre": o}
+    for axis in ("x", "z"):  # (the y arrow points away from the initial camera)
+        colour = GIZMO_RGB[axis]
+        step = np.zeros(3)
+        step["xyz".index(axis)] = 0.05
+        u = _project(centre_m + step, canvas) - o
+        u /= np.linalg.norm(u)
+        hits = []
+        for s in range(4, 200):
+            for side in (-2, 0, 2):  # across the line's width
+                px = o + s * u + side * np.array([-u[1], u[0]])
+                ix, iy = int(round(px[0] - fx)), int(round(px[1] - fy))
+                if 0 <= iy < rgb.shape[0] and 0 <= ix < rgb.shape[1]:
+                    if np.abs(rgb[iy, ix] - colour).max() < 60:
+                        hits.append(s)
+        assert len(hits) > 10, f"the gizmo's {axis} arrow is not drawn near {o} ({len(hits)})"
+        length = float(np.percentile(hits, 95))
+        out[axis] = {"middle": o + 0.6 * length * u, "dir": u, "length": length}
+    # The square of the xz plane (in the y axis's colour), near the centre.
+    ys, xs = np.nonzero(np.abs(rgb - GIZMO_RGB["y"]).max(axis=2) < 80)
+    pts = np.stack([xs + fx, ys + fy], axis=1)
+    near = pts[np.linalg.norm(pts - o, axis=1) < 130]
+    assert len(near) > 8, f"the gizmo's xz square is not drawn near {o} ({len(near)})"
+    out["xz"] = near.mean(axis=0)
+    return out
+
+
+def _drag(page, start, offset, steps: int = 12) -> None:
+    """The real mouse: press at ``start``, move by ``offset`` (page px) in steps, release."""
+    page.mouse.move(*start)
+    page.wait_for_timeout(300)  # the hover lights the handle up
+    page.mouse.down()
+    for i in range(1, steps + 1):
+        page.mouse.move(*(np.asarray(start) + np.asarray(offset) * i / steps))
+        page.wait_for_timeout(60)
+    page.wait_for_timeout(300)
+    page.mouse.up()
+    page.mouse.move(5, 5)  # off the handle: a hovered handle is drawn in another colour
+
+
+def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(page, playground):
+    """An arrow and a 400 px pull out of the workspace, with the real mouse on the 3D
+    canvas: the target moves (along the arrow, then clamped to
+    where the leader can go), grabbing it switches the autopilot to drag, the leader follows,
+    and no follower resets in the next 10 s (a long pull put the target behind the base and
+    the follower reset twice a second); the gizmo stays drawn. The hint says what to drag."""
+    wait_for_robots(page)
+    dismiss_notifications(page)
+    assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
+    _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
+    _api(playground, "POST", "/api/pause", json={"paused": True})  # the gizmo holds still
+    try:
+        page.wait_for_timeout(1500)
+        h = _gizmo_handles(page, playground)
+        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        _drag(page, h["x"]["middle"], 60 * h["x"]["dir"])
+        _wait_for(lambda: _api(playground, "GET", "/api/config")["leader_mode"] == "drag", 30)
+        _wait_for(lambda: np.linalg.norm(np.array(_api(playground, "GET", "/api/state")[
+            "target_m"]) - before) > 0.03, 30)  # fmt: skip
+        moved = np.array(_api(playground, "GET", "/api/state")["target_m"]) - before
+        assert moved[0] > 0.05 and abs(moved[1]) < 0.02 and abs(moved[2]) < 0.02, moved
+    finally:
+        _api(playground, "POST", "/api/pause", json={"paused": False})
+    # The long pull: the x arrow 400 px back, behind the base.
+    page.wait_for_timeout(1500)
+    h = _gizmo_handles(page, playground)
+    resets = _api(playground, "GET", "/api/state")["divergences"]
+    before = np.array(_api(playground, "GET", "/api/state")["target_m"])
+    _drag(page, h["x"]["middle"], -400 * h["x"]["dir"], steps=20)
+    page.wait_for_timeout(1000)
+    target = np.array(_api(playground, "GET", "/api/state")["target_m"])
+    from drrl_core.operator import workspace_violation
+
+    # Pulled back toward (and past) the base: held on the workspace's boundary, not refused.
+    assert target[0] < before[0] - 0.15 and workspace_violation(target) == "", target
+    assert workspace_violation(target, 5e-3) != "", target
+    time.sleep(10.0)
+    s = _api(playground, "GET", "/api/state")
+    assert s["divergences"] == resets, s.get("last_divergence")
+    assert np.linalg.norm(np.array(s["leader"]["ee_m"]) - target) < 0.02
+    _gizmo_handles(page, playground)  # still drawn where the target is

@@ -321,7 +321,9 @@ def test_gui_and_api_change_the_same_state(client, runner):
         # The gizmo, as a drag would leave it (world frame; overlaid, the leader's base is 0).
         from types import SimpleNamespace
 
-        viewer.gizmo.position = (0.45, -0.1, 0.35)
+        from app.view.viewer import GIZMO_OFFSET_M  # the gizmo stands beside the target
+
+        viewer.gizmo.position = tuple(np.array([0.45, -0.1, 0.35]) + GIZMO_OFFSET_M)
         viewer._on_gizmo(SimpleNamespace(phase="end"))
         assert runner.target.goal_m == pytest.approx([0.45, -0.1, 0.35])
         viewer.gizmo.position = (3.0, 0.0, 3.0)  # far outside: clamped, never refused

@@ -18,6 +18,11 @@ from app.view.scene import preset_hint
 from drrl_core.channel import RECEIVERS
 from drrl_core.operator import LEADER_MODES
 
+MODE_HINT = (
+    "what moves the leader's target: drag (you, with the gizmo's arrows beside the leader's "
+    "gripper; grabbing the gizmo switches here) or an autopilot path (lissajous, figure8, "
+    "circle)"
+)
 COMPARE_OFF = "off"
 """The compare dropdown's entry for no compare follower."""
 FAULT_BUTTONS = {
@@ -82,7 +87,9 @@ def add_network_tab(v, gui, cfg: LiveCfg) -> None:
 
 
 def add_leader_tab(v, gui, cfg: LiveCfg) -> None:
-    v.leader_mode = gui.add_dropdown("Mode", LEADER_MODES, initial_value=cfg.leader_mode)
+    v.leader_mode = gui.add_dropdown(
+        "Mode", LEADER_MODES, initial_value=cfg.leader_mode, hint=MODE_HINT
+    )
     v.speed = gui.add_slider("Speed", SPEED_RANGE[0], SPEED_RANGE[1], 0.05, cfg.speed)
     v.overlay_box = gui.add_checkbox("Overlay the robots", False)
     _on(v, v.leader_mode, lambda x: {"leader_mode": x})

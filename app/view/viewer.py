@@ -44,6 +44,18 @@ from drrl_core.operator import clamp_target
 TRAIL_S = 4.0
 HOLD_AFTER_S = 1.0
 """No frame is drawn while a lag probe (app.view.lag) has waited longer than this."""
+GIZMO_PX = 110.0
+"""The target gizmo's arrows, in screen pixels (at 0.18 m it was 35-40 px across at the
+default zoom, its three handles within 10 px of each other)."""
+GIZMO_LINE_PX = 4.0
+GIZMO_OFFSET_M = np.array([-0.065, -0.125, 0.0])
+"""Where the gizmo stands from the target it moves: 0.14 m to the left of the gripper as
+the initial camera sees it (inside the gripper, its handles were half hidden)."""
+GIZMO_OFFSET_M.setflags(write=False)
+CAMERA_POSITION_M = (1.25, -0.6, 0.8)
+CAMERA_LOOK_AT_M = (0.2, 0.0, 0.3)
+"""The initial camera: both arms in view, close enough that 100 px of a drag moves the
+target about a quarter of a metre (0.38 m from 1.7 m away)."""
 MARKER_RADIUS_M = 0.012
 """The belief spheres: small enough to leave the gizmo's handles visible."""
 
@@ -69,8 +81,8 @@ class Viewer(ViewerGui):
         # CI) about half of each frame (headless Chromium on 2 cores: 7 -> 17 frames/s at
         # 800 x 560), for a cue the floor grid gives too.
         self.server.scene.configure_default_lights(cast_shadow=False)
-        self.server.initial_camera.position = (1.55, -0.75, 0.95)
-        self.server.initial_camera.look_at = (0.15, 0.0, 0.3)
+        self.server.initial_camera.position = CAMERA_POSITION_M
+        self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
         self.overlay = False
         self._dragging = False
         self._syncing = False
@@ -102,11 +114,17 @@ class Viewer(ViewerGui):
     def _add_scene_overlays(self) -> None:
         s = self.server.scene
         lb, _ = self.base_offsets_m()
+        # Sized in screen pixels (viser's ``fixed``: the same size at any zoom, its arrows
+        # and plane squares far enough apart for a mouse), drawn over the arms (no depth
+        # test: a link in front never hides it) and beside the gripper, not inside it.
         self.gizmo = s.add_transform_controls(
             "/target",
-            scale=0.18,
+            scale=GIZMO_PX,
+            line_width=GIZMO_LINE_PX,
+            fixed=True,
+            depth_test=False,
             disable_rotations=True,
-            position=tuple(self.runner.target.position_m + lb),
+            position=tuple(self.runner.target.position_m + lb + GIZMO_OFFSET_M),
         )
         self.gizmo.on_update(self._on_gizmo)
         self.sample_marker = s.add_icosphere(
@@ -144,7 +162,7 @@ class Viewer(ViewerGui):
         phase = getattr(event, "phase", "update")
         self._dragging = phase != "end"
         lb, _ = self.base_offsets_m()
-        p = clamp_target(np.asarray(self.gizmo.position) - lb)
+        p = clamp_target(np.asarray(self.gizmo.position) - lb - GIZMO_OFFSET_M)
         try:
             self.runner.set_target(p)
         except ValueError as e:
@@ -162,7 +180,7 @@ class Viewer(ViewerGui):
         if snap.estimate_tcp_m is not None:
             self.estimate_marker.position = tuple(snap.estimate_tcp_m + lb)
         self.estimate_marker.visible = snap.estimate_tcp_m is not None
-        want = snap.target_m + lb
+        want = snap.target_m + lb + GIZMO_OFFSET_M
         if not self._dragging and np.linalg.norm(np.asarray(self.gizmo.position) - want) > 1e-3:
             self.gizmo.position = tuple(want)
         self._draw_ghosts(snap, lb, fb)
