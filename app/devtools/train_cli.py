@@ -114,6 +114,10 @@ def train_residual_parser(sub) -> None:
                    help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
+    p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
+                   help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
+                   "no cancel; scored against the exact J^T m g on held-out episodes); with "
+                   "--seeds, DIR gets the seeds' table and learning-curve figure")  # fmt: skip
     add_device_flag(p)
     add_run_flags(p, "policy", "runs/residual", 0, "checkpoint.zip")
     p.set_defaults(func=cmd_train_residual)
@@ -207,10 +211,40 @@ def hidden_sizes(policy_file: Path) -> tuple[int, ...]:
         raise ValueError(f"--init: {meta_file} does not name the policy's layers ({e})") from None
 
 
+def cmd_known_answer(args, parser) -> int:
+    """``drrl train-residual --known-answer CASE``: one seed, or ``--seeds`` and their report."""
+    from dataclasses import replace
+
+    from drrl_core.training import known_answer
+
+    given = [f for f, v in (("--init", args.init), ("--stage", args.stage), ("--ship", args.ship),
+                            ("--bound-nm", args.bound_nm), ("--plant", args.plant),
+                            ("--rounds", args.rounds)) if v]  # fmt: skip
+    if given:
+        parser.error(f"--known-answer fixes its own set-up: drop {', '.join(given)}")
+    try:
+        cfg = known_answer.KnownAnswerCfg(case=args.known_answer)
+        sac = replace(cfg.sac, seed=args.seed, device=args.device)
+        cfg = replace(cfg, sac=_sac_budget(sac, args))
+    except ValueError as e:
+        parser.error(str(e))
+    rc = training(args, parser, known_answer, cfg,
+                  lambda: known_answer.train(cfg, args.out, resume=args.resume))  # fmt: skip
+    if args.seeds:
+        res = known_answer.report([args.out / f"seed{s}" for s in args.seeds], args.out)
+        print(f"{res['seeds_meeting_target']} of {len(args.seeds)} seeds closed at least "
+              f"{100 * res['target_gap_closed']:.0f} % of the gap: {args.out}/results.md",
+              file=sys.stderr)  # fmt: skip
+    return rc
+
+
 def cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
     from drrl_core.training import residual
+
+    if args.known_answer is not None:
+        return cmd_known_answer(args, parser)
 
     try:
         init = None

@@ -133,6 +133,7 @@ class ResidualAgent(NominalAgent):
         # The policy's actions in the action delay line and the residuals in the predictor's
         # window, a row a step, the newest last (arrays shifted in place: a deque's mean
         # copies it into one every step).
+        self._held, self._held_for = np.zeros(self.rcfg.act_dim), 0
         self._in_flight = np.zeros((max(self.cfg.action_delay_steps, 1), self.rcfg.act_dim))
         self._sent_residual = np.zeros((max(self.horizon_steps, 1), N))
         self._law_torque_nm = None
@@ -261,7 +262,12 @@ class ResidualAgent(NominalAgent):
         if self._constant_action is not None:
             # (a policy that reads nothing: its observation need not be built)
             return self.command_from_action(self._constant_action.copy())
-        return self.command_from_action(self.policy(self.policy_observation()))
+        if self._held_for > 0:  # (within a decision: the policy's last action holds)
+            self._held_for -= 1
+            return self.command_from_action(self._held.copy())
+        self._held = np.asarray(self.policy(self.policy_observation()), dtype=np.float64)
+        self._held_for = self.rcfg.decision_steps - 1
+        return self.command_from_action(self._held.copy())
 
 
 def _shift_in(rows: np.ndarray, new: np.ndarray) -> None:

@@ -80,6 +80,11 @@ class ResidualCfg:
     """Time constant (control periods) of a low-pass filter on the policy's action before
     it acts (0: none). A plant's size is constant: a student's step-to-step noise about it
     is not worth acting on."""
+    decision_steps: int = 1
+    """Control steps one decision of the policy holds (1: a new action every step). A
+    residual whose effect shows only after the 50 ms action delay is scored over many steps:
+    at one step a decision the critic's action gradient barely saw the answer of the
+    known-answer case (:mod:`drrl_core.training.known_answer`), at 10 it did."""
     plant_terms: tuple[int, ...] = (0, 1, 2)
     """Which of the plant estimate's sizes (payload, mass, friction) a ``plant`` action
     corrects; the others stay the adaptive cancel's."""
@@ -115,6 +120,8 @@ class ResidualCfg:
             raise ValueError(f"bound_nm {self.bound_nm} exceeds the torque limits {lim}")
         if self.history_steps < 0:
             raise ValueError("history_steps must be >= 0")
+        if not (isinstance(self.decision_steps, int) and self.decision_steps >= 1):
+            raise ValueError(f"decision_steps must be a whole number >= 1: {self.decision_steps}")
         if not self.action_filter_steps >= 0:
             raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
         if self.action not in ACTIONS:

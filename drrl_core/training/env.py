@@ -154,16 +154,27 @@ class TeleopEnv(gym.Env):
         if self.loop is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64)
-        tau = self.agent.command_from_action(action)
-        rec = self.loop.apply(tau)
-        reward = float(self.task.reward(self.agent, rec, action, self.loop.leader))
-        self.episode["steps"] += 1
-        terminated = bool(rec.diverged)
-        truncated = self.episode["steps"] >= self.cfg.episode_steps and not terminated
-        self.agent.prepare(self.loop.observe())
+        # One decision: the action holds for the task's decision_steps control steps; its
+        # reward is their mean (the scale of one step's).
+        rewards, errors = [], []
+        for _ in range(getattr(self.task, "decision_steps", 1)):
+            tau = self.agent.command_from_action(action)
+            rec = self.loop.apply(tau)
+            rewards.append(float(self.task.reward(self.agent, rec, action, self.loop.leader)))
+            errors.append(rec.error_m)
+            self.episode["steps"] += 1
+            terminated = bool(rec.diverged)
+            truncated = self.episode["steps"] >= self.cfg.episode_steps and not terminated
+            self.agent.prepare(self.loop.observe())
+            if terminated or truncated:
+                break
+        # (a divergence's penalty stays whole: it is the last step's)
+        reward = rewards[-1] if terminated else float(np.mean(rewards))
         obs = self.agent.policy_observation()
         info = {"error_m": rec.error_m, "follower_x_m": rec.follower_x_m,
-                "own_reward": float(self.task.own_reward(self.agent))}  # fmt: skip
+                "own_reward": float(self.task.own_reward(self.agent)),
+                "decision_error_m": float(np.mean(errors)),
+                "control_steps": len(errors)}  # fmt: skip
         if not math.isfinite(reward):
             # A non-finite state is a divergence: it costs what a divergence costs.
             reward, terminated = float(self.task.divergence_reward()), True

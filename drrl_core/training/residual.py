@@ -227,6 +227,11 @@ class ResidualTask:
     def act_dim(self) -> int:
         return self.residual.act_dim
 
+    @property
+    def decision_steps(self) -> int:
+        """Control steps one environment step holds the action for."""
+        return self.residual.decision_steps
+
     def make_agent(self, ctx: AgentContext) -> ResidualAgent:
         est = make_estimator(self.estimator, ctx)
         dyn = agent_dynamics(ctx, self.residual)

@@ -31,6 +31,15 @@ class SACCfg:
     """Hidden sizes of actor and critics (the paper: [512, 256])."""
     lr: float = 3e-4
     """Actor and critic learning rate (the paper: 3e-5)."""
+    actor_lr: float | None = None
+    """The actor's own learning rate (None: ``lr``). A residual's critic needs many updates
+    before its action gradient points at the answer; an actor as fast as it follows the
+    critic's early errors to a bound (the known-answer case saturated at 3e-4 and 3e-5 and
+    learned at 3e-6 against the critic's 3e-4)."""
+    normalize_obs: bool = False
+    """Normalise observations by their running mean and standard deviation (SB3's
+    ``VecNormalize``); the exported policy has them folded into its first layer, so it reads
+    raw observations as every deployed policy does."""
     alpha_lr: float = 3e-4
     """Entropy-temperature learning rate (the paper: 3e-4)."""
     alpha_init: float = 1.0
@@ -81,6 +90,8 @@ class SACCfg:
                 raise ValueError(f"SACCfg.{k} must be > 0, got {getattr(self, k)}")
         if self.device not in DEVICES:
             raise ValueError(f"SACCfg.device must be one of {DEVICES}, got {self.device!r}")
+        if self.actor_lr is not None and not self.actor_lr > 0:
+            raise ValueError(f"SACCfg.actor_lr must be > 0: {self.actor_lr}")
         if self.actor_burn_in_steps < 0:
             raise ValueError(f"SACCfg.actor_burn_in_steps must be >= 0: {self.actor_burn_in_steps}")
         if self.fixed_alpha is not None and not self.fixed_alpha >= 0:
@@ -103,6 +114,7 @@ def _sac_class():
         sets 3e-5 for actor and critic but 3e-4 for alpha; SB3 uses one schedule)."""
 
         alpha_lr: float | None = None
+        actor_lr: float | None = None
         actor_burn_in_steps: int = 0
 
         def _update_learning_rate(self, optimizers) -> None:
@@ -110,11 +122,24 @@ def _sac_class():
             if self.alpha_lr is not None and self.ent_coef_optimizer is not None:
                 for group in self.ent_coef_optimizer.param_groups:
                     group["lr"] = self.alpha_lr
+            if self.actor_lr is not None:
+                for group in self.actor.optimizer.param_groups:
+                    group["lr"] = self.actor_lr
             if self.num_timesteps < self.actor_burn_in_steps:
                 for group in self.actor.optimizer.param_groups:
                     group["lr"] = 0.0
 
     return SplitLRSAC
+
+
+def fold_normalisation(policy: NumpyPolicy, mean: np.ndarray, std: np.ndarray) -> NumpyPolicy:
+    """``policy`` of normalised observations, (x - mean) / std, as a policy of raw ones: the
+    first layer W x + b becomes (W / std) x + (b - W mean / std)."""
+    w0, b0 = policy.weights[0], policy.biases[0]
+    w = w0 / std[None, :]
+    b = b0 - w0 @ (mean / std)
+    return NumpyPolicy([w, *policy.weights[1:]], [b, *policy.biases[1:]],
+                       policy.obs_dim, policy.act_dim)  # fmt: skip
 
 
 def load_actor_mean(actor, policy: NumpyPolicy) -> None:
@@ -162,6 +187,17 @@ def train_sac(
     run.write_json("sac_config.json", asdict(cfg))
     ckpt, buf = run / "checkpoint.zip", run / "replay_buffer.pkl"
     env = Monitor(make_env())
+    norm = run / "obs_normalisation.pkl"
+    if cfg.normalize_obs:
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+        venv = DummyVecEnv([lambda: env])
+        # (no clip: the folded policy could not clip, and must act as the trained one did)
+        env = (
+            VecNormalize.load(str(norm), venv)
+            if resume and norm.is_file()
+            else VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=1e9, gamma=cfg.gamma)
+        )
     sac_cls = _sac_class()
     best, prior_s = Best(higher=True), 0.0
     if resume:
@@ -192,6 +228,7 @@ def train_sac(
             verbose=0,
         )
     model.alpha_lr = cfg.alpha_lr
+    model.actor_lr = cfg.actor_lr
     model.actor_burn_in_steps = cfg.actor_burn_in_steps
     if cfg.residual_start_log_std is not None and not resume:
         with torch.no_grad():
@@ -217,12 +254,19 @@ def train_sac(
         return {"best_return": best.value, "best_step": best.info.get("step", 0),
                 "wall_s": clock.elapsed_s}  # fmt: skip
 
+    def exported(model) -> NumpyPolicy:
+        policy = from_sb3_actor(model.actor)
+        if not cfg.normalize_obs:
+            return policy
+        rms = env.obs_rms
+        return fold_normalisation(policy, rms.mean, np.sqrt(rms.var + env.epsilon))
+
     class Hooks(BaseCallback):
         def _on_step(self) -> bool:
             n = self.model.num_timesteps
             bar.update(1)
             if n % cfg.validate_every == 0 or n == cfg.total_steps:
-                policy = from_sb3_actor(self.model.actor)
+                policy = exported(self.model)
                 ret = float(validate(policy))
                 wall = clock.elapsed_s
                 eps = [e["r"] for e in list(self.model.ep_info_buffer)]
@@ -239,6 +283,8 @@ def train_sac(
         def _checkpoint(self) -> None:
             self.model.save(ckpt)
             self.model.save_replay_buffer(buf)
+            if cfg.normalize_obs:
+                env.save(str(norm))
             run.write_json("state.json", state())
 
     hooks = Hooks()

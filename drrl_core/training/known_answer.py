@@ -1,0 +1,293 @@
+"""The residual's known-answer case: can SAC learn a correction whose answer is known?
+
+A 1 kg payload at the tool centre point (``payload:1.0``) on the paper's design without a
+cancel: the law of Eq. (3)-(4) on the agent's estimator, a residual bounded at 8 Nm on joints
+1-4 and 2 Nm on 5-6, Sec. 3.2.1's observation plus the mean of the actions still in flight.
+The answer is close to the payload's gravity torque J^T m g at the arm's configuration (the
+inertial part is small at these speeds): a policy of the follower's joint positions alone.
+Before SAC is trusted with plants whose answer is unknown, it must find this one.
+
+How SAC is posed here, and why (each a :class:`~drrl_core.training.sac.SACCfg` or
+:class:`~drrl_core.controllers.residual_cfg.ResidualCfg` option):
+
+- one decision holds for 10 control steps (``decision_steps``): a torque shows in the error
+  only after the 50 ms action delay, and at one step a decision the critic's action gradient
+  at zero barely pointed along J^T m g (cosine 0.05), at 10 it did (0.64);
+- gamma 0.95 over those decisions: a horizon of 0.8 s, twice the delay's round trip;
+- the critic learns first with the actor still (``actor_burn_in_steps``), then the actor
+  moves 100x slower than the critic (``actor_lr`` 3e-6 against 3e-4), around a zero start
+  with a fixed exploration of std 0.2 of the bound (``residual_start_log_std``,
+  ``freeze_log_std``) and no entropy bonus: faster actors saturated at a bound;
+- observations normalised by their running statistics (``normalize_obs``), folded into the
+  exported policy;
+- the follower-side predictor does not replay the residual (``replay_residual=False``): a
+  residual that cancels what the model lacks must not also move the model, or the law fights
+  it (the exact answer replayed reached only a third of its gain).
+
+``drrl train-residual --known-answer payload`` trains one seed and scores it on held-out
+validation episodes (seeds 500-503 of a bank of its own) against its references: the zero
+correction, the exact J^T m g, the privileged teacher and the wrong sign. ``gap_closed``
+is (zero - SAC) / (zero - exact) of the mean TCP error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from drrl_core.controllers.residual_cfg import ResidualCfg
+from drrl_core.controllers.teacher import MismatchTeacher
+from drrl_core.plants import parse_plant
+from drrl_core.policy_io import NumpyPolicy, save_policy
+from drrl_core.training import run
+from drrl_core.training.banks import BankCfg
+from drrl_core.training.env import EpisodeCfg, TeleopEnv
+from drrl_core.training.residual import MISMATCH_REWARD, ResidualTask, RewardCfg
+from drrl_core.training.sac import SACCfg, train_sac
+from drrl_core.training.supervised import DIVERGED_ERROR_M
+from drrl_core.training.sweep import Trainer
+
+CASES = {"payload": "payload:1.0"}
+"""Each known-answer case and its plant."""
+TARGET_GAP_CLOSED = 0.8
+"""What the issue asks of SAC: 80 % of the gap between zero and the exact answer."""
+
+
+@dataclass(frozen=True)
+class KnownAnswerCfg:
+    """One known-answer SAC run."""
+
+    case: str = "payload"
+    residual: ResidualCfg = field(
+        default_factory=lambda: ResidualCfg(
+            bound_nm=(8.0, 8.0, 8.0, 8.0, 2.0, 2.0),
+            observe_in_flight=True,
+            replay_residual=False,
+            decision_steps=10,
+        )
+    )
+    reward: RewardCfg = MISMATCH_REWARD
+    sac: SACCfg = field(
+        default_factory=lambda: SACCfg(
+            total_steps=200_000,  # decisions; the wall clock ends it first
+            net_arch=(256, 256),
+            lr=3e-4,
+            actor_lr=3e-6,
+            gamma=0.95,
+            batch_size=256,
+            buffer_size=200_000,
+            learning_starts=256,
+            residual_start_log_std=math.log(0.2),
+            freeze_log_std=True,
+            fixed_alpha=0.0,
+            actor_burn_in_steps=3_000,
+            normalize_obs=True,
+            validate_every=3_000,
+            checkpoint_every=3_000,
+            max_wall_s=1200.0,
+        )
+    )
+    estimator: str = "lstm"
+    """The agent's estimator (``extrapolate``: the Kalman filter alone, for the test-sized
+    run)."""
+    episode_steps: int = 1500
+    validation_episodes: int = 4
+    validation_seed: int = 500
+    validation_bank_seed: int = 2000
+    train_bank_seed: int = BankCfg().seed
+
+    def __post_init__(self) -> None:
+        if self.train_bank_seed == self.validation_bank_seed:
+            raise ValueError("the training and validation banks must use different seeds")
+        if self.case not in CASES:
+            raise ValueError(f"known-answer case must be one of {sorted(CASES)}: {self.case!r}")
+        if self.validation_seed in (0, 1, 2):
+            raise ValueError("validation must not use the evaluation seeds 0, 1, 2")
+
+    @property
+    def plant(self) -> str:
+        return CASES[self.case]
+
+    @property
+    def task(self) -> ResidualTask:
+        return ResidualTask(self.residual, self.reward, self.estimator)
+
+    def episode(self, bank_seed: int) -> EpisodeCfg:
+        bank = BankCfg(seed=bank_seed)
+        return EpisodeCfg(episode_steps=self.episode_steps, plant=self.plant, bank=bank)
+
+
+class ExactAnswer:
+    """The reference corrections, read from the agent at its prepared step: ``exact``, the
+    payload's static gravity torque J^T m g (the teacher at rest); ``teacher``, the whole
+    privileged teacher; ``wrong-sign``, minus J^T m g. As actions: fractions of the bound."""
+
+    def __init__(self, env: TeleopEnv, cfg: KnownAnswerCfg, kind: str):
+        self.env, self.kind = env, kind
+        self.bound = np.asarray(cfg.residual.bound_nm)
+        self._teacher: MismatchTeacher | None = None
+        self._plant = parse_plant(cfg.plant).draw()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        agent = self.env.agent
+        if self._teacher is None or self._teacher.agent_dyn is not agent.dyn:
+            self._teacher = MismatchTeacher(self._plant, agent.dyn)
+        q, qd, qdd = agent.law_state()
+        if self.kind == "teacher":
+            tau = self._teacher.torque_nm(q, qd, qdd)
+        else:
+            z = np.zeros_like(q)
+            tau = self._teacher.torque_nm(q, z, z) * (-1.0 if self.kind == "wrong-sign" else 1.0)
+        return np.clip(tau[:6] / self.bound, -1.0, 1.0)
+
+
+def validation_error_mm(env: TeleopEnv, policy, seeds) -> float:
+    """Mean TCP error (mm) of deterministic episodes of ``policy``, one decision at a time;
+    a diverged episode counts as 1 m."""
+    scores = []
+    for s in seeds:
+        obs, _ = env.reset(seed=int(s))
+        total, steps, done, diverged = 0.0, 0, False, False
+        while not done:
+            obs, _, term, trunc, info = env.step(policy(obs))
+            total += info["decision_error_m"] * info["control_steps"]
+            steps += info["control_steps"]
+            done, diverged = term or trunc, term
+        scores.append(DIVERGED_ERROR_M if diverged else total / max(steps, 1))
+    return 1e3 * float(np.mean(scores))
+
+
+def references(cfg: KnownAnswerCfg, env: TeleopEnv, seeds) -> dict[str, float]:
+    """The validation error (mm) of the zero correction and of the known answers."""
+    act_dim = cfg.residual.act_dim
+    out = {"zero": validation_error_mm(env, lambda o: np.zeros(act_dim), seeds)}
+    for kind in ("exact", "teacher", "wrong-sign"):
+        out[kind] = validation_error_mm(env, ExactAnswer(env, cfg, kind), seeds)
+    return out
+
+
+def gap_closed(error_mm: float, refs: dict[str, float]) -> float:
+    """How much of the zero-to-exact gap an error closes (1: the exact answer's error)."""
+    return (refs["zero"] - error_mm) / (refs["zero"] - refs["exact"])
+
+
+def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
+    """One seed: the references, then SAC; writes ``known_answer.json`` (the references,
+    the learning curve on the validation episodes and the best policy's gap closed)."""
+    rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
+    rd.write_json("known_answer_config.json", asdict(cfg))
+    t0 = time.perf_counter()
+    val_env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
+    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.validation_episodes)
+    refs = rd.read_json("references.json") if resume and (rd / "references.json").is_file() \
+        else references(cfg, val_env, seeds)  # fmt: skip
+    rd.write_json("references.json", refs)
+    curve: list[dict] = rd.read_json("curve.json") if resume and (rd / "curve.json").is_file() \
+        else []  # fmt: skip
+    t_train = time.perf_counter()
+
+    def validate(policy: NumpyPolicy) -> float:
+        err = validation_error_mm(val_env, policy, seeds)
+        curve.append(
+            {
+                "train_wall_s": round(time.perf_counter() - t_train, 1),
+                "error_mm": round(err, 3),
+                "gap_closed": round(gap_closed(err, refs), 4),
+            }
+        )
+        rd.write_json("curve.json", curve)
+        return -err  # higher is better
+
+    def on_best(policy: NumpyPolicy, info: dict) -> None:
+        meta = {"what": "known-answer SAC residual", "case": cfg.case, "seed": cfg.sac.seed,
+                "residual": asdict(cfg.residual), "reward": asdict(cfg.reward),
+                "estimator": cfg.estimator, **info}  # fmt: skip
+        save_policy(policy, rd / "best_policy.pt", meta)
+
+    episodes = cfg.episode(cfg.train_bank_seed)
+    summary = train_sac(lambda: TeleopEnv(cfg.task, episodes), cfg.sac, rd.path, validate,
+                        on_best, resume=resume, progress=progress)  # fmt: skip
+    best_mm = -summary["best_return"]
+    result = {
+        "case": cfg.case,
+        "plant": cfg.plant,
+        "seed": cfg.sac.seed,
+        "references_mm": refs,
+        "best_error_mm": best_mm,
+        "best_gap_closed": gap_closed(best_mm, refs),
+        "target_gap_closed": TARGET_GAP_CLOSED,
+        "train_wall_s": round(time.perf_counter() - t_train, 1),
+        "total_wall_s": round(time.perf_counter() - t0, 1),
+        "curve": curve,
+        "steps": summary["steps"],
+    }
+    rd.write_json("known_answer.json", result)
+    return result
+
+
+def train_seed(cfg: KnownAnswerCfg, seed: int, out: Path) -> dict:
+    """One seed of a sweep (:mod:`drrl_core.training.sweep`)."""
+    return train(replace(cfg, sac=replace(cfg.sac, seed=seed)), out, progress=False)
+
+
+TRAINER = Trainer("known-answer", train_seed, lambda s: s["best_gap_closed"],
+                  higher_is_better=True, needs_weights=("estimator.pt",))  # fmt: skip
+
+
+def report(run_dirs: list[Path], dest: Path) -> dict:
+    """Gather the seeds' ``known_answer.json`` into ``dest/results.json``, ``results.md``
+    and the learning-curve figure ``curves.png``."""
+    runs = [json.loads((Path(d) / "known_answer.json").read_text()) for d in run_dirs]
+    if not runs:
+        raise ValueError("no known_answer.json among the run folders")
+    dest.mkdir(parents=True, exist_ok=True)
+    met = sum(r["best_gap_closed"] >= TARGET_GAP_CLOSED for r in runs)
+    res = {"case": runs[0]["case"], "plant": runs[0]["plant"], "runs": runs,
+           "seeds_meeting_target": met, "target_gap_closed": TARGET_GAP_CLOSED}  # fmt: skip
+    (dest / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+    (dest / "results.md").write_text(markdown(res))
+    _figure(runs, dest / "curves.png")
+    return res
+
+
+def markdown(res: dict) -> str:
+    """One row a seed: the references and SAC's best validation error (mm)."""
+    lines = ["| seed | zero | exact J^T m g | teacher | wrong sign | SAC (best) | gap closed "
+             "| training wall s |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in res["runs"]:
+        ref = r["references_mm"]
+        cells = [r["seed"], *(f"{ref[k]:.1f}" for k in ("zero", "exact", "teacher", "wrong-sign")),
+                 f"{r['best_error_mm']:.1f}", f"{100 * r['best_gap_closed']:.0f} %",
+                 f"{r['train_wall_s']:.0f}"]  # fmt: skip
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(runs: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in runs:
+        c = r["curve"]
+        ax.plot([p["train_wall_s"] / 60 for p in c], [p["error_mm"] for p in c],
+                marker=".", label=f"SAC seed {r['seed']}")  # fmt: skip
+    ref = runs[0]["references_mm"]
+    for name, style in (("zero", "k--"), ("exact", "g--"), ("teacher", "b:")):
+        ax.axhline(ref[name], color=style[0], ls=style[1:], lw=1, label=name)
+    target = ref["zero"] - TARGET_GAP_CLOSED * (ref["zero"] - ref["exact"])
+    ax.axhline(target, color="r", lw=0.8, label="80 % of the gap")
+    ax.set_xlabel("training wall time (min, one core)")
+    ax.set_ylabel("validation mean TCP error (mm)")
+    ax.set_title(f"known answer: {runs[0]['plant']}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

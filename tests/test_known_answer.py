@@ -1,0 +1,117 @@
+"""The residual's known-answer case (drrl_core/training/known_answer.py) and the SAC options
+it poses: decisions that hold over several control steps, the normalisation folded into the
+exported policy, the slow actor after the critic's burn-in."""
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from drrl_core.controllers.residual_cfg import ResidualCfg
+from drrl_core.policy_io import NumpyPolicy, load_policy
+from drrl_core.training import known_answer as ka
+from drrl_core.training.env import TeleopEnv
+from drrl_core.training.sac import fold_normalisation
+
+
+def _small(**sac) -> ka.KnownAnswerCfg:
+    cfg = ka.KnownAnswerCfg(estimator="extrapolate", episode_steps=200, validation_episodes=1)
+    return replace(cfg, sac=replace(cfg.sac, **sac)) if sac else cfg
+
+
+def test_the_folded_policy_reads_raw_observations_as_the_trained_one_read_normalised_ones():
+    rng = np.random.default_rng(0)
+    pol = NumpyPolicy([rng.normal(size=(5, 3)), rng.normal(size=(2, 5))],
+                      [rng.normal(size=5), rng.normal(size=2)], 3, 2)  # fmt: skip
+    mean, std = np.array([1.0, -2.0, 0.5]), np.array([0.1, 3.0, 1.0])
+    folded = fold_normalisation(pol, mean, std)
+    for x in rng.normal(size=(4, 3)) * 5:
+        np.testing.assert_allclose(folded(x), pol((x - mean) / std), atol=1e-12)
+
+
+def test_a_decision_holds_one_action_for_its_control_steps():
+    cfg = _small()
+    env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
+    obs, _ = env.reset(seed=3)
+    start = env.loop.step_index
+    obs, r, term, trunc, info = env.step(np.full(6, 0.1))
+    assert info["control_steps"] == cfg.residual.decision_steps == 10
+    assert env.loop.step_index - start == 10 and math.isfinite(r)
+    # The deployed agent calls its policy once a decision and holds the action between.
+    calls = []
+
+    class Counting:
+        def __call__(self, o):
+            calls.append(1)
+            return np.full(6, 0.2)
+
+    agent = env.agent
+    agent.policy, agent._constant_action = Counting(), None
+    agent.reset(env.loop.data.qpos.copy())
+    for _ in range(25):
+        env.loop.apply(agent.act(env.loop.observe()))
+    assert len(calls) == 3  # steps 0, 10, 20
+    with pytest.raises(ValueError, match="decision_steps"):
+        ResidualCfg(decision_steps=0)
+
+
+def test_the_known_answers_rank_as_physics_says():
+    """On the payload, the exact gravity torque beats the zero correction, the wrong sign
+    loses to it, and the privileged teacher is at least as good as the static answer."""
+    cfg = replace(_small(), estimator="lstm")  # (the Kalman filter's own error would hide it)
+    env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
+    refs = ka.references(cfg, env, [500])
+    assert refs["exact"] < 0.85 * refs["zero"] and refs["wrong-sign"] > 1.2 * refs["zero"]
+    assert refs["teacher"] <= refs["exact"] * 1.05
+    assert ka.gap_closed(refs["exact"], refs) == pytest.approx(1.0)
+    assert ka.gap_closed(refs["zero"], refs) == pytest.approx(0.0)
+
+
+def test_a_test_sized_run_writes_its_curve_references_and_a_policy_of_raw_inputs(tmp_path):
+    """The trainer end to end (a budget of a few hundred decisions, far too few to learn):
+    the actor stays at its zero start through the critic's burn-in, its exploration stays
+    frozen, and the report gathers the seed."""
+    cfg = _small(total_steps=120, net_arch=(16, 16), batch_size=16, learning_starts=16,
+                 buffer_size=1000, actor_burn_in_steps=120, validate_every=60,
+                 checkpoint_every=60)  # fmt: skip
+    out = ka.train(cfg, tmp_path / "seed0", progress=False)
+    assert set(out["references_mm"]) == {"zero", "exact", "teacher", "wrong-sign"}
+    assert [p["train_wall_s"] >= 0 for p in out["curve"]] == [True, True]
+    # Burn-in covered the whole run: the exported actor is still the zero correction.
+    pol, _ = load_policy(tmp_path / "seed0" / "best_policy.pt", cfg.residual.obs_dim, 6)
+    np.testing.assert_allclose(pol(np.ones(cfg.residual.obs_dim)), 0.0, atol=1e-9)
+    assert out["best_gap_closed"] == pytest.approx(0.0, abs=1e-6)
+    res = ka.report([tmp_path / "seed0"], tmp_path / "report")
+    assert res["seeds_meeting_target"] == 0
+    assert (tmp_path / "report" / "curves.png").stat().st_size > 1000
+    md = (tmp_path / "report" / "results.md").read_text().splitlines()
+    assert md[0].startswith("| seed | zero | exact J^T m g |") and md[2].startswith("| 0 |")
+    saved = json.loads((tmp_path / "report" / "results.json").read_text())
+    assert saved["runs"][0]["plant"] == "payload:1.0"
+
+
+def test_after_the_burn_in_the_slow_actor_moves(tmp_path):
+    cfg = _small(total_steps=160, net_arch=(16, 16), batch_size=16, learning_starts=16,
+                 buffer_size=1000, actor_burn_in_steps=40, actor_lr=1e-2, validate_every=160,
+                 checkpoint_every=160)  # fmt: skip
+    ka.train(cfg, tmp_path, progress=False)
+    import torch
+    from stable_baselines3 import SAC
+
+    model = SAC.load(tmp_path / "checkpoint.zip", device="cpu")
+    mu = model.actor.mu.weight.detach()
+    assert torch.count_nonzero(mu) > 0  # it left its zero start
+    log_std = model.actor.log_std
+    np.testing.assert_allclose(log_std.bias.detach().numpy(), math.log(0.2), atol=1e-6)
+    assert torch.count_nonzero(log_std.weight.detach()) == 0
+
+
+def test_the_cli_refuses_what_the_known_answer_fixes():
+    r = subprocess.run([sys.executable, "-m", "app.devtools.cli", "train-residual",
+                        "--known-answer", "payload", "--plant", "tilt:3"],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 2 and "--known-answer fixes its own set-up: drop --plant" in r.stderr
