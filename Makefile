@@ -46,6 +46,9 @@ PLANTS := nominal payload:0.5 payload:1.0 mass:1.2 friction:2 torque-lag:5 sim2r
 # kind training never draws): the residual on what it has not seen.
 HELDOUT := damping:3 payload:1.5 mass:0.85+payload:0.3 friction:3+torque-lag:8 torque-lag:12 \
   torque-lag:16 friction:0.4 damping:0.4+payload:0.8
+# Plants no column of the adaptive cancel spans (the residual's room), beside the teacher.
+ROOM := nominal tilt:3 links:0.2:1 joint-friction:0.5:1 gaz-friction ripple:0.3:32 pickup:1:20 \
+  sim2real-hard
 eval: venv
 	$(VENV)/bin/drrl eval --controller $(ALL) drrl-nominal-ff drrl-nominal-dob $(PAPER) \
 	  --out results/resample
@@ -71,6 +74,8 @@ eval: venv
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
 	  drrl-nominal-adapt drrl drrl-bc-scale --delay paper-var --seeds 0 1 2 \
 	  --plant $(HELDOUT) nominal --out results/mismatch-heldout
+	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-adapt drrl-teacher oracle-ahead-ff \
+	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) --out results/room
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
 	  drrl-nominal-adapt drrl drrl-bc-scale drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real
