@@ -1,4 +1,4 @@
-"""Follower plants (drrl_core/plants.py): specs, the model they build, their run-time
+"""Follower plants (drrl_core/plants/): specs, the model they build, their run-time
 effects, and that the agent's model never changes with them."""
 
 import mujoco

@@ -99,3 +99,12 @@ def test_names_come_from_their_single_sources():
     assert set(PATCH_FIELDS) - set(LOOP_PATCH_FIELDS) == {
         "controller", "leader_mode", "speed", "sim_speed", "compare", "state_delay_ms"
     }  # fmt: skip
+
+
+def test_every_plant_the_gui_names_parses_and_shows_by_its_name():
+    from app.sim.config import PLANT_PRESETS
+
+    assert {"tilt:3", "links:0.2:1", "sim2real-hard", "gaz-friction"} <= set(PLANT_PRESETS)
+    for name in PLANT_PRESETS:
+        cfg = LiveCfg(loop=LoopCfg(plant=name))
+        assert cfg.plant_preset == name

@@ -11,8 +11,10 @@ from dataclasses import replace
 from pathlib import Path
 
 PLANT_HELP = ("the simulated follower (the agent's model stays nominal): nominal, sim2real, "
-              "payload:KG, mass:SCALE, friction:SCALE, damping:SCALE, torque-noise:NM, "
-              "sensor-noise:RAD, torque-lag:MS, random:KIND:LO:HI, joined by +")  # fmt: skip
+              "sim2real-hard, payload:KG, mass:SCALE, friction:SCALE, damping:SCALE, "
+              "torque-noise:NM, sensor-noise:RAD, torque-lag:MS, tilt:DEG[:AZIMUTH_DEG], "
+              "links:FRAC:SEED, joint-friction:FRAC:SEED, gaz-friction[:SCALE], "
+              "ripple:NM:PER_RAD, pickup:KG:T_S, random:KIND:LO:HI, joined by +")  # fmt: skip
 
 
 def add_scale_flags(p, what: str) -> None:

@@ -18,9 +18,10 @@ from drrl_core.operator import LEADER_MODES
 
 DELAY_PRESETS = (*PAPER_DELAYS, "none")
 PLANT_PRESETS = ("nominal", "sim2real", "payload:0.5", "payload:1", "mass:1.2", "friction:2",
-                 "torque-lag:5")  # fmt: skip
-"""The follower plants the GUI offers by name (the mismatch table's); any other spec shows
-as ``custom``."""
+                 "torque-lag:5", "sim2real-hard", "tilt:3", "links:0.2:1", "gaz-friction",
+                 "ripple:0.3:32", "pickup:1:20")  # fmt: skip
+"""The follower plants the GUI offers by name (the mismatch table's, then the room table's:
+the kinds no column of the adaptive cancel spans); any other spec shows as ``custom``."""
 """The delay specs the GUI offers by name; any other spec shows as ``custom``."""
 MAX_DELAY_MS = 1000.0
 """The largest state delay the playground allows (LoopCfg's bound of the other two)."""

@@ -47,9 +47,13 @@ class ResidualCfg:
     innovation and its disturbance estimate (:mod:`drrl_core.controllers.innovation`), the
     sample's age, the estimator's re-anchor gap and the previous action. Off: Sec. 3.2.1's
     observation alone (the first shipped policy)."""
-    replay_residual: bool = True
+    replay_residual: bool = False
     """Let the follower-side predictor replay the residual as if the nominal model moved the
-    arm with it. A residual that cancels an unmodelled torque must not be replayed."""
+    arm with it. Off (the default): Eq. (5)'s residual is there for what Eq. (1)'s d(q, qd)
+    adds, so the plant under tau_nom + tau_rl moves as the model under tau_nom alone; replayed,
+    the model moves by a torque that only cancels what it lacks, and the law fights it (on
+    the known-answer payload the exact J^T m g, replayed, closed only a tenth of the gap:
+    :mod:`drrl_core.training.known_answer`). On: the first shipped policy's design."""
     law_friction: bool = False
     """Build on the law with the identified Coulomb friction fed forward (``drrl-nominal-ff``,
     the strongest hand-written law) instead of Eq. (3)'s."""
