@@ -115,3 +115,10 @@ def test_the_cli_refuses_what_the_known_answer_fixes():
                         "--known-answer", "payload", "--plant", "tilt:3"],
                        capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and "--known-answer fixes its own set-up: drop --plant" in r.stderr
+
+
+def test_a_bad_actor_learning_rate_is_refused_by_name():
+    r = subprocess.run([sys.executable, "-m", "app.devtools.cli", "train-residual",
+                        "--known-answer", "payload", "--actor-lr", "0"],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 2 and "actor_lr must be > 0" in r.stderr

@@ -116,6 +116,9 @@ def train_residual_parser(sub) -> None:
                    help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
+    p.add_argument("--actor-lr", type=float, default=None, metavar="LR",
+                   help="sac: the actor's own learning rate (default: the preset's, or the "
+                   "known-answer case's 3e-6)")  # fmt: skip
     p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
                    help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
                    "no cancel; scored against the exact J^T m g on held-out episodes); with "
@@ -283,6 +286,8 @@ def _sac_budget(sac, args):
 
     if args.steps is not None:
         sac = replace(sac, total_steps=args.steps)
+    if getattr(args, "actor_lr", None) is not None:
+        sac = replace(sac, actor_lr=args.actor_lr)
     if args.max_wall_min is not None:
         sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
     return sac

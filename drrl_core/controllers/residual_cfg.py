@@ -51,9 +51,9 @@ class ResidualCfg:
     """Let the follower-side predictor replay the residual as if the nominal model moved the
     arm with it. Off (the default): Eq. (5)'s residual is there for what Eq. (1)'s d(q, qd)
     adds, so the plant under tau_nom + tau_rl moves as the model under tau_nom alone; replayed,
-    the model moves by a torque that only cancels what it lacks, and the law fights it (on
-    the known-answer payload the exact J^T m g, replayed, closed only a tenth of the gap:
-    :mod:`drrl_core.training.known_answer`). On: the first shipped policy's design."""
+    the model moves by a torque that only cancels what it lacks, and the law fights it (the
+    known-answer payload measures both: :mod:`drrl_core.training.known_answer`). On: the
+    first shipped policy's design."""
     law_friction: bool = False
     """Build on the law with the identified Coulomb friction fed forward (``drrl-nominal-ff``,
     the strongest hand-written law) instead of Eq. (3)'s."""
@@ -86,9 +86,8 @@ class ResidualCfg:
     is not worth acting on."""
     decision_steps: int = 1
     """Control steps one decision of the policy holds (1: a new action every step). A
-    residual whose effect shows only after the 50 ms action delay is scored over many steps:
-    at one step a decision the critic's action gradient barely saw the answer of the
-    known-answer case (:mod:`drrl_core.training.known_answer`), at 10 it did."""
+    residual whose effect shows only after the 50 ms action delay is scored over many steps
+    (the known-answer case holds each for 10: :mod:`drrl_core.training.known_answer`)."""
     plant_terms: tuple[int, ...] = (0, 1, 2)
     """Which of the plant estimate's sizes (payload, mass, friction) a ``plant`` action
     corrects; the others stay the adaptive cancel's."""

@@ -11,18 +11,19 @@ How SAC is posed here, and why (each a :class:`~drrl_core.training.sac.SACCfg` o
 :class:`~drrl_core.controllers.residual_cfg.ResidualCfg` option):
 
 - one decision holds for 10 control steps (``decision_steps``): a torque shows in the error
-  only after the 50 ms action delay, and at one step a decision the critic's action gradient
-  at zero barely pointed along J^T m g (cosine 0.05), at 10 it did (0.64);
+  only after the 50 ms action delay, and a critic scoring one 4 ms action at a time sees its
+  effect drown in the actions around it;
 - gamma 0.95 over those decisions: a horizon of 0.8 s, twice the delay's round trip;
 - the critic learns first with the actor still (``actor_burn_in_steps``), then the actor
   moves 100x slower than the critic (``actor_lr`` 3e-6 against 3e-4), around a zero start
   with a fixed exploration of std 0.2 of the bound (``residual_start_log_std``,
-  ``freeze_log_std``) and no entropy bonus: faster actors saturated at a bound;
+  ``freeze_log_std``) and no entropy bonus: an actor as fast as the critic follows the
+  critic's early errors to a bound;
 - observations normalised by their running statistics (``normalize_obs``), folded into the
   exported policy;
 - the follower-side predictor does not replay the residual (``replay_residual=False``): a
   residual that cancels what the model lacks must not also move the model, or the law fights
-  it (the exact answer replayed reached only a third of its gain).
+  it (``references`` with ``replay_residual`` on measures it: docs/residual.md).
 
 ``drrl train-residual --known-answer payload`` trains one seed and scores it on held-out
 validation episodes (seeds 500-503 of a bank of its own) against its references: the zero
@@ -44,6 +45,7 @@ from drrl_core.controllers.residual_cfg import ResidualCfg
 from drrl_core.controllers.teacher import MismatchTeacher
 from drrl_core.plants import parse_plant
 from drrl_core.policy_io import NumpyPolicy, save_policy
+from drrl_core.threads import limit_threads
 from drrl_core.training import run
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv
@@ -171,6 +173,18 @@ def references(cfg: KnownAnswerCfg, env: TeleopEnv, seeds) -> dict[str, float]:
     return out
 
 
+def replayed_answer_mm(cfg: KnownAnswerCfg) -> dict[str, float]:
+    """The zero correction and the exact answer with the follower-side predictor replaying
+    the residual (``replay_residual`` on): what the predictor's treatment costs."""
+    replayed = replace(cfg, residual=replace(cfg.residual, replay_residual=True))
+    env = TeleopEnv(replayed.task, replayed.episode(replayed.validation_bank_seed))
+    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.validation_episodes)
+    return {
+        "zero": validation_error_mm(env, lambda o: np.zeros(cfg.residual.act_dim), seeds),
+        "exact": validation_error_mm(env, ExactAnswer(env, replayed, "exact"), seeds),
+    }
+
+
 def gap_closed(error_mm: float, refs: dict[str, float]) -> float:
     """How much of the zero-to-exact gap an error closes (1: the exact answer's error)."""
     return (refs["zero"] - error_mm) / (refs["zero"] - refs["exact"])
@@ -179,6 +193,7 @@ def gap_closed(error_mm: float, refs: dict[str, float]) -> float:
 def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool = True) -> dict:
     """One seed: the references, then SAC; writes ``known_answer.json`` (the references,
     the learning curve on the validation episodes and the best policy's gap closed)."""
+    limit_threads()  # (BLAS threads only spin on the loop's small matrices)
     rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
     rd.write_json("known_answer_config.json", asdict(cfg))
     t0 = time.perf_counter()
@@ -239,16 +254,20 @@ TRAINER = Trainer("known-answer", train_seed, lambda s: s["best_gap_closed"],
                   higher_is_better=True, needs_weights=("estimator.pt",))  # fmt: skip
 
 
-def report(run_dirs: list[Path], dest: Path) -> dict:
+def report(run_dirs: list[Path], dest: Path, replayed: dict[str, float] | None = None) -> dict:
     """Gather the seeds' ``known_answer.json`` into ``dest/results.json``, ``results.md``
-    and the learning-curve figure ``curves.png``."""
+    and the learning-curve figure ``curves.png`` (with ``replayed``:
+    :func:`replayed_answer_mm`'s references, recorded beside them)."""
     runs = [json.loads((Path(d) / "known_answer.json").read_text()) for d in run_dirs]
     if not runs:
         raise ValueError("no known_answer.json among the run folders")
     dest.mkdir(parents=True, exist_ok=True)
     met = sum(r["best_gap_closed"] >= TARGET_GAP_CLOSED for r in runs)
+    configs = [json.loads((Path(d) / "known_answer_config.json").read_text()) for d in run_dirs]
     res = {"case": runs[0]["case"], "plant": runs[0]["plant"], "runs": runs,
-           "seeds_meeting_target": met, "target_gap_closed": TARGET_GAP_CLOSED}  # fmt: skip
+           "seeds_meeting_target": met, "target_gap_closed": TARGET_GAP_CLOSED,
+           "actor_lr": sorted({c["sac"]["actor_lr"] for c in configs}),
+           "replayed_mm": replayed}  # fmt: skip
     (dest / "results.json").write_text(json.dumps(res, indent=1) + "\n")
     (dest / "results.md").write_text(markdown(res))
     _figure(runs, dest / "curves.png")
@@ -265,6 +284,10 @@ def markdown(res: dict) -> str:
                  f"{r['best_error_mm']:.1f}", f"{100 * r['best_gap_closed']:.0f} %",
                  f"{r['train_wall_s']:.0f}"]  # fmt: skip
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    rep = res.get("replayed_mm")
+    if rep:
+        lines += ["", f"With the follower-side predictor replaying the residual: zero "
+                  f"{rep['zero']:.1f} mm, the exact J^T m g {rep['exact']:.1f} mm."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

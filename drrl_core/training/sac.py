@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from drrl_core.policy_io import NumpyPolicy, from_sb3_actor
+from drrl_core.threads import limit_threads
 from drrl_core.training.run import DEVICES, Best, RunDir, WallClock, pick_device
 
 
@@ -34,8 +35,7 @@ class SACCfg:
     actor_lr: float | None = None
     """The actor's own learning rate (None: ``lr``). A residual's critic needs many updates
     before its action gradient points at the answer; an actor as fast as it follows the
-    critic's early errors to a bound (the known-answer case saturated at 3e-4 and 3e-5 and
-    learned at 3e-6 against the critic's 3e-4)."""
+    critic's early errors to a bound (:mod:`drrl_core.training.known_answer`)."""
     normalize_obs: bool = False
     """Normalise observations by their running mean and standard deviation (SB3's
     ``VecNormalize``); the exported policy has them folded into its first layer, so it reads
@@ -181,6 +181,7 @@ def train_sac(
 
     from drrl_core.training.shifted_buffer import ShiftedRewardBuffer
 
+    limit_threads()  # one BLAS thread: the environment's small matrices (drrl_core.threads)
     torch.set_num_threads(cfg.threads)
     device = pick_device(cfg.device)
     run = RunDir(out, resume, checkpoint="checkpoint.zip")
