@@ -94,7 +94,9 @@ def _motion(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_a_dragged_jump_is_a_bounded_acceleration_reach_that_stops_at_the_goal():
     gen = TargetGenerator(START_TARGET_M, mode="drag")
-    gen.goal_m = np.array([0.45, -0.2, 0.3])
+    # (a reach at the start's azimuth: a turn about the base axis is capped below the speed
+    # limit, DRAG_TURN_RAD_S, and tests/test_workspace.py checks that cap)
+    gen.goal_m = np.array([0.62, 0.31, 0.15])
     xs = np.array([START_TARGET_M] + [gen(DT * k) for k in range(1, 1000)])
     speed, accel = _motion(xs)
     assert speed.max() == pytest.approx(TARGET_LIMITS.speed_m_s, rel=1e-6)  # it really cruises
