@@ -222,8 +222,11 @@ def _cmd_serve(args, parser) -> int:
 
 
 def _loadtest_parser(sub) -> None:
-    p = sub.add_parser("loadtest", help="the playground under load (loopback only), see README",
-                       add_help=False)  # fmt: skip
+    p = sub.add_parser(
+        "loadtest",
+        add_help=False,
+        help="the playground under load (loopback only; docs/robustness.md)",
+    )
     p.set_defaults(func=_cmd_loadtest)
 
 

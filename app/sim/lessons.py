@@ -4,7 +4,7 @@ point, with a two-line caption. A setting is a config patch (the fields of ``PUT
 
 Every patch names the whole scene (controller, comparison, delay, loss, plant, leader path),
 so a lesson looks the same whatever ran before it. The figures in the captions are this
-repository's benchmark tables (README), not the live run's.
+repository's benchmark tables (docs/results.md), not the live run's.
 """
 
 from __future__ import annotations

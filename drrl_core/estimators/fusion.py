@@ -23,7 +23,7 @@ Kalman filter while the arms agree to within ``agree_rad``, where the ratio says
 The weight moves with a time constant of ``memory_s``, so it adds no step to the law.
 
 How the choices were made (closed loop, 20-30 s, ``drrl-nominal``). First on evaluation
-settings, which the README says: ``lissajous`` and ``jumps`` (seed 0), the slow circle,
+settings, which docs/estimator.md gives: ``lissajous`` and ``jumps`` (seed 0), the slow circle,
 ``figure8`` seeds 100-101: a weight per joint, or the positions' weight for the velocities
 too, lost 0.3-0.9 mm on ``lissajous``; a memory of 0.25-1 s lost on ``jumps`` (7.0-7.4
 against 6.6 mm at 4 s); an ungated velocity weight lost 4 % on the slow circle. The

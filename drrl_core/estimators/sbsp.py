@@ -33,7 +33,7 @@ not PMDC's): its window is rebuilt from the sample at constant velocity and the 
 re-predicted from there. A constant shift would keep the held, flat future (qd = 0) and
 only move it: the output then jumps by the leader's whole motion during the outage and
 stays at rest while the leader moves, a step that PMDC's learned gains amplified past a
-joint limit in one of three outage trials (README, "Network faults").
+joint limit in one of three outage trials (docs/robustness.md, "Network faults").
 """
 
 from __future__ import annotations

@@ -84,7 +84,7 @@ class TrainCfg:
     (the rest is spread over the whole horizon, which keeps the early steps the later ones
     roll out from); 0, the default, is the paper's uniform loss. 0.5 over two seeds
     (``--read-weight``) validated 2.5 % better and read 22-37 % worse on the main table
-    (README, "The estimator"), so the shipped weights keep the uniform loss."""
+    (docs/changelog.md), so the shipped weights keep the uniform loss."""
     lead_steps: int = NominalCfg().action_delay_steps
     """Lead of the deployed estimate past now (control periods): the torque's action delay."""
     batch: int = 64
@@ -132,14 +132,14 @@ class TrainCfg:
     the mean over all four references. The three alone never reach the evaluation curve's
     speed: they ranked the read-loss network 2.5 % better, the main table 22-37 % worse; the
     edge reference ranks those two as the table does, but a seed level with the shipped
-    weights on all four read 51-56 % worse on the evaluation curve (README, "The estimator"):
+    weights on all four read 51-56 % worse on the evaluation curve (docs/changelog.md):
     a help, not yet a predictor. Off by default: the shipped weights were chosen without it,
     and their command still reproduces them."""
     val_edge_draws: int = 1
     """Edge references drawn with ``val_edge`` (``--val-edge-draws``; numpy seeds 300 to
     300 + N - 1). One draw ranked a seed 2 % ahead that read 51-56 % worse on the evaluation
     curve; six ranked it, and the read-loss network, 12-14 % behind, the table's way
-    (``tools/estimator_fast_draws.py``; README, "The estimator")."""
+    (``tools/estimator_fast_draws.py``; docs/changelog.md)."""
     init: str | None = None
     """Fine-tune from this weights file (``--init``): its network (shape and normaliser,
     which then replaces the bank's) is the starting point; None: fresh weights from ``seed``.

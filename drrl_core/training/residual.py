@@ -66,7 +66,7 @@ PRESETS = {
         checkpoint_every=50_000,
         max_wall_s=7 * 86400.0,
     ),
-    # What fits a CPU session here (see README): smaller nets, a larger learning rate, and a
+    # What fits a CPU session here (docs/training.md): smaller nets, a larger learning rate, and a
     # small initial temperature: the reward is of order -1 a step, and SB3's initial alpha = 1
     # made the entropy bonus swamp it (both first runs got worse than a zero residual).
     "cpu": SACCfg(

@@ -3,7 +3,7 @@ privileged teacher (:mod:`drrl_core.controllers.teacher`), DAgger-style.
 
 Why not SAC from scratch: one 4 ms action changes the discounted return by 0.01-0.5 while
 the critic's errors are 10-30, and every SAC run left the zero correction for its bounds
-(README, "Training"). Here the right answer is known in simulation, so the policy learns it
+(docs/training.md). Here the right answer is known in simulation, so the policy learns it
 by regression, and closed-loop validation decides whether it ships.
 
 Each round rolls episodes out on randomised training plants
