@@ -14,7 +14,6 @@ import pytest
 from drrl_core.controllers.residual_cfg import ResidualCfg
 from drrl_core.policy_io import NumpyPolicy, load_policy
 from drrl_core.training import known_answer as ka
-from drrl_core.training.env import TeleopEnv
 from drrl_core.training.sac import fold_normalisation
 
 
@@ -35,7 +34,7 @@ def test_the_folded_policy_reads_raw_observations_as_the_trained_one_read_normal
 
 def test_a_decision_holds_one_action_for_its_control_steps():
     cfg = _small()
-    env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
+    env = cfg.validation_env()
     obs, _ = env.reset(seed=3)
     start = env.loop.step_index
     obs, r, term, trunc, info = env.step(np.full(6, 0.1))
@@ -63,7 +62,7 @@ def test_the_known_answers_rank_as_physics_says():
     """On the payload, the exact gravity torque beats the zero correction, the wrong sign
     loses to it, and the privileged teacher is at least as good as the static answer."""
     cfg = replace(_small(), estimator="lstm")  # (the Kalman filter's own error would hide it)
-    env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
+    env = cfg.validation_env()
     refs = ka.references(cfg, env, [500])
     assert refs["exact"] < 0.85 * refs["zero"] and refs["wrong-sign"] > 1.2 * refs["zero"]
     assert refs["teacher"] <= refs["exact"] * 1.05

@@ -66,7 +66,7 @@ class PlantEffects:
         self._tau = None
         self._dof = dof
         self.state_torques = params.state_torques
-        self._phases = ripple_phases(params.run_seed, dof)
+        self._phases = ripple_phases(params.run_seed, dof) if params.ripple_nm > 0 else None
 
     def reset(self, tau0: np.ndarray) -> None:
         self._tau = np.array(tau0, dtype=float)

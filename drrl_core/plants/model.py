@@ -29,13 +29,16 @@ def gravity_m_s2(params: PlantParams) -> np.ndarray:
     return GRAVITY_M_S2 * np.array([s * math.cos(az), s * math.sin(az), -math.cos(t)])
 
 
+def _moving_bodies(spec: mujoco.MjSpec):
+    """The bodies with mass that move (every link but the fixed base, the Hand's too)."""
+    return [b for b in spec.bodies if b.name not in ("world", "link0") and b.mass > 0]
+
+
 def _perturb_links(spec: mujoco.MjSpec, frac: float, seed: int) -> None:
     """Each moving link's mass, inertia (one factor, so the tensor stays physical) and centre
     of mass (each coordinate) times an independent 1 + U(-frac, frac)."""
     rng = np.random.default_rng([seed, 0x11A5])
-    for body in spec.bodies:
-        if body.name in ("world", "link0") or body.mass <= 0:
-            continue
+    for body in _moving_bodies(spec):
         u = rng.uniform(-frac, frac, 5)
         body.mass *= 1.0 + u[0]
         body.fullinertia = np.asarray(body.fullinertia) * (1.0 + u[1])
@@ -52,16 +55,15 @@ def follower_spec(params: PlantParams, timestep_s: float,
     spec = panda.arm_spec(cfg)
     spec.option.gravity = gravity_m_s2(params)
     if params.mass_scale != 1.0:
-        for body in spec.bodies:
-            if body.name not in ("world", "link0") and body.mass > 0:
-                body.mass *= params.mass_scale
-                body.fullinertia = np.asarray(body.fullinertia) * params.mass_scale
-                body.inertia = np.asarray(body.inertia) * params.mass_scale
+        for body in _moving_bodies(spec):
+            body.mass *= params.mass_scale
+            body.fullinertia = np.asarray(body.fullinertia) * params.mass_scale
+            body.inertia = np.asarray(body.inertia) * params.mass_scale
     if params.links_frac > 0:
         _perturb_links(spec, params.links_frac, params.links_seed)
     if params.gaz_friction_scale > 0:
         # The sigmoid friction replaces both identified terms on joints 1-6
-        # (effects.state_torque_nm; the wrist roll keeps its own, effects.GAZ_JOINTS).
+        # (effects.state_torque_nm; the wrist roll keeps its own: GAZ_JOINTS).
         for joint in list(spec.joints)[:GAZ_JOINTS]:
             joint.frictionloss = 0.0
             joint.damping *= 0.0  # (an array in MjSpec)
@@ -72,8 +74,9 @@ def follower_spec(params: PlantParams, timestep_s: float,
             joint.damping *= viscous
     if params.joint_friction_frac > 0:
         rng = np.random.default_rng([params.joint_friction_seed, 0xF1C7])
-        u = rng.uniform(-params.joint_friction_frac, params.joint_friction_frac, (2, 7))
-        for i, joint in enumerate(spec.joints):
+        joints = list(spec.joints)
+        u = rng.uniform(-params.joint_friction_frac, params.joint_friction_frac, (2, len(joints)))
+        for i, joint in enumerate(joints):
             joint.frictionloss *= 1.0 + u[0, i]
             joint.damping *= 1.0 + u[1, i]
     if params.payload_kg > 0 or params.pickup_kg > 0:

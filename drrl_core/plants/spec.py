@@ -20,9 +20,10 @@ class Arg:
     hi: float
     integer: bool = False
     default: float | None = None
-    label: str = ""
     """The value when the argument is left out (None: required). Left out of a ``random:``
     term, an argument with a default or a seed is drawn per episode over its range."""
+    label: str = ""
+    """Its name in the spec's form (``SEED``, ``PER_RAD``); empty: from its unit."""
 
     @property
     def placeholder(self) -> str:

@@ -120,6 +120,14 @@ class KnownAnswerCfg:
     def task(self) -> ResidualTask:
         return ResidualTask(self.residual, self.reward, self.estimator)
 
+    @property
+    def validation_seeds(self) -> range:
+        return range(self.validation_seed, self.validation_seed + self.validation_episodes)
+
+    def validation_env(self) -> TeleopEnv:
+        """The held-out episodes' environment (a bank of their own)."""
+        return TeleopEnv(self.task, self.episode(self.validation_bank_seed))
+
     def episode(self, bank_seed: int) -> EpisodeCfg:
         bank = BankCfg(seed=bank_seed)
         return EpisodeCfg(episode_steps=self.episode_steps, plant=self.plant, bank=bank)
@@ -165,11 +173,15 @@ def validation_error_mm(env: TeleopEnv, policy, seeds) -> float:
     return 1e3 * float(np.mean(scores))
 
 
-def references(cfg: KnownAnswerCfg, env: TeleopEnv, seeds) -> dict[str, float]:
-    """The validation error (mm) of the zero correction and of the known answers."""
+REFERENCES = ("exact", "teacher", "wrong-sign")
+
+
+def references(cfg: KnownAnswerCfg, env: TeleopEnv, seeds,
+               kinds: tuple[str, ...] = REFERENCES) -> dict[str, float]:  # fmt: skip
+    """The validation error (mm) of the zero correction and of the known answers ``kinds``."""
     act_dim = cfg.residual.act_dim
     out = {"zero": validation_error_mm(env, lambda o: np.zeros(act_dim), seeds)}
-    for kind in ("exact", "teacher", "wrong-sign"):
+    for kind in kinds:
         out[kind] = validation_error_mm(env, ExactAnswer(env, cfg, kind), seeds)
     return out
 
@@ -178,12 +190,7 @@ def replayed_answer_mm(cfg: KnownAnswerCfg) -> dict[str, float]:
     """The zero correction and the exact answer with the follower-side predictor replaying
     the residual (``replay_residual`` on): what the predictor's treatment costs."""
     replayed = replace(cfg, residual=replace(cfg.residual, replay_residual=True))
-    env = TeleopEnv(replayed.task, replayed.episode(replayed.validation_bank_seed))
-    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.validation_episodes)
-    return {
-        "zero": validation_error_mm(env, lambda o: np.zeros(cfg.residual.act_dim), seeds),
-        "exact": validation_error_mm(env, ExactAnswer(env, replayed, "exact"), seeds),
-    }
+    return references(replayed, replayed.validation_env(), replayed.validation_seeds, ("exact",))
 
 
 def gap_closed(error_mm: float, refs: dict[str, float]) -> float:
@@ -198,14 +205,14 @@ def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool =
     rd = run.RunDir(out, resume, checkpoint="checkpoint.zip")
     rd.write_json("known_answer_config.json", asdict(cfg))
     t0 = time.perf_counter()
-    val_env = TeleopEnv(cfg.task, cfg.episode(cfg.validation_bank_seed))
-    seeds = range(cfg.validation_seed, cfg.validation_seed + cfg.validation_episodes)
+    val_env, seeds = cfg.validation_env(), cfg.validation_seeds
     refs = rd.read_json("references.json") if resume and (rd / "references.json").is_file() \
         else references(cfg, val_env, seeds)  # fmt: skip
     rd.write_json("references.json", refs)
     curve: list[dict] = rd.read_json("curve.json") if resume and (rd / "curve.json").is_file() \
         else []  # fmt: skip
-    t_train = time.perf_counter()
+    # (a resumed run's clock goes on from its curve's last point)
+    t_train = time.perf_counter() - (curve[-1]["train_wall_s"] if curve else 0.0)
 
     def validate(policy: NumpyPolicy) -> float:
         err = validation_error_mm(val_env, policy, seeds)
