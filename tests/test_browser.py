@@ -33,6 +33,7 @@ from app.sim import lessons
 from app.view.controls import FAULT_BUTTONS
 from app.web.server import Playground, ServeCfg
 from drrl_core.controllers.residual import shipped_policy
+from drrl_core.operator import clamp_target, workspace_violation
 
 pytestmark = [
     pytest.mark.browser,
@@ -1094,7 +1095,10 @@ def _gizmo_handles(page, playground) -> dict:
                 if 0 <= iy < rgb.shape[0] and 0 <= ix < rgb.shape[1]:
                     if np.abs(rgb[iy, ix] - colour).max() < 60:
                         hits.append(s)
-        assert len(hits) > 10, f"the gizmo's {axis} arrow is not drawn near {o} ({len(hits)})"
+        assert len(hits) > 10, (
+            f"the gizmo's {axis} arrow is not drawn near {o} ({len(hits)}); "
+            + _colour_census(rgb, fx, fy)
+        )
         length = float(np.percentile(hits, 95))
         out[axis] = {"middle": o + 0.6 * length * u, "dir": u, "length": length}
     # The square of the xz plane (in the y axis's colour), near the centre.
@@ -1104,6 +1108,16 @@ def _gizmo_handles(page, playground) -> dict:
     assert len(near) > 8, f"the gizmo's xz square is not drawn near {o} ({len(near)})"
     out["xz"] = near.mean(axis=0)
     return out
+
+
+def _colour_census(rgb, fx, fy) -> str:
+    """Where each gizmo colour is on the page (pixel count and centroid), for a failed find."""
+    out = []
+    for axis, colour in GIZMO_RGB.items():
+        ys, xs = np.nonzero(np.abs(rgb - colour).max(axis=2) < 60)
+        where = f" at ({xs.mean() + fx:.0f}, {ys.mean() + fy:.0f})" if len(xs) else ""
+        out.append(f"{axis}: {len(xs)} px{where}")
+    return f"view {rgb.shape[1]}x{rgb.shape[0]} px, " + ", ".join(out)
 
 
 def _drag(page, start, offset, steps: int = 12) -> None:
@@ -1125,11 +1139,16 @@ def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(pag
     where the leader can go), grabbing it switches the autopilot to drag, the leader follows,
     and no follower resets in the next 10 s (a long pull put the target behind the base and
     the follower reset twice a second); the gizmo stays drawn. The hint says what to drag."""
+    # The initial camera, side by side, whatever the module's earlier tests did to the view
+    # (the projection below assumes both).
+    page.reload(timeout=60_000)
     wait_for_robots(page)
     dismiss_notifications(page)
     assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
     _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
-    _api(playground, "POST", "/api/pause", json={"paused": True})  # the gizmo holds still
+    # Paused while the mouse finds and pulls the handles: the gizmo holds still and the two
+    # cores draw the view instead of stepping the loop.
+    _api(playground, "POST", "/api/pause", json={"paused": True})
     try:
         page.wait_for_timeout(1500)
         h = _gizmo_handles(page, playground)
@@ -1138,22 +1157,24 @@ def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(pag
         _wait_for(lambda: _api(playground, "GET", "/api/config")["leader_mode"] == "drag", 30)
         _wait_for(lambda: np.linalg.norm(np.array(_api(playground, "GET", "/api/state")[
             "target_m"]) - before) > 0.03, 30)  # fmt: skip
-        moved = np.array(_api(playground, "GET", "/api/state")["target_m"]) - before
-        assert moved[0] > 0.05 and abs(moved[1]) < 0.02 and abs(moved[2]) < 0.02, moved
+        after = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        # Along the arrow, then clamped into the workspace (where the pull left it, so the
+        # clamp of some pull along x is where the target is).
+        pulls = [clamp_target(before + [dx, 0.0, 0.0]) for dx in np.linspace(0.0, 0.4, 401)]
+        miss = min(np.linalg.norm(after - q) for q in pulls)
+        assert after[0] - before[0] > 0.05 and miss < 0.01, (before, after, miss)
+        # The long pull: the x arrow 400 px back, behind the base.
+        page.wait_for_timeout(1500)
+        h = _gizmo_handles(page, playground)
+        resets = _api(playground, "GET", "/api/state")["divergences"]
+        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        _drag(page, h["x"]["middle"], -400 * h["x"]["dir"], steps=20)
+        page.wait_for_timeout(1000)
     finally:
         _api(playground, "POST", "/api/pause", json={"paused": False})
-    # The long pull: the x arrow 400 px back, behind the base.
-    page.wait_for_timeout(1500)
-    h = _gizmo_handles(page, playground)
-    resets = _api(playground, "GET", "/api/state")["divergences"]
-    before = np.array(_api(playground, "GET", "/api/state")["target_m"])
-    _drag(page, h["x"]["middle"], -400 * h["x"]["dir"], steps=20)
-    page.wait_for_timeout(1000)
     target = np.array(_api(playground, "GET", "/api/state")["target_m"])
-    from drrl_core.operator import workspace_violation
-
     # Pulled back toward (and past) the base: held on the workspace's boundary, not refused.
-    assert target[0] < before[0] - 0.15 and workspace_violation(target) == "", target
+    assert target[0] < before[0] - 0.15 and workspace_violation(target) == "", (target, before)
     assert workspace_violation(target, 5e-3) != "", target
     time.sleep(10.0)
     s = _api(playground, "GET", "/api/state")
