@@ -553,3 +553,83 @@ def test_network_shows_the_held_ages_and_the_packets_and_follows_a_config_change
     at_100 = [i for i in range(len(edges) - 1) if edges[i] < 100 < edges[i + 1]]
     assert h["configured"][at_100[0]] == pytest.approx(1.0)
     assert h["held"][at_100[0]] > 0.9  # the rest: the first 100 ms after the rebuild
+
+
+def test_the_page_has_an_icon(client):
+    r = client.get("/favicon.ico")  # asked for by every browser: no 404 in its console
+    assert r.status_code == 200 and r.headers["content-type"] == "image/svg+xml"
+    assert r.content.startswith(b"<svg") and len(r.content) < 1000
+    assert '<link rel="icon" href="/favicon.ico"' in client.get("/").text
+
+
+def _from_browser(handle, value) -> None:
+    """What viser does with a browser's change of ``handle``: the server's copy takes it and
+    the handlers run; nothing is sent back to that browser."""
+    handle._impl.value = type(handle._impl.value)(value)
+    for cb in handle._impl.update_cb:
+        cb(viser.GuiEvent(client=None, client_id=0, target=handle))
+
+
+@pytest.fixture
+def gui(runner, monkeypatch):
+    """A viewer on ``runner``, with what its GUI sends to the browsers: (handle's uuid,
+    value) of each value update."""
+    from app.view.viewer import Viewer
+
+    viewer = Viewer(runner, port=free_port())
+    sent: list[tuple[str, object]] = []
+    ws = viewer.server.gui._websock_interface
+    queue = ws.queue_message
+
+    def spy(msg) -> None:
+        if isinstance(msg, viser._messages.GuiUpdateMessage) and "value" in msg.updates:
+            sent.append((msg.uuid, msg.updates["value"]))
+        queue(msg)
+
+    monkeypatch.setattr(ws, "queue_message", spy)
+    viewer.sent = sent
+    yield viewer
+    viewer.stop()
+
+
+def _last_sent(viewer, handle):
+    return [v for uuid, v in viewer.sent if uuid == handle._impl.uuid][-1]
+
+
+@pytest.mark.parametrize(
+    "control, refused, clamped, in_force",
+    [
+        ("loss", 2.0, 0.95, lambda c: c.loop.loss),
+        ("obs_delay", 2000.0, 1000.0, lambda c: c.loop.obs_delay_ms),
+        ("speed", 5.0, 3.0, lambda c: c.speed),
+    ],
+)
+def test_after_a_refused_value_the_box_shows_the_value_in_force(gui, runner, control, refused,
+                                                                clamped, in_force):  # fmt: skip
+    """Issue 39: typed past its range, a box sends that value (refused: the server puts the
+    old one back) and, on leaving, the clamped one (taken). The browser hears the old value
+    after its own clamp, so the clamped one must be sent again: the box showed 0 while the
+    loss ran at 0.95."""
+    handle = getattr(gui, control)
+    before = in_force(runner.cfg)
+    _from_browser(handle, refused)
+    assert in_force(runner.cfg) == before and _last_sent(gui, handle) == before
+    assert "refused: " in gui._stats_text()
+    _from_browser(handle, clamped)
+    assert in_force(runner.cfg) == clamped
+    assert handle.value == clamped and _last_sent(gui, handle) == clamped
+    assert gui._stats_text().endswith("&nbsp;")  # the change taken clears the refusal
+
+
+def test_a_refusal_quotes_the_value_in_force_with_its_digits_and_clears(gui, runner, monkeypatch):
+    from app.view import gui as gui_module
+
+    runner.apply({"loss": 0.999})  # the API may set what the slider's box cannot take
+    _from_browser(gui.loss, 2.0)
+    assert runner.cfg.loop.loss == 0.999 and _last_sent(gui, gui.loss) == 0.999
+    note = gui._stats_text().split("  \n")[-1]
+    assert note.startswith("refused: loss must be") and note.endswith(
+        "got 2.0 (Packet loss stays 0.999)"), note  # fmt: skip
+    monkeypatch.setattr(gui_module, "NOTE_S", 0.0, raising=False)  # a few seconds later
+    time.sleep(0.01)
+    assert gui._stats_text().endswith("&nbsp;")
