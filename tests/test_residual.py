@@ -1,4 +1,5 @@
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -211,12 +212,27 @@ def test_normalised_reward_counts_the_position_error():
 
 
 def test_designs_of_the_training_command():
-    from drrl_core.training.residual import MISMATCH_REWARD, TRAINING_PLANTS
+    from drrl_core.controllers.residual import STUDENT_RESIDUAL
+    from drrl_core.plants import parse_plant
+    from drrl_core.training.residual import MISMATCH_REWARD, ROOM_TRAINING_PLANTS, TRAINING_PLANTS
 
     mism = ResidualTrainCfg.from_preset("cpu", seed=3)
     assert mism.design == "mismatch" and mism.sac.reward_shift_steps == 14
     assert mism.residual.observe_mismatch and not mism.residual.replay_residual
+    assert mism.stage == "bc" and mism.residual == LEARNED_RESIDUAL  # the shipped file's
     assert mism.reward == MISMATCH_REWARD and mism.episode.plant == TRAINING_PLANTS
+    # The room student: a torque on the adaptive cancel, trained also on the kinds it
+    # cannot represent.
+    room_cfg = ResidualTrainCfg.from_preset("cpu", seed=3, student="room")
+    assert room_cfg.residual == STUDENT_RESIDUAL
+    assert room_cfg.episode.plant == ROOM_TRAINING_PLANTS
+    plain, room = room_cfg.episode.plant_choices
+    assert plain == TRAINING_PLANTS
+    kinds = {t.kind for t in parse_plant(room).terms}
+    assert {"tilt", "links", "ripple", "joint-friction"} <= kinds
+    assert not kinds & {"gaz-friction", "pickup"}  # held out of training altogether
+    sac = ResidualTrainCfg.from_preset("cpu", seed=3, stage="sac")
+    assert sac.episode.plant == TRAINING_PLANTS
     # Training ranges hold no evaluation seed and the validation bank no training one.
     assert mism.validation_bank.seed != mism.episode.bank.seed
     paper = ResidualTrainCfg.from_preset("cpu", seed=3, design="paper")
@@ -224,6 +240,8 @@ def test_designs_of_the_training_command():
     assert paper.episode.plant == "nominal" and paper.reward == RewardCfg()
     with pytest.raises(ValueError, match="design"):
         ResidualTrainCfg.from_preset("cpu", design="magic")
+    with pytest.raises(ValueError, match="student must be one of"):
+        ResidualTrainCfg.from_preset("cpu", student="magic")
 
 
 def test_a_policy_file_without_the_new_fields_keeps_the_first_design(tmp_path):
@@ -265,6 +283,31 @@ def test_the_mismatch_observation_carries_the_innovation_block():
     np.testing.assert_allclose(o[-6:], 0.5)  # the previous action
     # Not replayed: the predictor's window holds the nominal part of the sent torque only.
     np.testing.assert_allclose(agent._sent[-1], nominal, atol=1e-9)
+
+
+def test_the_student_observes_the_cancels_torque():
+    """``observe_cancel``: the observation ends with the cancel's torque on joints 1-6,
+    scaled as the disturbance estimate is (so that their difference is one linear map)."""
+    from drrl_core.controllers import AgentContext, AgentObservation
+    from drrl_core.controllers.observation import D_HAT_SCALE_PER_NM
+    from drrl_core.controllers.residual import STUDENT_RESIDUAL
+
+    with pytest.raises(ValueError, match="observe_cancel needs cancel_bound_nm"):
+        ResidualCfg(observe_cancel=True)
+    rc = STUDENT_RESIDUAL
+    assert rc.obs_dim == replace(rc, observe_cancel=False).obs_dim + 6
+    ctx = AgentContext.for_loop(LoopCfg())
+    agent = ResidualAgent("t", make_estimator("extrapolate", ctx), ctx.nominal,
+                          agent_dynamics(ctx, rc), rc)  # fmt: skip
+    q0 = panda.HOME_Q_RAD
+    agent.reset(q0)
+    agent.prepare(AgentObservation(0, Received(q0, np.zeros(N), 0, 0, True), q0, np.zeros(N)))
+    agent.adaptive.theta[:] = [1.0, 0.1, 0.5, 0.2][: len(agent.adaptive.theta)]  # 1 kg, ...
+    cancel = agent.cancel_nm()
+    assert np.abs(cancel[:6]).max() > 0.1  # a cancel that is there to be observed
+    o = agent.policy_observation()
+    assert o.shape == (rc.obs_dim,)
+    np.testing.assert_allclose(o[-6:], D_HAT_SCALE_PER_NM * cancel[:6], atol=1e-6)
 
 
 def test_the_cancel_is_bounded_and_needs_the_mismatch_observation():

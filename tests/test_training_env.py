@@ -97,3 +97,22 @@ def test_episodes_run_on_the_configured_plant_and_randomised_ones_redraw(small_c
     assert again["plant"] == info_a["plant"]  # drawn from the episode's seed
     with pytest.raises(PlantSpecError, match="unknown plant"):
         replace(small_cfg, plant="wind:3")
+
+
+def test_plant_alternatives_are_drawn_per_episode_and_each_is_checked(small_cfg):
+    """``A | B``: each episode runs one of them (both come up over a few seeds), the same one
+    again for the same seed; a bad alternative or an empty one is refused up front."""
+    from dataclasses import replace
+
+    from drrl_core.plants import PlantSpecError
+
+    env = TeleopEnv(TASK, replace(small_cfg, plant="nominal | payload:0.7"))
+    seen = {env.reset(seed=s)[1]["plant"]["payload_kg"] for s in range(8)}
+    assert seen == {0.0, 0.7}
+    _, a = env.reset(seed=3)
+    _, b = env.reset(seed=3)
+    assert a["plant"] == b["plant"]
+    with pytest.raises(PlantSpecError, match="unknown plant"):
+        replace(small_cfg, plant="nominal | wind:3")
+    with pytest.raises(ValueError, match="empty alternative"):
+        replace(small_cfg, plant="payload:1 |")

@@ -109,13 +109,19 @@ def train_residual_parser(sub) -> None:
     p.add_argument(
         "--rounds", type=int, default=None, metavar="N", help="bc: DAgger rounds (default 8)"
     )
+    p.add_argument("--student", choices=["scale", "room"], default="scale",
+                   help="bc: scale, a multiple of the adaptive cancel's friction reading on "
+                   "the mismatch plants (the shipped file's, default); room, a torque on the "
+                   "cancel, trained also on tilted bases, perturbed links, ripple and "
+                   "per-joint friction")  # fmt: skip
     p.add_argument("--init", type=Path, default=None, metavar="POLICY",
                    help="sac: fine-tune from this policy file (a bc stage's student): "
                    "critic burn-in, fixed exploration, a trust region toward it")  # fmt: skip
     p.add_argument("--bound-nm", type=float, default=None, metavar="NM",
                    help="residual torque bound on joints 1-6 (default: the design's)")  # fmt: skip
     p.add_argument("--plant", default=None, metavar="SPEC",
-                   help=PLANT_HELP + " (per episode; default: the design's)")  # fmt: skip
+                   help=PLANT_HELP + " (per episode; specs joined by ' | ' are "
+                   "alternatives, one drawn per episode; default: the design's)")  # fmt: skip
     p.add_argument("--actor-lr", type=float, default=None, metavar="LR",
                    help="sac: the actor's own learning rate (default: the preset's, or the "
                    "known-answer case's 3e-6)")  # fmt: skip
@@ -258,8 +264,9 @@ def cmd_train_residual(args, parser) -> int:
                 raise ValueError(f"--init: no policy file at {args.init}")
             init = str(args.init)
         cfg = residual.ResidualTrainCfg.from_preset(
-            args.preset, seed=args.seed, design=args.design, stage=args.stage, init_policy=init
-        )
+            args.preset, seed=args.seed, design=args.design, stage=args.stage,
+            student=args.student, init_policy=init,
+        )  # fmt: skip
         sup = replace(cfg.supervised, device=args.device)
         if args.rounds is not None:
             sup = replace(sup, rounds=args.rounds)

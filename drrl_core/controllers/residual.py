@@ -57,6 +57,7 @@ from drrl_core.controllers.residual_cfg import (  # noqa: F401 (the residual's n
     PLANT_ACTION_SPAN,
     PLANT_ACTIONS,
     PLANT_SCALE_SPAN,
+    STUDENT_RESIDUAL,
     N,
     ResidualCfg,
 )
@@ -201,6 +202,8 @@ class ResidualAgent(NominalAgent):
                 BASIS_SCALE_PER_NM * b.filtered[:, :6].ravel(),
                 self.adaptive.theta,
             ]
+        if self.rcfg.observe_cancel:
+            parts.append(D_HAT_SCALE_PER_NM * self.cancel_nm()[:6])
         return observation(parts)
 
     def cancel_nm(self) -> np.ndarray:

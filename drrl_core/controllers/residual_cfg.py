@@ -80,6 +80,10 @@ class ResidualCfg:
     observe_in_flight: bool = False
     """Also observe the mean of the policy's own actions still in the action delay line: the
     reward of a step depends on them, and without them the state is not Markov."""
+    observe_cancel: bool = False
+    """Also observe the hand-written cancel's torque on joints 1-6 (with
+    ``cancel_bound_nm``): beside the disturbance estimate, what the cancel leaves of it is
+    one difference away, the part a plant outside the cancel's basis adds."""
     action_filter_steps: float = 0.0
     """Time constant (control periods) of a low-pass filter on the policy's action before
     it acts (0: none). A plant's size is constant: a student's step-to-step noise about it
@@ -142,6 +146,8 @@ class ResidualCfg:
             raise ValueError(f"cancel must be one of {CANCELS}, got {self.cancel!r}")
         if (self.observe_basis or self.cancel == "adaptive") and not self.observe_mismatch:
             raise ValueError("observe_basis and the adaptive cancel need observe_mismatch")
+        if self.observe_cancel and self.cancel_bound_nm is None:
+            raise ValueError("observe_cancel needs cancel_bound_nm (a cancel to observe)")
         if self.cancel_bound_nm is not None:
             if not self.observe_mismatch:
                 raise ValueError("cancel_bound_nm needs observe_mismatch (the estimate it cancels)")
@@ -163,7 +169,8 @@ class ResidualCfg:
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
         in_flight = self.act_dim if self.observe_in_flight else 0
         basis = (2 * self.n_basis * 6 + self.n_basis) if self.observe_basis else 0
-        return 6 * N + 2 * N * self.history_steps + mismatch + in_flight + basis
+        cancel = 6 if self.observe_cancel else 0
+        return 6 * N + 2 * N * self.history_steps + mismatch + in_flight + basis + cancel
 
     @property
     def act_dim(self) -> int:
@@ -230,3 +237,12 @@ zero guess's squared error, and the payload's and the link mass's no better than
 correction of those only added noise. A student that output the friction's size itself,
 the ``plant`` action, added +0.15 of the model's friction on the nominal plant, its
 training prior's lean.)"""
+STUDENT_RESIDUAL = replace(LEARNED_RESIDUAL, action="torque", observe_cancel=True,
+                           bound_nm=(3.0, 3.0, 3.0, 3.0, 1.5, 1.5))  # fmt: skip
+"""The residual the supervised student learns today (``drrl train-residual``, stage ``bc``):
+a torque on joints 1-6 on top of :data:`LEARNED_RESIDUAL`'s adaptive cancel, observing the
+cancel's torque beside the disturbance estimate. For what the cancel's basis cannot
+represent (a tilted base, perturbed links, a torque ripple): the teacher's torque minus the
+cancel is 1-1.6 Nm at its 95th percentile on `tilt:3` and under 1 Nm on `links:0.2:1` and
+`ripple:0.3:32`, and it follows minus the disturbance estimate minus the cancel (correlation
+0.95-1.0 per joint on `tilt:3`, 0.6-0.94 on `links:0.2:1`)."""

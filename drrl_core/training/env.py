@@ -49,10 +49,12 @@ class EpisodeCfg:
     """The training references."""
     plant: str = "nominal"
     """The follower plant of every episode (:mod:`drrl_core.plants`; ``random:`` terms draw
-    a new one per episode from its channel seed); the agent's model stays nominal."""
+    a new one per episode from its channel seed); the agent's model stays nominal. Specs
+    joined by `` | `` are alternatives: each episode draws one of them, equally likely."""
 
     def __post_init__(self) -> None:
-        parse_plant(self.plant)  # names a bad spec before any episode
+        for spec in self.plant_choices:
+            parse_plant(spec)  # names a bad spec before any episode
         if self.episode_steps < 1 or self.warmup_steps < 0:
             raise ValueError("episode_steps must be >= 1 and warmup_steps >= 0")
         for d in self.delays:
@@ -60,6 +62,14 @@ class EpisodeCfg:
         for r in self.receivers:
             if r not in RECEIVERS:
                 raise ValueError(f"unknown receiver {r!r}")
+
+    @property
+    def plant_choices(self) -> tuple[str, ...]:
+        """The alternatives of :attr:`plant` (one spec: itself)."""
+        choices = tuple(c.strip() for c in self.plant.split("|"))
+        if not all(choices):
+            raise ValueError(f"EpisodeCfg.plant {self.plant!r}: an empty alternative")
+        return choices
 
     @property
     def path_steps(self) -> int:
@@ -137,7 +147,9 @@ class TeleopEnv(gym.Env):
         i = int(rng.integers(len(self.bank)))
         delay = self.cfg.delays[int(rng.integers(len(self.cfg.delays)))]
         receiver = self.cfg.receivers[int(rng.integers(len(self.cfg.receivers)))]
-        loop_cfg = LoopCfg(delay=delay, receiver=receiver, plant=self.cfg.plant)
+        choices = self.cfg.plant_choices
+        plant = choices[int(rng.integers(len(choices)))] if len(choices) > 1 else choices[0]
+        loop_cfg = LoopCfg(delay=delay, receiver=receiver, plant=plant)
         self.agent = self.task.make_agent(AgentContext.for_loop(loop_cfg, self._dyn))
         self.loop = TeleopLoop(loop_cfg, self.agent, PathLeader(self.bank.paths[i]))
         channel_seed = int(rng.integers(2**31 - 1))

@@ -32,6 +32,7 @@ from drrl_core.controllers.residual import (
     LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
     SAC_FILE,
+    STUDENT_RESIDUAL,
     ResidualAgent,
     ResidualCfg,
     agent_dynamics,
@@ -93,6 +94,19 @@ TRAINING_PLANTS = (
     "random:payload:0:1.2+random:mass:0.9:1.25+random:friction:0.5:2.5+random:torque-lag:0:6"
     "+random:sensor-noise:0:0.0002+random:torque-noise:0:0.1+random:damping:0.5:2.5"
 )
+ROOM_TRAINING_PLANTS = (
+    TRAINING_PLANTS
+    + " | "
+    + TRAINING_PLANTS
+    + "+random:tilt:0:4+random:links:0:0.25+random:ripple:0:0.4:32+random:joint-friction:0:0.5"
+)
+"""The student's family, two alternatives drawn equally often: :data:`TRAINING_PLANTS`
+alone (where the cancel is right and the label near zero: trained on the second alone, a
+student added 4 mm on the nominal plant), and with the kinds the cancel has no column for,
+all of them, each uniform: a base tilted 0-4 degrees toward any azimuth, links perturbed by
+up to 0-25 % from a drawn seed, a ripple of 0-0.4 Nm at 32 per rad, per-joint friction
+within 1 +- 0-0.5. No evaluation plant is among them (`gaz-friction` and `pickup` are not
+drawn at all)."""
 # Beside the paper's figure-8s and the Lissajous curves, the operator families the estimator
 # trains on, so that the residual learns to leave slow, operator-like paths alone.
 MISMATCH_BANK = BankCfg(circle=4, reaches=8, spline=4)
@@ -158,6 +172,11 @@ class ResidualTask:
 
 DESIGNS = ("mismatch", "paper")
 STAGES = ("bc", "sac")
+STUDENTS = ("scale", "room")
+"""The supervised student's residual and family: ``scale``, a multiple of the adaptive
+cancel's Coulomb reading (:data:`LEARNED_RESIDUAL`) on :data:`TRAINING_PLANTS` (the shipped
+file's); ``room``, a torque on that cancel (:data:`STUDENT_RESIDUAL`) on
+:data:`ROOM_TRAINING_PLANTS`, for what the cancel's basis cannot represent."""
 
 
 @dataclass(frozen=True)
@@ -210,14 +229,18 @@ class ResidualTrainCfg:
 
     @classmethod
     def from_preset(cls, name: str, seed: int = 0, design: str = "mismatch",
-                    stage: str | None = None, **overrides) -> ResidualTrainCfg:  # fmt: skip
+                    stage: str | None = None, student: str = "scale",
+                    **overrides) -> ResidualTrainCfg:  # fmt: skip
         """The preset's SAC under ``design``: ``mismatch`` (the default) observes the
         predictor's innovation and disturbance estimate, builds on the friction
         feed-forward law, scores each action by the state it reaches (the reward shifted by
         the action delay, normalised terms) and trains under :data:`TRAINING_PLANTS`;
-        ``paper`` is Sec. 3.2 as first shipped."""
+        ``paper`` is Sec. 3.2 as first shipped. ``student``: the supervised stage's residual
+        and family (:data:`STUDENTS`)."""
         if design not in DESIGNS:
             raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
+        if student not in STUDENTS:
+            raise ValueError(f"student must be one of {STUDENTS}, got {student!r}")
         sac = run.pick_preset(PRESETS, name, seed=seed)
         overrides_given = set(overrides)
         if design == "mismatch":
@@ -241,7 +264,13 @@ class ResidualTrainCfg:
             and (stage == "bc" or fine_tune)
             and "residual" not in overrides_given
         ):
-            overrides["residual"] = LEARNED_RESIDUAL
+            if student == "scale":
+                overrides["residual"] = LEARNED_RESIDUAL
+            else:
+                overrides["residual"] = STUDENT_RESIDUAL
+                if "episode" not in overrides_given:
+                    overrides["episode"] = EpisodeCfg(plant=ROOM_TRAINING_PLANTS,
+                                                      bank=MISMATCH_BANK)  # fmt: skip
         if fine_tune:
             # From the student: the critic learns alone for 5,000 steps, then the actor
             # moves with a fixed small exploration (std e^-3 = 5 % of the bound) and no
