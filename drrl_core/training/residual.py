@@ -103,10 +103,10 @@ ROOM_TRAINING_PLANTS = (
 """The student's family, two alternatives drawn equally often: :data:`TRAINING_PLANTS`
 alone (where the cancel is right and the label near zero: trained on the second alone, a
 student added 4-5 mm on the nominal plant, seed 0, 30 s), and with the kinds the cancel has
-no column for, all of them, each uniform: a base tilted 0-4 degrees toward any azimuth, links perturbed by
-up to 0-25 % from a drawn seed, a ripple of 0-0.4 Nm at 32 per rad, per-joint friction
-within 1 +- 0-0.5. No evaluation plant is among them (`gaz-friction` and `pickup` are not
-drawn at all)."""
+no column for, all of them, each uniform: a base tilted 0-4 degrees toward any azimuth,
+links perturbed by up to 0-25 % from a drawn seed, a ripple of 0-0.4 Nm at 32 per rad,
+per-joint friction within 1 +- 0-0.5. No evaluation plant is among them (`gaz-friction` and
+`pickup` are not drawn at all)."""
 # Beside the paper's figure-8s and the Lissajous curves, the operator families the estimator
 # trains on, so that the residual learns to leave slow, operator-like paths alone.
 MISMATCH_BANK = BankCfg(circle=4, reaches=8, spline=4)
