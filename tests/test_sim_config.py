@@ -23,7 +23,6 @@ from drrl_core.loop import LoopCfg
         ({"state_delay_ms": [-10, 100]}, "negative"),
         ({"state_delay_ms": [float("nan"), 100]}, "finite"),
         ({"state_delay_ms": [0, 2000]}, "at most 1000"),
-        ({"state_delay_ms": [0, 1000.0001]}, r"at most 1000, got 1000\.0001$"),  # every digit
         ({"state_delay_ms": 5}, r"\[min, max\]"),
         ({"delay": "uniform:a:b"}, "must be a number"),
         ({"delay": "constant:2000"}, "allows up to 1000"),

@@ -42,13 +42,6 @@ WINDOW_PX_RANGE = (200, 10_000)
 """The browser window sizes the view's ``window_px`` accepts (px, each side)."""
 
 
-def number_text(x: float) -> str:
-    """``x`` as a refusal quotes it: every digit it has (``:g`` made 1000.5 "1000.5" but
-    1000.0001 "1000", beside a limit of 1000), without a trailing ``.0``."""
-    text = repr(float(x))
-    return text[:-2] if text.endswith(".0") else text
-
-
 def delay_range_ms(spec: DelaySpec) -> tuple[float, float] | None:
     """[min, max] of a constant or uniform delay; None for other kinds."""
     if spec.kind == "constant":
@@ -69,13 +62,11 @@ def uniform_delay_spec(state_delay_ms) -> str:
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"state_delay_ms must be finite, got {[lo, hi]}")
     if lo < 0:
-        raise ValueError(f"state_delay_ms min must not be negative, got {number_text(lo)}")
+        raise ValueError(f"state_delay_ms min must not be negative, got {lo:g}")
     if lo > hi:
-        raise ValueError(f"state_delay_ms min ({number_text(lo)}) must not exceed max "
-                         f"({number_text(hi)})")  # fmt: skip
+        raise ValueError(f"state_delay_ms min ({lo:g}) must not exceed max ({hi:g})")
     if hi > MAX_DELAY_MS:
-        raise ValueError(f"state_delay_ms max must be at most {MAX_DELAY_MS:g}, got "
-                         f"{number_text(hi)}")  # fmt: skip
+        raise ValueError(f"state_delay_ms max must be at most {MAX_DELAY_MS:g}, got {hi:g}")
     return "none" if hi == 0 else f"uniform:{lo:g}:{hi:g}"
 
 

@@ -5,9 +5,6 @@ Every control changes the same config as ``PUT /api/config``."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 from app.sim import lessons
 from app.sim.config import (
     DELAY_PRESETS,
@@ -36,14 +33,13 @@ FAULT_BUTTONS = {
 """One click, one fault from now (the specs of ``drrl eval --fault``)."""
 
 
-def _on(v, handle, make_patch: Callable[[Any], dict]) -> None:
-    """A control whose every change (not the config's echo) applies ``make_patch(value)``,
-    after which every control shows the config in force."""
+def _on(v, handle, make_patch) -> None:
+    """A control whose every change (not the config's echo) applies ``make_patch(value)``."""
 
     @handle.on_update
     def _(_event) -> None:
         if not v._syncing:
-            v._apply_from(handle, make_patch)
+            v._apply(make_patch(handle.value))
 
 
 def add_agent_tab(v, gui, cfg: LiveCfg) -> None:

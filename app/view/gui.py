@@ -8,12 +8,10 @@ methods on the viewer they are given, and the runner's listener is ``_sync_gui``
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
-from app.sim.config import MAX_DELAY_MS, LiveCfg, number_text
+from app.sim.config import MAX_DELAY_MS, LiveCfg
 from app.view.charts.ab import ABChart
 from app.view.charts.axes import chart_px, panel_px, time_range
 from app.view.charts.delay import AgeHistogramChart, PacketsChart, delay_text
@@ -33,8 +31,6 @@ header (which polls 4 times a second)."""
 CONTROLLERS_PERIOD_S = 2.0
 """How often the controller list is refreshed (one registered later shows up)."""
 CHARTS_PANEL_PX = 380
-NOTE_S = 6.0
-"""A refusal stays in the readout this long, or until the next change is taken."""
 LEGEND = (
     "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
     "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
@@ -42,13 +38,6 @@ LEGEND = (
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
-
-
-def value_text(value: Any) -> str:
-    """A control's value as a note quotes it: every digit a number has (0.999, not 0.99)."""
-    if isinstance(value, tuple | list):
-        return "-".join(value_text(x) for x in value)
-    return number_text(value) if isinstance(value, float) else str(value)
 
 
 class ViewerGui:
@@ -70,20 +59,9 @@ class ViewerGui:
         """A change from a control; a refusal is shown in the readout."""
         try:
             change(*args)
-            self._say("")
-        except ValueError as e:
-            self._say(str(e))
-
-    def _say(self, note: str) -> None:
-        """Show ``note`` in the readout's last line for :data:`NOTE_S` ("" clears it)."""
-        self._error_msg = note
-        self._error_at = time.monotonic()
-
-    def _note(self) -> str:
-        """The readout's note, "" once :data:`NOTE_S` have passed since it was said."""
-        if self._error_msg and time.monotonic() - self._error_at > NOTE_S:
             self._error_msg = ""
-        return self._error_msg
+        except ValueError as e:
+            self._error_msg = str(e)
 
     def _add_charts(self) -> None:
         """The readout and the charts: a panel docked on the left, in four tabs."""
@@ -128,30 +106,17 @@ class ViewerGui:
         if not self._syncing and bool(box.value) != self.runner.view[key]:
             self.runner.set_view({key: bool(box.value)})
 
-    def _apply_from(self, handle, make_patch: Callable[[Any], dict]) -> None:
-        """A change of ``handle``: ``make_patch(handle.value)`` applied, or refused with
-        nothing changed; then every control shows the config in force.
-
-        ``handle`` is sent its value even where the server holds it already: a box clamps a
-        refused value on leaving and sends the clamped one, which is taken, but the refused
-        one's reset can reach the browser after it, and the box then showed that number
-        while the simulation ran at the clamped one (issue 39)."""
-        # One change at a time (viser runs each in a thread of its pool): the last one read
-        # back is the config in force, whichever order they ran in.
-        with self._change_lock:
-            patch = make_patch(handle.value)  # the newest value the browser sent
-            cur = self.runner.cfg
-            if "state_delay_ms" in patch and cur.state_delay_ms is not None:
-                if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
-                    return  # the slider echoing the config, not a change
-            try:
-                self.runner.apply(patch)
-                self._say("")
-            except ValueError as e:
-                shown = [v for h, v in self._shown(self.runner.cfg) if h is handle]
-                stays = f" ({handle.label} stays {value_text(shown[0])})" if shown else ""
-                self._say(f"{e}{stays}")
-            self._sync_gui(self.runner.cfg, resend=True)
+    def _apply(self, patch: dict) -> None:
+        cur = self.runner.cfg
+        if "state_delay_ms" in patch and cur.state_delay_ms is not None:
+            if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
+                return  # the slider echoing the config, not a change
+        try:
+            self.runner.apply(patch)
+            self._error_msg = ""
+        except ValueError as e:
+            self._error_msg = str(e)
+            self._sync_gui(self.runner.cfg)  # put the refused control back
 
     def _lay_out(self, window_px: list[int] | None) -> None:
         """The charts and their panel sized for the browser window the page reported."""
@@ -163,43 +128,31 @@ class ViewerGui:
         for plot in self._plots:
             plot.height = h
 
-    def _shown(self, cfg: LiveCfg) -> list[tuple[Any, Any]]:
-        """Each control with the value of ``cfg`` (and the runner) it shows."""
-        shown = [
-            (self.controller, cfg.controller),
-            (self.compare, cfg.compare or COMPARE_OFF),
-            (self.delay_preset, cfg.delay_preset),
-            (self.obs_delay, cfg.loop.obs_delay_ms),
-            (self.action_delay, cfg.loop.action_delay_ms),
-            (self.loss, cfg.loop.loss),
-            (self.receiver, cfg.loop.receiver),
-            (self.plant, cfg.plant_preset),
-            (self.leader_mode, cfg.leader_mode),
-            (self.speed, cfg.speed),
-            (self.sim_speed, cfg.sim_speed),
-            (self.paused_box, self.runner.paused),
-        ]
-        if cfg.state_delay_ms is not None:
-            shown.append((self.delay_range, self._slider_range(cfg)))
-        shown += [(box, self.runner.view[key]) for key, box in self._view_boxes.items()]
-        return shown
-
-    def _sync_gui(self, cfg: LiveCfg, resend: bool = False) -> None:
-        """Show ``cfg`` in the controls (a change from the API, or one from the GUI). With
-        ``resend``, each control is sent its value even where the server holds it already
-        (the browser's may differ: see :meth:`_apply_from`)."""
+    def _sync_gui(self, cfg: LiveCfg) -> None:
+        """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
         self._lay_out(self.runner.view["window_px"])
         self._syncing = True
         try:
             if cfg.controller not in self.controller.options:
                 self.controller.options = tuple(self.runner.refresh_controllers())
+            self.controller.value = cfg.controller
             if cfg.compare is not None and cfg.compare not in self.compare.options:
                 self.compare.options = (COMPARE_OFF, *self.controller.options)
-            for handle, value in self._shown(cfg):
-                handle.value = value  # sent only when the server's copy differs
-                if resend:
-                    # viser's own update message, which the value setter skips when equal.
-                    handle._queue_update("value", handle.value)
+            self.compare.value = cfg.compare or COMPARE_OFF
+            self.delay_preset.value = cfg.delay_preset
+            if cfg.state_delay_ms is not None:
+                self.delay_range.value = self._slider_range(cfg)
+            self.obs_delay.value = cfg.loop.obs_delay_ms
+            self.action_delay.value = cfg.loop.action_delay_ms
+            self.loss.value = cfg.loop.loss
+            self.receiver.value = cfg.loop.receiver
+            self.plant.value = cfg.plant_preset
+            self.leader_mode.value = cfg.leader_mode
+            self.speed.value = cfg.speed
+            self.sim_speed.value = cfg.sim_speed
+            self.paused_box.value = self.runner.paused
+            for key, box in self._view_boxes.items():
+                box.value = self.runner.view[key]
         finally:
             self._syncing = False
 
@@ -247,4 +200,4 @@ class ViewerGui:
     def _stats_text(self) -> str:
         s = self.runner.snapshot()
         return stats_text(self.runner.metrics(), s.record.error_m, s.sample_age_ms,
-                          self._note())  # fmt: skip
+                          self._error_msg)  # fmt: skip

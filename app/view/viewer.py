@@ -95,9 +95,7 @@ class Viewer(ViewerGui):
         self.rollout_line = None
         self._ghost_poser = GhostPoser()
         self._ghost_scales = np.zeros(len(GHOSTS), np.float32)
-        self._error_msg = ""  # the readout's note (ViewerGui._say)
-        self._error_at = 0.0
-        self._change_lock = threading.Lock()  # one GUI change at a time (ViewerGui._apply_from)
+        self._error_msg = ""
         self.frames = 0
         self._last_s: dict[str, float] = {}  # when each part of the frame was last drawn
         self._thread = DaemonLoop(self._run, "drrl-view")
@@ -168,7 +166,7 @@ class Viewer(ViewerGui):
         try:
             self.runner.set_target(p)
         except ValueError as e:
-            self._say(str(e))
+            self._error_msg = str(e)
 
     def draw_frame(self) -> None:
         """One frame of the view, as its thread draws them: the robots, the belief, the
@@ -288,7 +286,7 @@ class Viewer(ViewerGui):
                 try:
                     self.draw_frame()
                 except Exception as e:  # a drawing glitch must not stop the view
-                    self._say(f"view: {type(e).__name__}: {e}")
+                    self._error_msg = f"view: {type(e).__name__}: {e}"
             next_t += period
             delay = next_t - time.perf_counter()
             if delay > 0:
