@@ -76,6 +76,8 @@ eval: venv
 	  --plant $(HELDOUT) nominal --out results/mismatch-heldout
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-adapt drrl-teacher oracle-ahead-ff \
 	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) --out results/room
+	$(VENV)/bin/drrl eval --controller drrl-nominal-adapt drrl-nominal-dob drrl-nominal-gated \
+	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) payload:1.0 friction:2 --out results/room-gated
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
 	  drrl-nominal-adapt drrl drrl-bc-scale drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real

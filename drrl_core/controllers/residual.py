@@ -46,9 +46,11 @@ from drrl_core.controllers.observation import (
     observation,
     tracking_features,
 )
+from drrl_core.controllers.prediction_gate import PredictionGate
 from drrl_core.controllers.registry import AgentContext, register
 from drrl_core.controllers.residual_cfg import (  # noqa: F401 (the residual's names, one import)
     ACTIONS,
+    BASIS_CANCELS,
     BASIS_SCALE_PER_NM,
     CANCELS,
     ESTIMATORS,
@@ -108,13 +110,14 @@ class ResidualAgent(NominalAgent):
             if rcfg.observe_mismatch
             else None
         )
-        uses_basis = rcfg.observe_basis or rcfg.cancel == "adaptive"
+        uses_basis = rcfg.observe_basis or rcfg.cancel in BASIS_CANCELS
         self.adaptive = None
         if uses_basis:
             basis = MismatchBasis(dyn, self.horizon_steps, rcfg.d_hat_filter_steps,
                                   rcfg.viscous_basis)  # fmt: skip
             ridge = None if rcfg.viscous_prior else AdaptiveCancel.RIDGE
             self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints, ridge)
+        self.gate = PredictionGate(self.horizon_steps) if rcfg.cancel == "gated" else None
         self.lag_replay = None
         if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
                 and self.horizon_steps >= 1):  # fmt: skip
@@ -142,6 +145,8 @@ class ResidualAgent(NominalAgent):
             self.innovation.reset(q0)
         if self.adaptive is not None:
             self.adaptive.reset(len(q0))
+        if self.gate is not None:
+            self.gate.reset(len(q0))
         if self.lag_replay is not None:
             self.lag_replay.reset(tau0)
         self._uncancelled_nm = np.asarray(tau0, dtype=np.float64)
@@ -171,6 +176,9 @@ class ResidualAgent(NominalAgent):
                 self.adaptive.update(self.law_state(), tr.d_hat_nm, self._uncancelled_nm,
                                      replayed)  # fmt: skip
                 self._law_torque_nm = self.adaptive.basis.base_nm
+                if self.gate is not None:
+                    a = self.adaptive
+                    self.gate.update(-tr.d_hat_nm, a.basis.filtered, a.theta)
 
     def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
         # The basis computed Eq. (3) at the law's state (law_state is command's own clip and
@@ -214,6 +222,10 @@ class ResidualAgent(NominalAgent):
             cb = np.asarray(self.rcfg.cancel_bound_nm)
             if self.rcfg.cancel == "adaptive":
                 want = self.adaptive.torque_nm()
+            elif self.rcfg.cancel == "gated":
+                a = self.adaptive
+                change = a.torque_nm() - a.basis.filtered.T @ a.theta  # (Y_now - Y_filt) theta
+                want = -self.innovation.d_hat_nm + self.gate.weight * change
             else:
                 want = -self.innovation.d_hat_nm
             out[:6] = np.clip(want[:6], -cb, cb)

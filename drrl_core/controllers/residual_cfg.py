@@ -19,7 +19,9 @@ from drrl_core.controllers.mismatch_basis import unit_plants
 
 N = panda.NUM_JOINTS
 ESTIMATORS = ("lstm", "extrapolate")
-CANCELS = ("dob", "adaptive")
+CANCELS = ("dob", "adaptive", "gated")
+BASIS_CANCELS = ("adaptive", "gated")
+"""The cancels built on the adaptive cancel's reading."""
 ACTIONS = ("torque", "plant", "plant-scale")
 PLANT_ACTIONS = ("plant", "plant-scale")
 PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0, 2.0])
@@ -68,7 +70,9 @@ class ResidualCfg:
     disturbance estimate; ``adaptive``, the mismatch basis times the plant's size read from
     the disturbance estimate
     (:class:`~drrl_core.controllers.adaptive_cancel.AdaptiveCancel`), which also says where
-    the arm will be when the torque acts."""
+    the arm will be when the torque acts; ``gated``, minus the disturbance estimate plus the
+    change of it that the adaptive cancel's reading predicts, per joint as far as that
+    prediction has come true (:mod:`drrl_core.controllers.prediction_gate`)."""
     observe_basis: bool = False
     """Also observe the mismatch basis now and filtered, and the adaptive cancel's estimate
     of the plant (:mod:`drrl_core.controllers.mismatch_basis`)."""
@@ -133,7 +137,7 @@ class ResidualCfg:
             raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if self.action in PLANT_ACTIONS and self.cancel != "adaptive":
+        if self.action in PLANT_ACTIONS and self.cancel not in BASIS_CANCELS:
             raise ValueError(
                 f"action {self.action!r} corrects the adaptive cancel: set cancel='adaptive'"
             )
@@ -144,7 +148,7 @@ class ResidualCfg:
             raise ValueError(f"plant_terms must be distinct indices of 0..{n_basis - 1}: {terms}")
         if self.cancel not in CANCELS:
             raise ValueError(f"cancel must be one of {CANCELS}, got {self.cancel!r}")
-        if (self.observe_basis or self.cancel == "adaptive") and not self.observe_mismatch:
+        if (self.observe_basis or self.cancel in BASIS_CANCELS) and not self.observe_mismatch:
             raise ValueError("observe_basis and the adaptive cancel need observe_mismatch")
         if self.observe_cancel and self.cancel_bound_nm is None:
             raise ValueError("observe_cancel needs cancel_bound_nm (a cancel to observe)")

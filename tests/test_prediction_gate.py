@@ -1,0 +1,71 @@
+"""The gated cancel's weight (:mod:`drrl_core.controllers.prediction_gate`) on known answers,
+and the gated cancel in the loop on a plant the adaptive cancel misreads."""
+
+import numpy as np
+import pytest
+
+from drrl_core.controllers import AgentContext, make_controller
+from drrl_core.controllers.prediction_gate import PredictionGate
+from drrl_core.leader import PathLeader
+from drrl_core.loop import LoopCfg, TeleopLoop
+
+N_COLS, N_J, H = 4, 7, 5
+
+
+def _run_gate(truth_gain: np.ndarray, steps: int = 2000, seed: int = 0) -> np.ndarray:
+    """A basis that moves, a fixed reading, and a disturbance whose change is
+    ``truth_gain`` times the change the reading predicts (per joint)."""
+    rng = np.random.default_rng(seed)
+    gate = PredictionGate(H)
+    gate.reset(N_J)
+    theta = rng.normal(size=N_COLS)
+    for k in range(steps):
+        yf = np.sin(0.01 * k + np.arange(N_COLS * N_J).reshape(N_COLS, N_J))
+        gate.update(truth_gain * (yf.T @ theta) + 3.0, yf, theta)
+    return gate.weight
+
+
+def test_the_weight_is_one_where_the_reading_predicts_the_change_and_zero_where_it_does_not():
+    gain = np.array([1.0, 0.0, -1.0, 0.5, 1.0, 0.0, 2.0])
+    w = _run_gate(gain)
+    # (a constant offset in -d_hat has no change: it does not count)
+    np.testing.assert_allclose(w, [1.0, 0.0, 0.0, 0.5, 1.0, 0.0, 1.0], atol=0.02)
+
+
+def test_an_arm_at_rest_keeps_the_weight_at_zero():
+    gate = PredictionGate(H)
+    gate.reset(N_J)
+    yf, theta = np.ones((N_COLS, N_J)), np.ones(N_COLS)
+    for _ in range(500):
+        gate.update(yf.T @ theta, yf, theta)
+    np.testing.assert_array_equal(gate.weight, 0.0)
+
+
+def test_a_non_finite_estimate_does_not_stick():
+    gate = PredictionGate(1)
+    gate.reset(2)
+    theta = np.ones(1)
+    for k in range(300):
+        yf = np.array([[np.sin(0.05 * k), np.cos(0.05 * k)]])
+        gate.update(yf.T @ theta, yf, theta)
+    before = gate.weight.copy()
+    gate.update(np.array([np.nan, 1.0]), np.array([[np.inf, 0.0]]), theta)
+    np.testing.assert_array_equal(gate.weight, before)
+    assert np.all(before > 0.95)
+
+
+@pytest.mark.slow
+def test_on_a_tilted_base_the_gated_cancel_beats_the_adaptive_cancel(lissajous_path_10s):
+    """`tilt:3` is outside the adaptive cancel's basis: its misreading of the tilt as payload
+    and friction adds error, which the gate stops adding (`paper-var`, seed 0, 8 s)."""
+    err = {}
+    for name in ("drrl-nominal-adapt", "drrl-nominal-gated"):
+        cfg = LoopCfg(plant="tilt:3", delay="paper-var")
+        agent = make_controller(name, AgentContext.for_loop(cfg))
+        loop = TeleopLoop(cfg, agent, PathLeader(lissajous_path_10s))
+        loop.reset(0)
+        e = [loop.step().error_m for _ in range(2000)]
+        err[name] = float(np.mean(e[500:]))
+        if name == "drrl-nominal-gated":
+            assert np.all(agent.gate.weight[:6] < 0.5)
+    assert err["drrl-nominal-gated"] < 0.75 * err["drrl-nominal-adapt"]
