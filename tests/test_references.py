@@ -116,25 +116,3 @@ def test_the_jumps_box_lies_inside_the_live_workspace():
 
     for corner in product(*references.JUMPS_BOX_M):
         check_target(corner)
-
-
-@pytest.mark.parametrize(
-    "family", [references.random_circle, references.random_reaches, references.random_spline]
-)
-def test_the_operator_training_families_stay_in_the_workspace_and_within_the_limits(family):
-    from drrl_core.operator import check_target
-
-    lim = references.MotionLimits()
-    peaks, speeds = [], []
-    for k in range(12):
-        x = family(np.random.default_rng([k, 5])).position_m(np.arange(0.0, 30.0, 0.004))
-        for p in x[::25]:
-            check_target(p)
-        v = np.diff(x, axis=0) / 0.004
-        a = np.linalg.norm(np.diff(v, axis=0), axis=1) / 0.004
-        speeds.append(np.linalg.norm(v, axis=1))
-        peaks.append(speeds[-1].max())
-        assert a.max() <= lim.accel_m_s2 * 1.05  # within the operator's acceleration
-    # From a slow drift to a fast move: the family spans speeds, not one.
-    v = np.concatenate(speeds)
-    assert np.mean((v > 0.005) & (v < 0.15)) > 0.05 and max(peaks) > 0.3

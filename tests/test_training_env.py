@@ -6,7 +6,7 @@ from drrl_core.evaluate import simulate
 from drrl_core.loop import LoopCfg
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv
-from drrl_core.training.residual import ResidualTask
+from drrl_core.training.residual_task import ResidualTask
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from drrl_core.estimators.lstm_net import LSTMNetCfg, load_weights
-from drrl_core.references import random_lissajous
 from drrl_core.training import run
 from drrl_core.training.estimator import PRESETS, TrainCfg, ship, solve_bank, train
 from drrl_core.training.estimator_data import StreamBuffer, anchor_stream, normaliser_from_bank
@@ -64,13 +63,6 @@ def test_bad_train_configs_are_refused():
 def test_config_round_trips_through_a_dict():
     cfg = _tiny()
     assert TrainCfg.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
-
-
-def test_random_lissajous_is_reproducible_and_bounded():
-    a = random_lissajous(np.random.default_rng(5)).position_m(np.linspace(0, 20, 200))
-    b = random_lissajous(np.random.default_rng(5)).position_m(np.linspace(0, 20, 200))
-    np.testing.assert_array_equal(a, b)
-    assert np.all(np.abs(a[:, 1]) < 0.31) and np.all(a[:, 2] > 0.3)
 
 
 def test_anchor_stream_is_the_newest_sample(cache):

@@ -4,7 +4,7 @@ the result is cached as ``.npz``.
 IK costs about 0.2 ms a control step, so every trainer solves its references once; the delay
 realisations over them are cheap and drawn afresh. A bank mixes the paper's randomized
 figure-8s (:func:`references.figure8`, DR-RL Appendix A), the randomized Lissajous-type
-family (:func:`references.random_lissajous`) and what operators do (tilted circles,
+family (:func:`families.random_lissajous`) and what operators do (tilted circles,
 minimum-jerk reaches with pauses, random splines, a hand dragging the gizmo), each drawn
 from the bank's own seed (never an evaluation seed: the evaluation's references are named
 specs with seeds 0-2 and 100-102).
@@ -20,14 +20,15 @@ import numpy as np
 
 from drrl_core import hand, ik, references
 from drrl_core.timing import CONTROL_PERIOD_S
+from drrl_core.training import families
 
 _FIELDS = ("q", "qd", "qdd", "x_m", "x_ref_m")
 _FAMILIES: dict[str, Callable[[np.random.Generator], references.Reference]] = {
     "figure8": references.figure8,
-    "lissajous": references.random_lissajous,
-    "circle": references.random_circle,
-    "reaches": references.random_reaches,
-    "spline": references.random_spline,
+    "lissajous": families.random_lissajous,
+    "circle": families.random_circle,
+    "reaches": families.random_reaches,
+    "spline": families.random_spline,
     "drag": hand.random_drag,
 }
 FAMILIES = tuple(_FAMILIES)

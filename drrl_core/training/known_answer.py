@@ -49,7 +49,7 @@ from drrl_core.threads import limit_threads
 from drrl_core.training import run
 from drrl_core.training.banks import BankCfg
 from drrl_core.training.env import EpisodeCfg, TeleopEnv
-from drrl_core.training.residual import ResidualTask
+from drrl_core.training.residual_task import ResidualTask
 from drrl_core.training.reward import MISMATCH_REWARD, RewardCfg
 from drrl_core.training.sac import SACCfg, train_sac
 from drrl_core.training.supervised import DIVERGED_ERROR_M
