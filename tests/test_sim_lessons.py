@@ -137,3 +137,20 @@ def test_the_residual_lessons_show_the_torques_their_captions_name():
     assert cancel > 1.0 and learned == 0.0, (learned, cancel)
     learned, cancel = _torque_parts("friction")
     assert cancel > 0.1 and learned == 0.0, (learned, cancel)
+
+
+def test_the_misread_lesson_shows_the_gated_cancel_below_drrls_cancel():
+    """On `tilt:3` the adaptive cancel's misreading costs millimetres that the gated cancel
+    does not (the room tables: 12.9 against 5.0 mm over 50 s), from 3 s to 8 s."""
+    import numpy as np
+
+    err = {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(lesson("misread").patch(v)))
+        runner.step(750)
+        e = []
+        for _ in range(50):
+            runner.step(25)
+            e.append(runner.snapshot().record.error_m)
+        err[v] = float(np.mean(e))
+    assert err["B"] < 0.7 * err["A"], err

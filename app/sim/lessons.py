@@ -176,6 +176,31 @@ LESSONS: tuple[Lesson, ...] = (
             compare="drrl-nominal-ff",
         ),  # fmt: skip
     ),
+    Lesson(
+        "misread",
+        "A tilted base the cancel misreads",
+        (
+            "The follower's base is tilted 3 degrees: joint 1 feels gravity the model says is "
+            "zero. A: drrl's adaptive cancel reads it as payload and friction and feeds the "
+            "wrong torque forward (12.9 mm on the room table, 8.1 without a cancel);",
+            "B: the gated cancel, also hand-written, uses that reading only as far as its "
+            "predictions come true: 5.0 mm, the privileged teacher's 4.7 (docs: the gated cancel).",
+        ),
+        _s(
+            "drrl-nominal-adapt (drrl's cancel)",
+            controller="drrl-nominal-adapt",
+            delay="paper-var",
+            plant="tilt:3",
+            compare="drrl-nominal-gated",
+        ),  # fmt: skip
+        _s(
+            "drrl-nominal-gated (the gated cancel)",
+            controller="drrl-nominal-gated",
+            delay="paper-var",
+            plant="tilt:3",
+            compare="drrl-nominal-adapt",
+        ),  # fmt: skip
+    ),
 )
 
 BY_NAME = {lesson.name: lesson for lesson in LESSONS}
