@@ -26,6 +26,7 @@ from app.devtools.browser import (
     save_screenshot,
     scene_colours,
     scene_region,
+    uncapped,
     view_frame,
     wait_for_robots,
 )
@@ -45,6 +46,13 @@ pytestmark = [
 
 
 TOKEN = "browser-test-token"
+MAX_FPS = 1
+"""The module's page paints at most this often (:data:`app.devtools.browser.FPS_CAP_JS`).
+Chromium's software renderer otherwise paints as often as a core allows (about 2.5 frames a
+second on the 2-core machine, 1.1 cores), and the page's scripts, the server and the tests
+wait behind it: the browser tests took 645 s uncapped, 320 s capped. A test of how soon the
+page applies the server's messages lifts the cap (``page_at_its_own_rate``); the view at a
+browser's own rate is ``drrl bench --serve``'s measurement."""
 
 
 def test_with_a_token_the_view_opens_after_login():
@@ -87,6 +95,14 @@ def playground():
     pg.stop()
 
 
+@pytest.fixture
+def page_at_its_own_rate(page):
+    """The module's page painting at its own rate within the test (:data:`MAX_FPS` lifted):
+    for what depends on how soon the page's own frames apply the server's messages."""
+    with uncapped(page):
+        yield page
+
+
 _CONSOLE: list[str] = []
 """The page's console and errors (the iframe's too), quoted when a wait fails."""
 _DIAG: list = []
@@ -96,7 +112,7 @@ _DIAG: list = []
 @pytest.fixture(scope="module")
 def page(playground):
     _DIAG[:] = [playground]
-    with open_page(playground.url) as p:
+    with open_page(playground.url, max_fps=MAX_FPS) as p:
         p.on("console", lambda m: _CONSOLE.append(f"{m.type}: {m.text}"[:300]))
         p.on("pageerror", lambda e: _CONSOLE.append(f"pageerror: {e}"[:300]))
         p.on("crash", lambda _: _CONSOLE.append("page crashed"))
@@ -310,11 +326,12 @@ HEADER_AND_READOUT_JS = """() => {
 }"""
 
 
-def test_the_header_keeps_up_with_the_views_readout(page, playground):
+def test_the_header_keeps_up_with_the_views_readout(page_at_its_own_rate, playground):
     """The header's time against the readout's, read in one go: within 0.5 s (it ran 1.3 s
     behind, up to 2.7 s, while each poll waited behind a software-rendered frame)."""
     import re
 
+    page = page_at_its_own_rate
     wait_for_robots(page)
     behind = []
     for _ in range(40):
@@ -827,10 +844,11 @@ def _type_into(page, box, text: str, leave: bool = True) -> None:
         page.keyboard.press("Tab")
 
 
-def test_refused_gui_input_says_what_and_why(page, playground):
+def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
     """The boxes beside the sliders put back a keystroke past the range or the decimals, and
     clamp on leaving, without a word (loss "2", "-0.5", "0.999", "0.125"; slow motion "abc"):
     the page says what was refused and why, beside the box and in the header."""
+    page = page_at_its_own_rate
     wait_for_robots(page)
     frame = _view(page)
     _tab(page, "Network")
@@ -1133,12 +1151,17 @@ def _drag(page, start, offset, steps: int = 12) -> None:
     page.mouse.move(5, 5)  # off the handle: a hovered handle is drawn in another colour
 
 
-def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(page, playground):
+def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(
+    page_at_its_own_rate, playground
+):
     """An arrow and a 400 px pull out of the workspace, with the real mouse on the 3D
     canvas: the target moves (along the arrow, then clamped to
     where the leader can go), grabbing it switches the autopilot to drag, the leader follows,
     and no follower resets in the next 10 s (a long pull put the target behind the base and
     the follower reset twice a second); the gizmo stays drawn. The hint says what to drag."""
+    # (at the page's own rate throughout, the reload too: capped, the pull aimed at a gizmo
+    # drawn where it was seconds ago, and after a capped reload found none at all)
+    page = page_at_its_own_rate
     # The initial camera, side by side, whatever the module's earlier tests did to the view
     # (the projection below assumes both).
     page.reload(timeout=60_000)

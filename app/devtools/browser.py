@@ -37,6 +37,39 @@ GL_WATCH_JS = """window.addEventListener('webglcontextlost',
                    requestAnimationFrame(tick); })();"""
 """In every frame of the page: counts lost WebGL contexts (:func:`gl_contexts_lost`) and
 painted animation frames (:func:`page_frames`)."""
+FPS_CAP_JS = """(fps) => {
+  // requestAnimationFrame's callbacks run at most window.__drrlMaxFps times a second (0: no
+  // cap): the frames between are skipped, each callback asked again for the next one
+  // (cancel still cancels it).
+  // (uncapped() keeps its choice across a reload in the tab's session storage)
+  let kept = null;
+  try { kept = sessionStorage.getItem("drrlMaxFps"); } catch (e) { /* an opaque origin */ }
+  window.__drrlCapFps = fps;
+  window.__drrlMaxFps = kept === null ? fps : Number(kept);
+  const raf = window.requestAnimationFrame.bind(window);
+  const caf = window.cancelAnimationFrame.bind(window);
+  const inner = new Map();
+  let open = -1e9, next = 1;
+  window.requestAnimationFrame = (cb) => {
+    const id = next++;
+    const run = (t) => {
+      const cap = window.__drrlMaxFps;
+      // (a frame's timestamps jitter by a millisecond)
+      if (!(cap > 0) || t === open || t - open >= 1000 / cap - 2) {
+        open = t; inner.delete(id); cb(t);
+      } else inner.set(id, raf(run));
+    };
+    inner.set(id, raf(run));
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => {
+    if (inner.has(id)) { caf(inner.get(id)); inner.delete(id); }
+  };
+}"""
+"""Caps a page's painting rate (the tests'). Chromium's software renderer otherwise paints
+as often as a core allows, and viser's client applies the server's messages in those same
+frames: the page's scripts, the server and the tests wait behind the paint. A person's
+browser is left alone."""
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
@@ -52,8 +85,10 @@ def chromium_path() -> str | None:
 
 
 @contextmanager
-def open_page(url: str, timeout_s: float = 60.0):
-    """A page with ``url`` loaded and the 3D view's canvas present in its iframe."""
+def open_page(url: str, timeout_s: float = 60.0, max_fps: float | None = None):
+    """A page with ``url`` loaded and the 3D view's canvas present in its iframe; with
+    ``max_fps``, its frames (the iframe's too) paint at most that often
+    (:data:`FPS_CAP_JS`)."""
     from playwright.sync_api import sync_playwright
 
     exe = chromium_path()
@@ -63,6 +98,8 @@ def open_page(url: str, timeout_s: float = 60.0):
         browser = pw.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS), headless=True)
         try:
             page = browser.new_page(viewport=VIEWPORT)
+            if max_fps is not None:
+                page.add_init_script(f"({FPS_CAP_JS})({float(max_fps)});")
             page.add_init_script(GL_WATCH_JS)
             page.goto(url, timeout=timeout_s * 1000)
             frame = page.frame_locator("#view")
@@ -70,6 +107,31 @@ def open_page(url: str, timeout_s: float = 60.0):
             yield page
         finally:
             browser.close()
+
+
+_SET_CAP_JS = """(cap) => {
+  if (cap === null) sessionStorage.removeItem("drrlMaxFps");
+  else sessionStorage.setItem("drrlMaxFps", String(cap));
+  window.__drrlMaxFps = cap === null ? window.__drrlCapFps : cap;
+}"""
+
+
+@contextmanager
+def uncapped(page):
+    """Within the block, the page (and its 3D view) paints at its own rate, not
+    ``open_page``'s ``max_fps``, a reload included (what a test of the view's timing
+    needs)."""
+
+    def set_cap(cap):
+        for f in (page.main_frame, view_frame(page)):
+            if f is not None:
+                f.evaluate(_SET_CAP_JS, cap)
+
+    set_cap(0)
+    try:
+        yield page
+    finally:
+        set_cap(None)
 
 
 def view_frame(page):
