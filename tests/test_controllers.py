@@ -50,13 +50,14 @@ def test_unknown_controller_is_refused_with_the_registered_names():
 
 
 @pytest.mark.parametrize("name", controller_names())
-def test_every_controller_runs_5s_without_nan(name, lissajous_path_10s):
-    res = simulate(name, LoopCfg(delay="paper-var"), lissajous_path_10s, 1250, seed=0)
+def test_every_controller_runs_3s_without_nan(name, lissajous_path_10s):
+    # (3 s: past the ramp-in and the first re-anchors; the tables run every one for 50 s)
+    res = simulate(name, LoopCfg(delay="paper-var"), lissajous_path_10s, 750, seed=0)
     assert np.all(np.isfinite(res.trace.error_m))
     assert np.all(np.isfinite(res.trace.follower_x_m))
     if name != "pd":  # the paper's vanilla baseline diverges here (see README)
         assert not res.metrics["diverged"], res.diverged_reason
-        assert res.metrics["steps"] == 1250
+        assert res.metrics["steps"] == 750
 
 
 def test_probe_reports_a_controller_whose_weights_fail(tmp_path):
