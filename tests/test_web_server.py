@@ -553,3 +553,10 @@ def test_network_shows_the_held_ages_and_the_packets_and_follows_a_config_change
     at_100 = [i for i in range(len(edges) - 1) if edges[i] < 100 < edges[i + 1]]
     assert h["configured"][at_100[0]] == pytest.approx(1.0)
     assert h["held"][at_100[0]] > 0.9  # the rest: the first 100 ms after the rebuild
+
+
+def test_the_page_has_an_icon(client):
+    r = client.get("/favicon.ico")  # asked for by every browser: no 404 in its console
+    assert r.status_code == 200 and r.headers["content-type"] == "image/svg+xml"
+    assert r.content.startswith(b"<svg") and len(r.content) < 1000
+    assert '<link rel="icon" href="/favicon.ico"' in client.get("/").text

@@ -46,6 +46,22 @@ def index(cfg: ApiCfg = Depends(cfg_of)) -> FileResponse:
     return FileResponse(cfg.static_dir / "index.html", media_type="text/html")
 
 
+FAVICON_SVG = (
+    b'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 16 16">'
+    b'<rect width="16" height="16" rx="3" fill="#1f2430"/>'
+    b'<circle cx="5" cy="8" r="3" fill="#ff8a80"/><circle cx="11" cy="8" r="3" fill="#8fb4ff"/>'
+    b"</svg>"
+)
+"""The page's icon: the leader (red) beside the follower (blue), as the header colours them."""
+
+
+@router.get("/favicon.ico", include_in_schema=False)
+def favicon() -> Response:
+    # Browsers ask for it whatever the page links: without it every load logged a 404.
+    return Response(FAVICON_SVG, media_type="image/svg+xml",
+                    headers={"cache-control": "public, max-age=86400"})  # fmt: skip
+
+
 @router.get("/api/health", response_model=HealthOut)
 def health(runner: Runner = Depends(runner_of), cfg: ApiCfg = Depends(cfg_of)) -> HealthOut:
     return HealthOut(status="ok", viser_port=cfg.viser_port, sim_running=runner.running)
