@@ -23,6 +23,7 @@ from app.devtools.browser import (
     dismiss_notifications,
     gl_contexts_lost,
     open_page,
+    page_frames,
     save_screenshot,
     scene_colours,
     scene_region,
@@ -221,6 +222,23 @@ def _charts(page) -> dict:
                         data: u.chart.data.map(a => Array.from(a, v => Number.isFinite(v)
                                                                   ? v : null))}]))"""
     )
+
+
+def test_the_test_page_paints_at_most_its_cap_and_uncapped_at_its_own_rate(page):
+    """The module's page is capped at :data:`MAX_FPS` (the suite's time depends on it), and
+    ``uncapped`` lifts the cap."""
+    wait_for_robots(page)
+
+    def fps(span_s: float = 4.0) -> float:
+        f0, t0 = page_frames(page), time.monotonic()
+        time.sleep(span_s)
+        return (page_frames(page) - f0) / (time.monotonic() - t0)
+
+    capped = fps()
+    assert 0 < capped <= MAX_FPS + 0.5, capped
+    with uncapped(page):
+        own = fps()
+    assert own > capped, (own, capped)
 
 
 def test_the_page_shows_both_robots(page, playground):
