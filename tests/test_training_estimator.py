@@ -164,7 +164,7 @@ def test_cli_read_weight_reaches_the_config_and_a_bad_one_is_named(tmp_path, cap
 
 def test_the_edge_reference_has_the_evaluation_curves_speed_and_not_its_path():
     from drrl_core.references import lissajous
-    from drrl_core.training.estimator import (
+    from drrl_core.training.estimator_validation import (
         EDGE_REF,
         edge_lissajous,
         validation_protocol,
@@ -202,7 +202,12 @@ def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
     from drrl_core.estimators.lstm import FastARLSTM
     from drrl_core.evaluate import LOOKAHEAD_STEPS
     from drrl_core.timing import CONTROL_PERIOD_S, steps_of
-    from drrl_core.training.estimator import EDGE_REF, EDGE_SEED, edge_lissajous, validate
+    from drrl_core.training.estimator_validation import (
+        EDGE_REF,
+        EDGE_SEED,
+        edge_lissajous,
+        validate,
+    )
 
     cfg = PRESETS["cpu"]
     ref = edge_lissajous(np.random.default_rng([EDGE_SEED, 0x13]))  # as validation_paths does

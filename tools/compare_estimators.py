@@ -22,13 +22,14 @@ from drrl_core.estimators.lstm import FastARLSTM
 from drrl_core.estimators.lstm_net import load_weights
 from drrl_core.loop import LoopCfg
 from drrl_core.training import estimator as te
+from drrl_core.training import estimator_validation as tv
 
 args = [a for a in sys.argv[1:] if a != "--validation-only"]
 if len(args) != 1:
     sys.exit("usage: python tools/compare_estimators.py WEIGHTS.pt [--validation-only]")
 validation_only = len(args) < len(sys.argv) - 1
 cfg = te.TrainCfg(val_edge=True)
-paths = te.validation_paths(cfg, None)
+paths = tv.validation_paths(cfg, None)
 nets = {
     "shipped": FastARLSTM(*load_weights(WEIGHTS_DIR / "estimator.pt")[:2]),
     "candidate": FastARLSTM(*load_weights(Path(args[0]))[:2]),
@@ -41,9 +42,9 @@ refs = [
     ("csv:results/references/operator-drag.csv", 0),
 ]
 for name, net in nets.items():
-    v = te.validate(net, paths, cfg)["val_by_ref_m"]
-    three = sum(v[k] for k in te.VALIDATION_REFS) / len(te.VALIDATION_REFS)
-    row = [f"val {three * 1000:.2f} mm (edge {v[te.EDGE_REF] * 1000:.2f} mm)"]
+    v = tv.validate(net, paths, cfg)["val_by_ref_m"]
+    three = sum(v[k] for k in tv.VALIDATION_REFS) / len(tv.VALIDATION_REFS)
+    row = [f"val {three * 1000:.2f} mm (edge {v[tv.EDGE_REF] * 1000:.2f} mm)"]
     with learned.using_net(net):
         for spec, seed in [] if validation_only else refs:
             n = 5000

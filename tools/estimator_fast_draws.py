@@ -7,7 +7,7 @@ Prints ``drrl-nominal``'s mean error (mm, the three paper delays, 8 s, the train
 validation's channel seeds) for the shipped estimator and the candidate on the training
 validation's three references and on N (default 6) draws of the fast edge reference, the
 references of ``drrl train-estimator --val-edge --val-edge-draws N``
-(:func:`drrl_core.training.estimator.edge_lissajous`, numpy seeds 300 to 300 + N - 1: the
+(:func:`drrl_core.training.estimator_validation.edge_lissajous`, numpy seeds 300 to 300 + N - 1: the
 evaluation curve's speed, a centre and phases drawn, never its path): one drawn edge
 reference ranked a seed 2 % ahead that read 51-56 % worse on the evaluation curve
 (docs/changelog.md, "The estimator"), so the decision reads the mean over the draws.
@@ -22,6 +22,7 @@ from drrl_core.controllers.weights import WEIGHTS_DIR
 from drrl_core.estimators.lstm import FastARLSTM
 from drrl_core.estimators.lstm_net import load_weights
 from drrl_core.training import estimator as te
+from drrl_core.training import estimator_validation as tv
 
 
 def main() -> None:
@@ -32,15 +33,15 @@ def main() -> None:
     if args.draws < 1:
         ap.error(f"--draws must be >= 1, got {args.draws}")
     cfg = te.TrainCfg(val_edge=True, val_edge_draws=args.draws)
-    paths = te.validation_paths(cfg, None)
+    paths = tv.validation_paths(cfg, None)
     nets = {
         "shipped": FastARLSTM(*load_weights(WEIGHTS_DIR / "estimator.pt")[:2]),
         "candidate": FastARLSTM(*load_weights(args.candidate)[:2]),
     }
     for name, net in nets.items():
-        v = te.validate(net, paths, cfg)["val_by_ref_m"]
-        three = np.mean([v[k] for k in te.VALIDATION_REFS]) * 1000
-        edges = [v[te.edge_ref(i)] * 1000 for i in range(args.draws)]
+        v = tv.validate(net, paths, cfg)["val_by_ref_m"]
+        three = np.mean([v[k] for k in tv.VALIDATION_REFS]) * 1000
+        edges = [v[tv.edge_ref(i)] * 1000 for i in range(args.draws)]
         print(f"{name}: three refs {three:.2f} mm, edge draws mean {np.mean(edges):.2f} mm "
               f"({' '.join(f'{e:.2f}' for e in edges)})", flush=True)  # fmt: skip
 

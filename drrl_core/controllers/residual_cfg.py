@@ -139,7 +139,8 @@ class ResidualCfg:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
         if self.action in PLANT_ACTIONS and self.cancel not in BASIS_CANCELS:
             raise ValueError(
-                f"action {self.action!r} corrects the adaptive cancel: set cancel='adaptive'"
+                f"action {self.action!r} corrects the adaptive cancel's reading: set cancel "
+                f"to one of {BASIS_CANCELS}"
             )
         if not 1 <= self.cancel_joints <= N:
             raise ValueError(f"cancel_joints must be in 1..{N}, got {self.cancel_joints}")

@@ -40,15 +40,7 @@ from drrl_core.timing import CONTROL_PERIOD_S, steps_of
 from drrl_core.training import run
 from drrl_core.training.banks import FAMILIES, BankCfg, PathBank
 from drrl_core.training.estimator_data import StreamBuffer, normaliser_from_bank
-from drrl_core.training.estimator_validation import (  # noqa: F401 (the trainer's names)
-    EDGE_PROTOCOL,
-    EDGE_REF,
-    EDGE_SEED,
-    VALIDATION_PROTOCOL,
-    VALIDATION_REFS,
-    VALIDATION_SEEDS,
-    edge_lissajous,
-    edge_ref,
+from drrl_core.training.estimator_validation import (
     validate,
     validation_paths,
     validation_protocol,
@@ -117,13 +109,13 @@ class TrainCfg:
     device: str = "auto"
     """Where torch trains (``--device``: auto, cpu, cuda); validation runs on the CPU."""
     val_edge: bool = False
-    """Validate on :data:`EDGE_REF` too (``--val-edge``), and keep the best checkpoint by
-    the mean over all four references. The three alone never reach the evaluation curve's
-    speed: they ranked the read-loss network 2.5 % better, the main table 22-37 % worse; the
-    edge reference ranks those two as the table does, but a seed level with the shipped
-    weights on all four read 51-56 % worse on the evaluation curve (docs/changelog.md):
-    a help, not yet a predictor. Off by default: the shipped weights were chosen without it,
-    and their command still reproduces them."""
+    """Validate on :data:`~drrl_core.training.estimator_validation.EDGE_REF` too (``--val-edge``),
+    and keep the best checkpoint by the mean over all four references. The three alone never
+    reach the evaluation curve's speed: they ranked the read-loss network 2.5 % better, the main
+    table 22-37 % worse; the edge reference ranks those two as the table does, but a seed level
+    with the shipped weights on all four read 51-56 % worse on the evaluation curve
+    (docs/changelog.md): a help, not yet a predictor. Off by default: the shipped weights were
+    chosen without it, and their command still reproduces them."""
     val_edge_draws: int = 1
     """Edge references drawn with ``val_edge`` (``--val-edge-draws``; numpy seeds 300 to
     300 + N - 1). One draw ranked a seed 2 % ahead that read 51-56 % worse on the evaluation
