@@ -82,10 +82,54 @@ def test_with_a_token_the_view_opens_after_login():
                 wait_for_robots(page)
                 cookies = {c["name"]: c for c in page.context.cookies()}
                 assert cookies["drrl_view"]["httpOnly"] and TOKEN not in str(cookies)
+                _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg)
             finally:
                 browser.close()
     finally:
         pg.stop()
+
+
+def _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg: Playground):
+    """The watch link (``/?watch``) in a browser of its own (no cookie, no token): the view
+    shows the robots; a person types into a box, ticks a checkbox and drags across the view,
+    and the simulation never changes; the page's own calls are refused by name; what the
+    driving side changes shows on it."""
+    bearer = {"Authorization": f"Bearer {TOKEN}"}
+    context = browser.new_context(viewport=VIEWPORT)  # no cookie of the driving page
+    try:
+        watcher = context.new_page()
+        watcher.goto(pg.url + "?watch", timeout=60_000)
+        wait_for_robots(watcher)  # the view, without the login form
+        assert "Watching" in watcher.locator("#hint").inner_text()
+        assert watcher.locator("#record").is_disabled()
+        assert watcher.locator("#compare").is_disabled()
+        frame = _view(watcher)
+        before = _api(pg, "GET", "/api/config")
+        _tab(watcher, "Network")
+        loss = _number_box(frame, "Packet loss")
+        _wait_for(loss.is_disabled, timeout_s=20)
+        _type_into(watcher, loss.element_handle(timeout=60_000), "0.5")
+        _tab(watcher, "Run")
+        paused = frame.get_by_label("Paused", exact=True)
+        assert paused.is_disabled()
+        paused.click(force=True, timeout=60_000)
+        box = watcher.locator("#view").bounding_box()
+        watcher.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+        watcher.mouse.down()
+        watcher.mouse.move(box["x"] + box["width"] * 0.6, box["y"] + box["height"] * 0.4, steps=8)
+        watcher.mouse.up()
+        time.sleep(2.0)  # what a change takes to arrive from a driving page, with room
+        assert _api(pg, "GET", "/api/config") == before
+        said = watcher.evaluate(
+            "() => api('POST', '/api/record', {on: true}).then(() => 'taken', e => e.message)"
+        )
+        assert "spectator" in said and "/?watch" in said
+        assert "spectator" in watcher.locator("#refused").inner_text()
+        # The driving side's change shows in the watching page's header.
+        _api(pg, "PUT", "/api/config", json={"controller": "hold"}, headers=bearer)
+        _wait_for(lambda: "| hold |" in watcher.locator("#status").inner_text(), timeout_s=30)
+    finally:
+        context.close()
 
 
 @pytest.fixture(scope="module")

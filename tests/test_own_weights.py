@@ -185,6 +185,23 @@ def test_the_playground_runs_on_your_weights_and_lists_them(run_dir):
             client.put("/api/config", json={"controller": "drrl-sac"})  # rebuilt: still yours
             for a, b in zip(_policy_of(runner).weights, own.weights, strict=True):
                 np.testing.assert_array_equal(a, b)
+            # A/B of yours against the shipped policy: the twin on the package's weights.
+            assert w["shipped_twins"] == ["drrl@shipped", "drrl-sac@shipped"]
+            twin_files = w["controllers"]["drrl@shipped"]
+            assert twin_files == {"estimator.pt": "shipped", "residual_policy.pt": "shipped"}
+            listed = {c["name"]: c for c in client.get("/api/controllers").json()}
+            assert listed["drrl@shipped"]["available"]
+            assert "shipped weights" in listed["drrl@shipped"]["description"]
+            r = client.put("/api/config", json={"controller": "drrl", "compare": "drrl@shipped"})
+            assert r.status_code == 200, r.text
+            twin = runner.loop.compare.controller.policy
+            shipped = load_policy(weights.RESIDUAL_POLICY_FILE, twin.obs_dim, twin.act_dim)[0]
+            for a, b in zip(twin.weights, shipped.weights, strict=True):
+                np.testing.assert_array_equal(a, b)  # the compare follower: the shipped one
+            for a, b in zip(_policy_of(runner).weights, own.weights, strict=True):
+                np.testing.assert_array_equal(a, b)  # the follower: still yours
+            r = client.put("/api/config", json={"compare": "hold@shipped"})
+            assert r.status_code == 422  # no weights of its own: not a twin
     finally:
         runner.stop()
     plain = LiveRunner(LiveCfg(controller="drrl"))

@@ -1,5 +1,7 @@
 """The 3D view through the API's port (``app/web/proxy.py``): viser on loopback only, its page and
 WebSocket under ``/viser``, and no control path without the token when the server has one.
+Spectators (a page at ``/?watch``): their socket passes nothing that changes the playground and
+needs no token; the API refuses a spectator's change (``app/web/deps.py``).
 
 Real servers on free loopback ports: a ``Playground`` with a token (as one bound beyond
 loopback must have) and one without.
@@ -17,7 +19,8 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from app.devtools import can_bind, free_port
-from app.web.proxy import COOKIE
+from app.web.deps import SPECTATOR_REFUSED, WATCH_HEADER
+from app.web.proxy import COOKIE, WATCH_PATH, message_type
 from app.web.server import Playground, ServeCfg
 
 TOKEN = "proxy-test-token"
@@ -205,3 +208,59 @@ def test_on_loopback_without_a_token_the_view_needs_none_and_a_stop_closes_it():
     finally:
         pg.stop()
     assert can_bind(pg.cfg.port) and can_bind(pg.viser_port)
+
+
+def test_a_spectator_sees_the_view_without_the_token_and_its_changes_never_reach_it(guarded):
+    base = _base(guarded)
+    page = httpx.get(base + "/viser/", params={"watch": "", "websocket": "x"})
+    assert page.status_code == 200 and page.content == VISER_HTML.read_bytes()
+    assert httpx.get(base + "/viser/").status_code == 401  # the driving view still needs it
+    before = httpx.get(base + "/api/config").json()
+    with _view_socket(guarded, WATCH_PATH) as ws:
+        controller = _find_gui(ws, "Controller")  # it sees the panel, and moves a control
+        _set_gui(ws, controller["uuid"], "hold")
+        # Its camera passed (viser counts a client from its first camera message).
+        deadline = time.monotonic() + 10
+        while guarded.runner.view_clients < 1:
+            assert time.monotonic() < deadline, "the spectator's camera never reached viser"
+            time.sleep(0.05)
+        time.sleep(1.5)  # what a change through the driving socket takes well within
+        assert httpx.get(base + "/api/config").json() == before
+    # The same change through the driving socket (with the token) does take.
+    with _view_socket(guarded, "/viser", **BEARER) as ws:
+        _set_gui(ws, _find_gui(ws, "Controller")["uuid"], "hold")
+        deadline = time.monotonic() + 10
+        while httpx.get(base + "/api/config").json()["controller"] != "hold":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+    httpx.put(base + "/api/config", json={"controller": before["controller"]}, headers=BEARER)
+
+
+def test_the_api_refuses_a_spectators_change_whatever_its_token(guarded):
+    base = _base(guarded)
+    before = httpx.get(base + "/api/config").json()
+    for headers in ({WATCH_HEADER: "1"}, {WATCH_HEADER: "1", **BEARER}):
+        r = httpx.put(base + "/api/config", json={"loss": 0.5}, headers=headers)
+        assert r.status_code == 403 and r.json()["detail"] == SPECTATOR_REFUSED
+        assert "/?watch" in r.json()["detail"]
+        r = httpx.post(base + "/api/reset", headers=headers)
+        assert r.status_code == 403
+    assert httpx.get(base + "/api/config").json() == before
+    assert httpx.get(base + "/api/state", headers={WATCH_HEADER: "1"}).status_code == 200
+
+
+def test_only_a_viewers_messages_pass_the_spectators_socket():
+    m = viser._messages
+    camera = m.ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(1.0, 0.0, 0.0),
+                                   fov=1.0, near=0.01, far=10.0, image_height=10,
+                                   image_width=10, look_at=(0.0, 0.0, 0.0),
+                                   up_direction=(0.0, 0.0, 1.0))  # fmt: skip
+
+    def frame(msg):
+        return msgspec.msgpack.encode(msg.as_serializable_dict())
+
+    assert message_type(frame(camera)) == "ViewerCameraMessage"
+    assert message_type(frame(m.GuiUpdateMessage("u", {"value": 1}))) == "GuiUpdateMessage"
+    assert message_type(b"\xff not msgpack") is None
+    assert message_type("text") is None
+    assert message_type(msgspec.msgpack.encode([1, 2])) is None

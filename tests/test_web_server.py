@@ -51,8 +51,9 @@ def test_health_index_docs(client):
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
     assert "<iframe" in page.text and "/docs" in page.text and "/results/" in page.text
     # The 3D view through this port, not viser's own (the script sets the frame's address:
-    # at half the pixel ratio under software WebGL).
-    assert '.src = dpr === null ? "/viser/" : `/viser/?fixedDpr=${dpr}`' in page.text
+    # at half the pixel ratio under software WebGL; a spectator's through /viser/watch).
+    assert 'view.src = "/viser/" + ' in page.text and 'viewArgs.set("fixedDpr"' in page.text
+    assert '"/viser/watch"' in page.text
     docs = client.get("/docs")
     assert docs.status_code == 200
     # Swagger UI from the installed package, not a CDN: every asset the page names is ours.
@@ -75,7 +76,8 @@ route with its request and answer shapes, and since then two additions of the le
 issue (a recording's ``uploaded``; the view's ``window_px``, the page's window the charts
 are sized for), and the persistent recordings of issue 40 (a recording's ``saved``, ``file``,
 ``saving``, ``save_error``, ``dropped``; ``GET /api/recordings/storage``) and the weight sets
-(``GET /api/weights``). A deliberate API change rewrites this file."""
+(``GET /api/weights``, with its ``shipped_twins``). A deliberate API change rewrites this
+file."""
 
 
 def test_the_api_schema_is_the_recorded_one(client):

@@ -3,10 +3,13 @@
 It starts ``drrl serve`` in a child process on free loopback ports (so the clients' work does
 not share the server's interpreter), measures the simulation's real-time factor unloaded,
 then runs ``clients`` concurrent pollers of ``GET /api/state``, ``streams`` WebSocket readers
-of ``/api/stream`` and one client changing the config every ``config_period_s`` for
-``duration_s``, and reports status counts, latency percentiles, the loaded real-time factor
-and any traceback the server printed. Every request loop is bounded by the duration and a
-per-request timeout; no address other than 127.0.0.1 is ever contacted.
+of ``/api/stream``, ``spectators`` watching pages (each: the 3D view's spectator socket,
+``/viser/watch``, read as a browser would, and the header's 4 Hz ``GET /api/state``) and one
+client changing the config every ``config_period_s`` for ``duration_s``, and reports status
+counts, latency percentiles, the loaded real-time factor, what the spectators received, whether
+a spectator's change was refused, and any traceback the server printed. Every request loop is
+bounded by the duration and a per-request timeout; no address other than 127.0.0.1 is ever
+contacted.
 """
 
 from __future__ import annotations
@@ -19,7 +22,14 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from app.devtools.served import CONFIG_CYCLE, served, server_tracebacks
+from app.web.deps import WATCH_HEADER
+from app.web.proxy import WATCH_PATH
 from app.web.routes.state import STREAM_HZ
+
+SPECTATOR_MIN_FPS = 5.0
+"""The fewest view frames a second a watching page must receive (the view sends up to 30)."""
+SPECTATOR_POLL_S = 0.25
+"""A watching page's header asks for the state 4 times a second (static/index.html)."""
 
 
 @dataclass(frozen=True)
@@ -37,10 +47,14 @@ class LoadCfg:
     """How long the unloaded real-time factor is measured."""
     controller: str = "pd"
     request_timeout_s: float = 5.0
+    spectators: int = 0
+    """Watching pages (``/?watch``): the view's spectator socket and the header's poll."""
 
     def __post_init__(self) -> None:
         if not (1 <= self.clients <= 200 and 0 <= self.streams <= 50):
             raise ValueError("clients must be in [1, 200] and streams in [0, 50]")
+        if not 0 <= self.spectators <= 50:
+            raise ValueError(f"spectators must be in [0, 50], got {self.spectators}")
         if not (0.5 <= self.duration_s <= 600 and 0.5 <= self.unloaded_s <= 120):
             raise ValueError("duration_s must be in [0.5, 600] and unloaded_s in [0.5, 120]")
         if not self.config_period_s >= 0.01:
@@ -66,21 +80,38 @@ async def _rtf(session, base: str, seconds: float) -> float:
     return (s1["t"] - s0["t"]) / (time.perf_counter() - t0)
 
 
+async def _spectator_refused(session, base: str) -> bool:
+    """Whether a spectator's change is refused (403) and leaves the config as it was."""
+    async with session.get(f"{base}/api/config") as r:
+        before = await r.json()
+    change = {"loss": 0.5 if before.get("loss") != 0.5 else 0.25}
+    async with session.put(f"{base}/api/config", json=change,
+                           headers={WATCH_HEADER: "1"}) as r:  # fmt: skip
+        status = r.status
+    async with session.get(f"{base}/api/config") as r:
+        after = await r.json()
+    return status == 403 and after == before
+
+
 async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
     # aiohttp, not httpx: on this 2-core machine httpx's client spent a whole core on 200-500
     # requests a second, so the load generator, not the server, set the latency (Little's
     # law over 50 closed-loop pollers); aiohttp's costs a fraction of that.
     import aiohttp
+    import viser
     import websockets
 
     status: dict[str, int] = {}
     lat_state, lat_config, ws_msgs, errors = [], [], [0], []
+    lat_watch: list[float] = []
+    view_frames = [0] * cfg.spectators
     timeout = aiohttp.ClientTimeout(total=cfg.request_timeout_s)
     conn = aiohttp.TCPConnector(limit=cfg.clients + 10)
     async with aiohttp.ClientSession(connector=conn, timeout=timeout) as session:
         async with session.put(f"{base}/api/config", json={"controller": cfg.controller}) as r:
             r.raise_for_status()
         await asyncio.sleep(1.0)
+        refused = await _spectator_refused(session, base) if cfg.spectators else None
         unloaded = await _rtf(session, base, cfg.unloaded_s)
         end = time.perf_counter() + cfg.duration_s
 
@@ -114,6 +145,34 @@ async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
             except (OSError, websockets.WebSocketException) as e:
                 errors.append(f"stream: {type(e).__name__}: {e}")
 
+        watch_url = base.replace("http://", "ws://") + WATCH_PATH
+        protocol = f"viser-v{viser.__version__}"
+
+        async def spectator(k: int):
+            """One watching page: the view's frames as they come, the header's poll."""
+
+            async def header():
+                while time.perf_counter() < end:
+                    t = time.perf_counter()
+                    await request("watch", "GET", "/api/state", lat_watch)
+                    await asyncio.sleep(max(0.0, SPECTATOR_POLL_S - (time.perf_counter() - t)))
+
+            async def view():
+                try:
+                    async with websockets.connect(watch_url, subprotocols=[protocol],
+                                                  open_timeout=cfg.request_timeout_s,
+                                                  max_size=None) as ws:  # fmt: skip
+                        while time.perf_counter() < end:
+                            try:
+                                await asyncio.wait_for(ws.recv(), timeout=cfg.request_timeout_s)
+                                view_frames[k] += 1
+                            except asyncio.TimeoutError:
+                                errors.append("watch: no view frame within the timeout")
+                except (OSError, websockets.WebSocketException) as e:
+                    errors.append(f"watch: {type(e).__name__}: {e}")
+
+            await asyncio.gather(header(), view())
+
         async def configurer():
             i = 0
             while time.perf_counter() < end:
@@ -130,6 +189,7 @@ async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
             )
 
         tasks = [poller() for _ in range(cfg.clients)] + [streamer() for _ in range(cfg.streams)]
+        tasks += [spectator(k) for k in range(cfg.spectators)]
         results = await asyncio.gather(loaded_rtf(), configurer(), *tasks)
         loaded = results[0]
     return {
@@ -140,6 +200,17 @@ async def _run(cfg: LoadCfg, base: str, ws_url: str) -> dict:
         "state_latency": latency_summary(lat_state),
         "config_latency": latency_summary(lat_config),
         "stream_messages": ws_msgs[0],
+        "spectators": None
+        if not cfg.spectators
+        else {
+            "n": cfg.spectators,
+            "change_refused": refused,
+            "view_frames_per_s": {
+                "min": min(view_frames) / cfg.duration_s,
+                "mean": float(np.mean(view_frames)) / cfg.duration_s,
+            },
+            "state_latency": latency_summary(lat_watch),
+        },
         "client_errors": errors[:20],
         "client_error_count": len(errors),
     }
@@ -164,6 +235,13 @@ def run_loadtest(cfg: LoadCfg) -> dict:
         "rtf_loaded>=0.98": report["rtf_loaded"] >= 0.98,
         "rtf_ratio>=0.9": report["rtf_ratio"] >= 0.9,
     }
+    if cfg.spectators:
+        # Every watching page got the view throughout, and none could change anything.
+        spec = report["spectators"]
+        report["targets"][f"spectator_view_fps_min>={SPECTATOR_MIN_FPS:g}"] = (
+            spec["view_frames_per_s"]["min"] >= SPECTATOR_MIN_FPS
+        )
+        report["targets"]["spectator_change_refused"] = bool(spec["change_refused"])
     report["healthy"] = bool(
         report["status"].get("5xx", 0) == 0
         and tracebacks == 0
@@ -180,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--streams", type=int, default=5)
     p.add_argument("--duration", type=float, default=30.0, metavar="S")
+    p.add_argument("--spectators", type=int, default=0, metavar="N",
+                   help="watching pages (/?watch: the view's spectator socket and the header's "
+                   "poll) beside the driving load")  # fmt: skip
     p.add_argument("--controller", default="pd")
     p.add_argument("--json", default=None, metavar="FILE")
     p.add_argument("--soak", type=float, default=None, metavar="MINUTES",
@@ -193,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
             soak = SoakCfg(minutes=args.soak, clients=min(args.clients, 100),
                            streams=min(args.streams, 20))  # fmt: skip
         else:
-            cfg = LoadCfg(args.clients, args.streams, args.duration, controller=args.controller)
+            cfg = LoadCfg(args.clients, args.streams, args.duration, controller=args.controller,
+                          spectators=args.spectators)  # fmt: skip
     except ValueError as e:
         p.error(str(e))
     report = run_soak(soak) if args.soak is not None else run_loadtest(cfg)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drrl_core.channel import PAPER_DELAYS, DelaySpec
 from drrl_core.controllers import get_spec
+from drrl_core.controllers.weights import split_shipped
 from drrl_core.loop import LoopCfg
 from drrl_core.operator import LEADER_MODES
 
@@ -70,6 +71,15 @@ def uniform_delay_spec(state_delay_ms) -> str:
     return "none" if hi == 0 else f"uniform:{lo:g}:{hi:g}"
 
 
+def _check_controller(name: str) -> None:
+    """A registered controller, or a learned one's twin on the shipped weights
+    (``drrl@shipped``: beside ``drrl serve --weights DIR``'s, for an A/B)."""
+    base, on_shipped = split_shipped(name)
+    spec = get_spec(base)
+    if on_shipped and not spec.weights:
+        raise ValueError(f"{name!r}: {base!r} loads no weights file, so it has no shipped twin")
+
+
 @dataclass(frozen=True)
 class LiveCfg:
     """The playground's running setting (GUI and ``PUT /api/config``)."""
@@ -93,10 +103,10 @@ class LiveCfg:
     def __post_init__(self) -> None:
         if not isinstance(self.loop, LoopCfg):
             raise ValueError(f"loop must be a LoopCfg, got {type(self.loop).__name__}")
-        get_spec(self.controller)  # names the unknown controller and the registered ones
+        _check_controller(self.controller)  # names the unknown and the registered ones
         if self.compare is not None:
             try:
-                get_spec(self.compare)
+                _check_controller(self.compare)
             except ValueError as e:
                 raise ValueError(f"compare: {e}") from None
         if self.leader_mode not in LEADER_MODES:

@@ -77,8 +77,12 @@ def weights_listing(ws: weights.WeightSet | None) -> dict:
         used = get_spec(name).weights
         if used:
             controllers[name] = {f: files.get(f, {"from": "shipped"})["from"] for f in used}
+    twins = [] if ws is None else [n + weights.SHIPPED_SUFFIX for n in weights.users(ws)]
+    for twin in twins:
+        controllers[twin] = dict.fromkeys(get_spec(weights.split_shipped(twin)[0]).weights,
+                                          "shipped")  # fmt: skip
     return {"active": sets[-1]["name"], "sets": sets, "files": files,
-            "controllers": controllers}  # fmt: skip
+            "controllers": controllers, "shipped_twins": twins}  # fmt: skip
 
 
 class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
@@ -155,18 +159,27 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
             with weights.use_set(self.weight_set):
                 ok, failed = probe_controllers(new, AgentContext.for_loop(self.cfg.loop,
                                                                           self._dyn))  # fmt: skip
-            self.available = [n for n in names if n in set(self.available) | set(ok)]
+            built = [n for n in names if n in set(self.available) | set(ok)]
+            self.available = built + self._shipped_twins(built)
             self.unavailable.update(failed)
         return self.available
+
+    def _shipped_twins(self, names: list[str]) -> list[str]:
+        """With ``--weights``: each learned controller that loads one of its files, again on
+        the package's weights (``drrl@shipped``), for an A/B of the shipped policy and yours."""
+        if self.weight_set is None:
+            return []
+        return [n + weights.SHIPPED_SUFFIX for n in weights.users(self.weight_set, names)]
 
     # -- building -------------------------------------------------------------------------
 
     def _make(self, name: str, cfg: LiveCfg, what: str = "controller") -> Controller:
         """Raises ``ValueError`` when the factory fails (e.g. a learned controller whose
         weights are missing), so the caller refuses the change like any bad input."""
+        base, on_shipped = weights.split_shipped(name)
         try:
-            with weights.use_set(self.weight_set):
-                return make_controller(name, AgentContext.for_loop(cfg.loop, self._dyn))
+            with weights.shipped_only() if on_shipped else weights.use_set(self.weight_set):
+                return make_controller(base, AgentContext.for_loop(cfg.loop, self._dyn))
         except Exception as e:
             raise ValueError(f"{what} {name!r} could not be built: {type(e).__name__}: {e}") from e
 

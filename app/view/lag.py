@@ -6,8 +6,10 @@ the socket drains into the browser's queue, the loop keeps real time, and the vi
 what happened seconds ago (CI saw the readout 36 s old, every GUI change late by as much).
 A request through the same queue measures exactly that wait: viser's localStorage read
 (``client.local_storage.get_item``) is answered when the client reaches it, behind every
-message queued before it. The slowest client's round trip is the view's lag, which
-:class:`app.view.pacer.ViewPacer` reads beside the loop's real-time factor.
+message queued before it. The slowest driving client's round trip is the view's lag, which
+:class:`app.view.pacer.ViewPacer` reads beside the loop's real-time factor. Spectators
+(``app.view.roles``) are not probed: a class's slowest laptop must not slow the view of the
+page that drives it (a spectator whose browser falls behind sees its own view late).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 import viser
 
 from app.sim.daemon import DaemonLoop
+from app.view.roles import is_spectator
 
 PROBE_EVERY_S = 0.5
 """Wall time between two rounds of probes."""
@@ -57,9 +60,12 @@ class ViewLag:
         return max(self._last_s, self.pending_s)
 
     def probe_once(self) -> float:
-        """One round over the connected clients; returns (and keeps) the slowest trip."""
+        """One round over the connected driving clients; returns (and keeps) the slowest
+        trip."""
         worst = 0.0
         for client in list(self.server.get_clients().values()):
+            if is_spectator(self.server, client):
+                continue
             t0 = self._sent_at = time.perf_counter()
             try:
                 client.local_storage.get_item(PROBE_KEY, timeout=self.timeout_s)

@@ -39,6 +39,22 @@ def cfg_of(request: Request) -> ApiCfg:
     return request.app.state.cfg
 
 
+WATCH_HEADER = "X-Drrl-Watch"
+"""Sent on every call of a spectator's page (``/?watch``): its changes are refused."""
+SPECTATOR_REFUSED = (
+    "this is a spectator's page (opened at /?watch): it shows the run and changes nothing; "
+    "the page at / drives the playground"
+)
+
+
+def not_a_spectator(request: Request) -> None:
+    """A spectator's page changes nothing (403), whatever its token: the lecturer's page
+    drives. (On loopback without a token, this is what keeps a watching tab from driving;
+    beyond loopback the token is what does: a watch link never carries it.)"""
+    if WATCH_HEADER.lower() in request.headers:
+        raise HTTPException(status_code=403, detail=SPECTATOR_REFUSED)
+
+
 def authorised(request: Request, authorization: str | None = Header(None)) -> None:
     """With a token (a server bound beyond loopback), every mutating call must carry
     ``Authorization: Bearer <token>``."""
@@ -52,7 +68,7 @@ def authorised(request: Request, authorization: str | None = Header(None)) -> No
                             "the header 'Authorization: Bearer <token>'")  # fmt: skip
 
 
-GUARDED = [Depends(authorised)]
+GUARDED = [Depends(not_a_spectator), Depends(authorised)]
 """The dependencies of every route that changes the simulation."""
 
 

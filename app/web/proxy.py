@@ -14,6 +14,14 @@ then redirects to a URL without the token. Every ``/viser`` request, and the Web
 upgrade, then needs that cookie, ``Authorization: Bearer <token>`` or ``?token=``; without
 it the answer is 401 and, for the WebSocket, viser is never reached. The cookie grants the
 view only: the API's mutating calls still need the Bearer header (``app.web.server``).
+
+A spectator's view (the page at ``/?watch``) opens its WebSocket at ``/viser/watch`` (viser's
+client takes the address from ``?websocket=``) and is piped to ``ws://127.0.0.1:VISER_PORT/
+watch``, so the view knows it for a spectator (``app.view.roles``). Of what that browser
+sends, only what a viewer needs passes (``WATCH_PASSES``: its camera, the answer to the view's
+lag probe, a render it was asked for); a moved control, a dragged gizmo or an upload is
+dropped before viser sees it. Watching needs no token (nothing it can send changes the
+playground): with one, ``/viser/?watch`` and ``/viser/watch`` are open, the rest is not.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from html import escape
 from urllib.parse import urlencode
 
 import httpx
+import msgspec
 from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from websockets.asyncio.client import ClientConnection
@@ -37,6 +46,14 @@ from websockets.typing import Subprotocol
 VISER_HOST = "127.0.0.1"
 """viser's bind address, whatever the API's: it is reached through the proxy."""
 PREFIX = "/viser"
+WATCH_PATH = PREFIX + "/watch"
+"""The spectators' WebSocket (read-only)."""
+UPSTREAM_WATCH_PATH = "/watch"
+"""Where a spectator's socket reaches viser: the view reads the path (``app.view.roles``)."""
+WATCH_PASSES = frozenset(
+    {"ViewerCameraMessage", "LocalStorageGetItemResponseMessage", "GetRenderResponseMessage"}
+)
+"""viser's client-to-server messages a spectator may send: none of them changes anything."""
 COOKIE = "drrl_view"
 HTTP_TIMEOUT_S = 10.0
 STOP_POLL_S = 0.1
@@ -139,7 +156,7 @@ def add_view_proxy(
             return auth.signed_in(request, _without_token(request, page))
         if request.url.path == PREFIX:
             return RedirectResponse(_without_token(request, page), status_code=307)
-        if not auth.allowed(request):
+        if not auth.allowed(request) and "watch" not in request.query_params:
             return _login_page(401)
         raw = request.scope.get("raw_path") or request.url.path.encode()
         target = upstream_http + raw.decode("latin-1")[len(PREFIX) :]
@@ -166,10 +183,19 @@ def add_view_proxy(
         if not auth.allowed(ws):
             await _refuse(ws, 401, "this view needs the server's token (open /login)")
             return
+        await _view_socket(ws, upstream_ws, None)
+
+    @app.websocket(WATCH_PATH)
+    async def watch_socket(ws: WebSocket) -> None:
+        """A spectator's WebSocket: viser's stream to the browser, and of the browser's
+        messages only ``WATCH_PASSES``."""
+        await _view_socket(ws, upstream_ws.rstrip("/") + UPSTREAM_WATCH_PATH, WATCH_PASSES)
+
+    async def _view_socket(ws: WebSocket, url: str, passes: frozenset[str] | None) -> None:
         offered = [Subprotocol(p) for p in ws.scope.get("subprotocols", [])]
         try:
             upstream = await ws_connect(
-                upstream_ws,
+                url,
                 subprotocols=offered or None,
                 proxy=None,
                 compression=None,  # as viser's own server: its messages are compressed
@@ -182,7 +208,7 @@ def add_view_proxy(
             return
         try:
             await ws.accept(subprotocol=upstream.subprotocol)
-            await _pipe(ws, upstream, stopping)
+            await _pipe(ws, upstream, stopping, passes)
         finally:
             await upstream.close()
 
@@ -196,8 +222,23 @@ async def _refuse(ws: WebSocket, status: int, why: str) -> None:
         await ws.close(code=1008 if status == 401 else 1011, reason=why)
 
 
-async def _pipe(ws: WebSocket, upstream: ClientConnection, stopping: Callable[[], bool]) -> None:
-    """Frames both ways until one side closes or the server stops; then close the other."""
+def message_type(frame: bytes | str | None) -> str | None:
+    """The ``type`` of one of viser's client-to-server messages (a msgpack map), or None
+    where the frame is not one."""
+    if not isinstance(frame, bytes):
+        return None
+    try:
+        decoded = msgspec.msgpack.decode(frame)
+    except msgspec.DecodeError:
+        return None
+    kind = decoded.get("type") if isinstance(decoded, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
+async def _pipe(ws: WebSocket, upstream: ClientConnection, stopping: Callable[[], bool],
+                passes: frozenset[str] | None = None) -> None:  # fmt: skip
+    """Frames both ways until one side closes or the server stops; then close the other.
+    With ``passes``, a browser's frame reaches viser only if its message type is in it."""
 
     async def browser_to_viser() -> None:
         while True:
@@ -205,7 +246,10 @@ async def _pipe(ws: WebSocket, upstream: ClientConnection, stopping: Callable[[]
             if msg["type"] == "websocket.disconnect":
                 return
             data = msg.get("bytes")
-            await upstream.send(data if data is not None else msg.get("text") or "")
+            frame = data if data is not None else msg.get("text") or ""
+            if passes is not None and message_type(frame) not in passes:
+                continue  # a spectator's change: viser never sees it
+            await upstream.send(frame)
 
     async def viser_to_browser() -> None:
         async for msg in upstream:

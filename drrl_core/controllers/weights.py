@@ -171,6 +171,29 @@ def use_set(ws: WeightSet | None) -> Iterator[WeightSet | None]:
         _DIRS.remove(ws)
 
 
+SHIPPED_SUFFIX = "@shipped"
+"""A learned controller's name with this suffix (``drrl@shipped``) is that controller on the
+package's weights, whatever set is in use: the playground's A/B of the shipped policy against
+yours (``drrl serve --weights DIR``)."""
+
+
+def split_shipped(name: str) -> tuple[str, bool]:
+    """``(controller, on the shipped weights?)`` of a name such as ``drrl@shipped``."""
+    if name.endswith(SHIPPED_SUFFIX):
+        return name[: -len(SHIPPED_SUFFIX)], True
+    return name, False
+
+
+@contextmanager
+def shipped_only() -> Iterator[None]:
+    """Load the package's own files, whatever :func:`use_set` is in force around it."""
+    _DIRS.append(WEIGHTS_DIR)
+    try:
+        yield
+    finally:
+        _DIRS.pop()
+
+
 def current_set() -> WeightSet | None:
     """The innermost :func:`use_set` in force, if any."""
     return next((s for s in reversed(_DIRS) if isinstance(s, WeightSet)), None)

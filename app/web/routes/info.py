@@ -12,6 +12,7 @@ from app.web.deps import ApiCfg, cfg_of, runner_of
 from app.web.schemas.info import ControllerOut, ResultsDir, WeightsOut
 from app.web.schemas.metrics import MetricsOut
 from drrl_core.controllers import controller_names, get_spec
+from drrl_core.controllers.weights import split_shipped
 
 RESULT_SUFFIXES = (".md", ".json", ".png", ".csv")
 
@@ -38,7 +39,7 @@ def list_results(results_dir: Path) -> list[ResultsDir]:
 def get_controllers(runner: Runner = Depends(runner_of)) -> list[ControllerOut]:
     """Every registered controller; ``available`` is false (with the reason) for one that
     cannot be built here, such as a learned one whose weights file is missing or corrupt."""
-    runner.refresh_controllers()
+    available = runner.refresh_controllers()
     out = []
     for n in controller_names():
         spec = get_spec(n)
@@ -46,6 +47,10 @@ def get_controllers(runner: Runner = Depends(runner_of)) -> list[ControllerOut]:
         out.append(ControllerOut(name=n, description=spec.description,
                                  privileged=spec.privileged, available=err is None,
                                  error=err))  # fmt: skip
+    for twin in (n for n in available if split_shipped(n)[1]):  # drrl serve --weights DIR
+        spec = get_spec(split_shipped(twin)[0])
+        out.append(ControllerOut(name=twin, description=f"{spec.description} (on the shipped "
+                                 "weights, beside yours)", privileged=spec.privileged))  # fmt: skip
     return out
 
 

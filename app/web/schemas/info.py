@@ -47,3 +47,9 @@ class WeightsOut(BaseModel):
     controllers: dict[str, dict[str, Literal["yours", "shipped"]]] = Field(
         description="each learned controller: where each of its weights files comes from"
     )
+    shipped_twins: list[str] = Field(
+        default_factory=list,
+        description="with --weights: the learned controllers that load one of its files, "
+        "again on the shipped weights (NAME@shipped; a controller or compare choice, for "
+        "an A/B of the shipped policy and yours)",
+    )
