@@ -11,7 +11,7 @@ LATENCY_KEYS = {"n", "p50_ms", "p99_ms", "max_ms"}
 
 
 def test_reduced_load_has_no_error_no_traceback_and_reports_figures():
-    r = run_loadtest(LoadCfg(clients=10, streams=2, duration_s=6.0, unloaded_s=2.0))
+    r = run_loadtest(LoadCfg(clients=10, streams=2, duration_s=6.0, unloaded_s=2.0, spectators=2))
     assert set(r["status"]) == {"2xx"}, r["status"]  # every request succeeded
     assert r["server_tracebacks"] == 0
     assert r["client_error_count"] == 0, r["client_errors"]
@@ -22,8 +22,13 @@ def test_reduced_load_has_no_error_no_traceback_and_reports_figures():
     state, config = r["state_latency"], r["config_latency"]
     assert set(state) == set(config) == LATENCY_KEYS
     assert state["n"] > 50 and config["n"] > 5  # config changes every 0.1 s for 6 s
+    # Two watching pages: the view's frames throughout, the header's poll, no change taken.
+    spec = r["spectators"]
+    assert spec["n"] == 2 and spec["change_refused"] is True
+    assert spec["view_frames_per_s"]["min"] > 0 and spec["state_latency"]["n"] > 10
+    assert r["targets"]["spectator_change_refused"] is True
     # Each answered request is counted once in the status and once in its latency record.
-    assert r["status"]["2xx"] == state["n"] + config["n"]
+    assert r["status"]["2xx"] == state["n"] + config["n"] + spec["state_latency"]["n"]
     for lat in (state, config):
         assert 0 < lat["p50_ms"] <= lat["max_ms"] < 5000  # under the request timeout
     # ``ok`` is the verdict on the targets too: never true with one of them missed.
@@ -48,3 +53,5 @@ def test_load_sizes_are_bounded():
         LoadCfg(clients=10_000)
     with pytest.raises(ValueError, match="duration"):
         LoadCfg(duration_s=10_000)
+    with pytest.raises(ValueError, match="spectators must be in"):
+        LoadCfg(spectators=51)
