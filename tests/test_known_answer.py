@@ -58,6 +58,28 @@ def test_a_decision_holds_one_action_for_its_control_steps():
         ResidualCfg(decision_steps=0)
 
 
+@pytest.mark.parametrize("mismatch", [False, True])
+def test_the_action_columns_of_the_observation_hold_the_agents_own_actions(mismatch):
+    """ResidualCfg.action_obs_columns: after a few decisions of one action, those entries of
+    the observation are that action (the last one; the mean of those in flight), and no
+    other entry is."""
+    cfg = _small()
+    if mismatch:  # the mismatch part ends with the last action
+        cfg = replace(cfg, residual=replace(cfg.residual, observe_mismatch=True))
+    env = cfg.validation_env()
+    env.reset(seed=3)
+    action = np.linspace(-0.3, 0.4, 6)
+    for _ in range(4):  # 40 control steps: more than the action delay's 12
+        obs, *_ = env.step(action)
+    cols = cfg.residual.action_obs_columns
+    assert len(cols) == 6 * (1 + mismatch) and len(obs) == cfg.residual.obs_dim
+    np.testing.assert_allclose(obs[list(cols)], np.tile(action, 1 + mismatch), atol=1e-6)
+    others = np.delete(obs, list(cols))
+    assert not any(
+        np.allclose(others[i : i + 6], action, atol=1e-6) for i in range(len(others) - 5)
+    )
+
+
 def test_the_known_answers_rank_as_physics_says():
     """On the payload, the exact gravity torque beats the zero correction, the wrong sign
     loses to it, and the privileged teacher is at least as good as the static answer."""
@@ -77,7 +99,10 @@ def test_a_test_sized_run_writes_its_curve_references_and_a_policy_of_raw_inputs
     cfg = _small(total_steps=120, net_arch=(16, 16), batch_size=16, learning_starts=16,
                  buffer_size=1000, actor_burn_in_steps=120, validate_every=60,
                  checkpoint_every=60)  # fmt: skip
-    out = ka.train(cfg, tmp_path / "seed0", progress=False)
+    out = ka.train(replace(cfg, probe_every=40), tmp_path / "seed0", progress=False)
+    # The critic's probe every 40 decisions; the actor at zero points nowhere.
+    assert [p["step"] for p in out["probes"]] == [40, 80, 120]
+    assert all(-1.0 <= p["critic_cos"] <= 1.0 and p["actor_ratio"] == 0.0 for p in out["probes"])
     assert set(out["references_mm"]) == {"zero", "exact", "teacher", "wrong-sign"}
     assert [p["train_wall_s"] >= 0 for p in out["curve"]] == [True, True]
     # Burn-in covered the whole run: the exported actor is still the zero correction.
@@ -109,6 +134,40 @@ def test_after_the_burn_in_the_slow_actor_moves(tmp_path):
     assert torch.count_nonzero(log_std.weight.detach()) == 0
 
 
+class _QuadraticModel:
+    """A stand-in for SB3's SAC with a known critic, Q(s, a) = -|a - u(s)|^2, whose action
+    gradient at a is 2 (u - a), and an actor that plays ``share`` of the answer u = s."""
+
+    def __init__(self, share: float, answers):
+        import torch
+
+        self.share, self.u = share, torch.as_tensor(answers)
+
+    def actor(self, obs, deterministic=True):
+        return self.share * self.u
+
+    def critic(self, obs, a):
+        q = -((a - self.u) ** 2).sum(1, keepdim=True)
+        return q, q
+
+
+def test_the_critic_probe_reads_a_known_critic_and_actor():
+    """critic_cos is 1 where the gradient points at the answer (an actor short of it) and -1
+    past it; actor_ratio is how far along the answer the actor is."""
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(20, 6)).astype(np.float32)
+    obs = np.zeros((20, 3), np.float32)
+    short = ka.critic_alignment(_QuadraticModel(0.25, u), obs, u)
+    assert short["critic_cos"] == pytest.approx(1.0, abs=1e-4)
+    assert short["actor_cos"] == pytest.approx(1.0, abs=1e-4)
+    assert short["actor_ratio"] == pytest.approx(0.25, abs=1e-4)
+    past = ka.critic_alignment(_QuadraticModel(1.5, u), obs, u)
+    assert past["critic_cos"] == pytest.approx(-1.0, abs=1e-4)
+    wrong = ka.critic_alignment(_QuadraticModel(-1.0, u), obs, u)
+    assert wrong["actor_cos"] == pytest.approx(-1.0, abs=1e-4)
+    assert wrong["critic_cos"] == pytest.approx(1.0, abs=1e-4)
+
+
 def test_the_cli_refuses_what_the_known_answer_fixes():
     r = subprocess.run([sys.executable, "-m", "app.devtools.cli", "train-residual",
                         "--known-answer", "payload", "--plant", "tilt:3"],
@@ -121,3 +180,51 @@ def test_a_bad_actor_learning_rate_is_refused_by_name():
                         "--known-answer", "payload", "--actor-lr", "0"],
                        capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 2 and "actor_lr must be > 0" in r.stderr
+
+
+def test_a_critic_zeroed_on_the_action_has_no_action_gradient_until_it_learns_one(tmp_path):
+    """SACCfg.critic_action_zero_init: dQ/da is exactly 0 at the start (critic and target);
+    the test-sized run's first probe, after a few updates on data, reads a gradient again."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+
+    from drrl_core.training.sac import zero_action_columns
+
+    env = gym.make("Pendulum-v1")
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [16, 16]}, device="cpu", seed=0)
+    obs = torch.zeros((5, 3))
+    a = torch.full((5, 1), 0.3, requires_grad=True)
+
+    def grad(critic):
+        (g,) = torch.autograd.grad(critic(obs, a)[0].sum(), a)
+        return g
+
+    assert torch.count_nonzero(grad(model.critic)) > 0  # SB3's random start has one
+    zero_action_columns(model, 1, obs_columns=(2,))
+    assert torch.count_nonzero(grad(model.critic)) == 0
+    assert torch.count_nonzero(grad(model.critic_target)) == 0
+    o = obs.clone().requires_grad_(True)
+    (g_obs,) = torch.autograd.grad(model.critic(o, a)[0].sum(), o)
+    assert torch.count_nonzero(g_obs[:, 2]) == 0 and torch.count_nonzero(g_obs[:, :2]) > 0
+    cfg = _small(total_steps=80, net_arch=(16, 16), batch_size=16, learning_starts=16,
+                 buffer_size=1000, actor_burn_in_steps=80, validate_every=80,
+                 checkpoint_every=80, critic_action_zero_init=True)  # fmt: skip
+    out = ka.train(replace(cfg, probe_every=40), tmp_path, progress=False)
+    assert all(p["critic_cos"] != 0.0 for p in out["probes"])  # learned from the data
+
+
+@pytest.mark.parametrize("from_policy", [False, True])
+def test_the_warm_up_acts_with_the_policy_when_asked(tmp_path, from_policy):
+    """SACCfg.warmup_from_policy: the steps before the first update explore around the zero
+    start at the policy's spread (0.2 of the bound) instead of SB3's uniform actions over
+    the whole bound (a spread of 0.58)."""
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    cfg = _small(total_steps=40, net_arch=(16, 16), batch_size=16, learning_starts=40,
+                 buffer_size=1000, validate_every=40, checkpoint_every=40,
+                 warmup_from_policy=from_policy)  # fmt: skip
+    ka.train(cfg, tmp_path, progress=False)
+    actions = load_from_pkl(tmp_path / "replay_buffer.pkl").actions[:40].reshape(-1)
+    spread = float(np.std(actions))
+    assert (spread < 0.3) if from_policy else (spread > 0.45), spread

@@ -5,7 +5,9 @@ folder, seed and wall stop. Each turns its flags into the typed configs of
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -125,6 +127,16 @@ def train_residual_parser(sub) -> None:
     p.add_argument("--actor-lr", type=float, default=None, metavar="LR",
                    help="sac: the actor's own learning rate (default: the preset's, or the "
                    "known-answer case's 3e-6)")  # fmt: skip
+    p.add_argument("--explore-std", type=float, default=None, metavar="FRAC",
+                   help="sac: the actor's exploration, a standard deviation as a fraction of "
+                   "the bound (default: the preset's; the known-answer case's 0.2)")  # fmt: skip
+    p.add_argument("--warmup-from-policy", action=argparse.BooleanOptionalAction, default=None,
+                   help="sac: act with the policy before the first update instead of uniform "
+                   "actions over the bound (default: the preset's)")  # fmt: skip
+    p.add_argument("--critic-zero-init", action=argparse.BooleanOptionalAction, default=None,
+                   help="sac: start the critics with zero weights on the action, so that "
+                   "their action gradient starts at 0 (default: the preset's; the "
+                   "known-answer case's is on)")  # fmt: skip
     p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
                    help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
                    "no cancel; scored against the exact J^T m g on held-out episodes); with "
@@ -295,6 +307,14 @@ def _sac_budget(sac, args):
         sac = replace(sac, total_steps=args.steps)
     if getattr(args, "actor_lr", None) is not None:
         sac = replace(sac, actor_lr=args.actor_lr)
+    if getattr(args, "explore_std", None) is not None:
+        if not 0 < args.explore_std <= 1:
+            raise ValueError(f"--explore-std must be in (0, 1], got {args.explore_std}")
+        sac = replace(sac, residual_start_log_std=math.log(args.explore_std))
+    if getattr(args, "warmup_from_policy", None) is not None:
+        sac = replace(sac, warmup_from_policy=args.warmup_from_policy)
+    if getattr(args, "critic_zero_init", None) is not None:
+        sac = replace(sac, critic_action_zero_init=args.critic_zero_init)
     if args.max_wall_min is not None:
         sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
     return sac

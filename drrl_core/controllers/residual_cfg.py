@@ -170,6 +170,21 @@ class ResidualCfg:
         return len(unit_plants(self.viscous_basis))
 
     @property
+    def action_obs_columns(self) -> tuple[int, ...]:
+        """The observation's entries that are the agent's own residual actions: the last one
+        (the end of the mismatch part) and the mean of those in flight. A critic's prior on
+        them is a prior on the action (``SACCfg.critic_action_zero_init``)."""
+        start = 6 * N + 2 * N * self.history_steps
+        cols: list[int] = []
+        if self.observe_mismatch:
+            end = start + 4 * N + 1 + self.act_dim
+            cols += range(end - self.act_dim, end)
+            start = end
+        if self.observe_in_flight:
+            cols += range(start, start + self.act_dim)
+        return tuple(cols)
+
+    @property
     def obs_dim(self) -> int:
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
         in_flight = self.act_dim if self.observe_in_flight else 0

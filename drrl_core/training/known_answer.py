@@ -19,6 +19,14 @@ How SAC is posed here, and why (each a :class:`~drrl_core.training.sac.SACCfg` o
   with a fixed exploration of std 0.2 of the bound (``residual_start_log_std``,
   ``freeze_log_std``) and no entropy bonus: an actor as fast as the critic follows the
   critic's early errors to a bound;
+- the critic's first data come from that exploration (``warmup_from_policy``), not from
+  SB3's uniform actions over the whole bound, and it starts with no opinion on any action
+  (``critic_action_zero_init``: zero weights on the action and on the actions in flight).
+  Measured with :func:`critic_alignment` (the cosine of the critic's action gradient with
+  the answer) and :func:`pulse_gain` (the true slope, by finite differences: positive at
+  every state tried): with the uniform warm-up the critic's gradient pointed away from the
+  answer for thousands of updates (-0.2 on one seed at the end of the burn-in, whose actor
+  then climbed the wrong way);
 - observations normalised by their running statistics (``normalize_obs``), folded into the
   exported policy;
 - the follower-side predictor does not replay the residual (``replay_residual=False``): a
@@ -89,6 +97,8 @@ class KnownAnswerCfg:
             freeze_log_std=True,
             fixed_alpha=0.0,
             actor_burn_in_steps=3_000,
+            warmup_from_policy=True,
+            critic_action_zero_init=True,
             normalize_obs=True,
             validate_every=3_000,
             checkpoint_every=3_000,
@@ -100,6 +110,9 @@ class KnownAnswerCfg:
     run)."""
     episode_steps: int = 1500
     validation_episodes: int = 4
+    probe_every: int = 500
+    """Decisions between two readings of the critic's action gradient against the answer
+    (:func:`critic_alignment`)."""
     validation_seed: int = 500
     validation_bank_seed: int = 2000
     train_bank_seed: int = BankCfg().seed
@@ -186,6 +199,72 @@ def references(cfg: KnownAnswerCfg, env: TeleopEnv, seeds,
     return out
 
 
+def probe_states(cfg: KnownAnswerCfg, env: TeleopEnv, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The observations of one held-out episode under the zero correction, one a decision,
+    and the exact answer J^T m g at each (fractions of the bound): where the critic's action
+    gradient is compared with the answer (:func:`critic_alignment`)."""
+    exact = ExactAnswer(env, cfg, "exact")
+    obs, _ = env.reset(seed=int(seed))
+    states, answers, done = [], [], False
+    while not done:
+        states.append(obs)
+        answers.append(exact(obs))
+        obs, _, term, trunc, _ = env.step(np.zeros(cfg.residual.act_dim))
+        done = term or trunc
+    return np.asarray(states, np.float32), np.asarray(answers, np.float32)
+
+
+def critic_alignment(model, obs: np.ndarray, answers: np.ndarray) -> dict[str, float]:
+    """How SAC's parts point at a known answer, over states ``obs`` (the critic's own,
+    normalised, observations): ``critic_cos``, the mean cosine between the critic's action
+    gradient dQ1/da at the actor's action and the answer (what the actor climbs: above 0,
+    toward the answer); ``actor_cos``, the mean cosine between the actor's action and the
+    answer (1: the answer's direction at every state); ``actor_ratio``, the mean of
+    |a . u| / |u|^2, how far along the answer u the actor has gone (1: all the way)."""
+    import torch
+
+    o = torch.as_tensor(obs)
+    u = torch.as_tensor(answers)
+    with torch.no_grad():
+        a = model.actor(o, deterministic=True)
+    a = a.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(model.critic(o, a)[0].sum(), a)
+    a = a.detach()
+
+    def cos(x, y):
+        return torch.nn.functional.cosine_similarity(x, y, dim=1, eps=1e-12)
+
+    return {
+        "critic_cos": round(float(cos(grad, u).mean()), 4),
+        "actor_cos": round(float(cos(a, u).mean()), 4),
+        "actor_ratio": round(float(((a * u).sum(1) / (u * u).sum(1).clamp_min(1e-12)).mean()), 4),
+    }
+
+
+def pulse_gain(cfg: KnownAnswerCfg, env: TeleopEnv, seed: int, at: int, eps: float = 0.2,
+               horizon: int = 20) -> float:  # fmt: skip
+    """The true slope of the critic's target along the known answer u, by finite differences
+    in the simulation itself: the discounted return over ``horizon`` decisions after decision
+    ``at`` of an episode (seed ``seed``) under the zero correction, with +eps u and -eps u
+    played at that one decision, (R+ - R-) / (2 eps). What dQ/da . u of a critic of the zero
+    policy should read there (positive: a pulse toward the answer pays)."""
+    returns = []
+    for sign in (1.0, -1.0):
+        exact = ExactAnswer(env, cfg, "exact")
+        obs, _ = env.reset(seed=int(seed))
+        zero = np.zeros(cfg.residual.act_dim)
+        total = 0.0
+        for k in range(at + horizon + 1):
+            action = sign * eps * exact(obs) if k == at else zero
+            obs, r, term, trunc, _ = env.step(action)
+            if k >= at:
+                total += cfg.sac.gamma ** (k - at) * r
+            if term or trunc:
+                break
+        returns.append(total)
+    return (returns[0] - returns[1]) / (2 * eps)
+
+
 def replayed_answer_mm(cfg: KnownAnswerCfg) -> dict[str, float]:
     """The zero correction and the exact answer with the follower-side predictor replaying
     the residual (``replay_residual`` on): what the predictor's treatment costs."""
@@ -226,6 +305,18 @@ def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool =
         rd.write_json("curve.json", curve)
         return -err  # higher is better
 
+    # The critic's action gradient against the known answer, every probe_every decisions
+    # (what the actor will climb; docs/residual.md "SAC on a known answer").
+    probe_obs, probe_answers = probe_states(cfg, val_env, cfg.validation_seed)
+    probes: list[dict] = rd.read_json("probes.json") if resume and (rd / "probes.json").is_file() \
+        else []  # fmt: skip
+
+    def probe(model, normalise) -> None:
+        point = critic_alignment(model, normalise(probe_obs), probe_answers)
+        wall_s = round(time.perf_counter() - t_train, 1)
+        probes.append({"step": int(model.num_timesteps), "train_wall_s": wall_s, **point})
+        rd.write_json("probes.json", probes)
+
     def on_best(policy: NumpyPolicy, info: dict) -> None:
         meta = {"what": "known-answer SAC residual", "case": cfg.case, "seed": cfg.sac.seed,
                 "residual": asdict(cfg.residual), "reward": asdict(cfg.reward),
@@ -234,7 +325,9 @@ def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool =
 
     episodes = cfg.episode(cfg.train_bank_seed)
     summary = train_sac(lambda: TeleopEnv(cfg.task, episodes), cfg.sac, rd.path, validate,
-                        on_best, resume=resume, progress=progress)  # fmt: skip
+                        on_best, resume=resume, progress=progress, probe=probe,
+                        probe_every=cfg.probe_every,
+                        action_obs_columns=cfg.residual.action_obs_columns)  # fmt: skip
     best_mm = -summary["best_return"]
     result = {
         "case": cfg.case,
@@ -247,6 +340,7 @@ def train(cfg: KnownAnswerCfg, out: Path, resume: bool = False, progress: bool =
         "train_wall_s": round(time.perf_counter() - t_train, 1),
         "total_wall_s": round(time.perf_counter() - t0, 1),
         "curve": curve,
+        "probes": probes,
         "steps": summary["steps"],
     }
     rd.write_json("known_answer.json", result)

@@ -278,6 +278,7 @@ def train(cfg: ResidualTrainCfg, out: Path, resume: bool = False, progress: bool
         resume=resume,
         progress=progress,
         baseline=(zero, zero_return) if cfg.zero_is_candidate else None,
+        action_obs_columns=cfg.task.residual.action_obs_columns,
     )
     summary["total_wall_s"] = time.perf_counter() - t0
     summary["zero_residual_validation_return"] = zero_return
@@ -320,7 +321,8 @@ def _fine_tune(cfg: ResidualTrainCfg, rd: run.RunDir, bank, val_env: TeleopEnv, 
     summary = train_sac(lambda: TeleopEnv(task, cfg.episode, bank), cfg.sac, rd.path, score,
                         on_best, resume=resume, progress=progress,
                         baseline=None if resume else (student, student_score),
-                        init_policy=student)  # fmt: skip
+                        init_policy=student,
+                        action_obs_columns=task.residual.action_obs_columns)  # fmt: skip
     summary["total_wall_s"] = time.perf_counter() - t0
     summary["student_validation_score"] = student_score
     rd.write_json("summary.json", summary)

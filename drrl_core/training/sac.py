@@ -50,7 +50,13 @@ class SACCfg:
     batch_size: int = 128
     buffer_size: int = 1_000_000
     learning_starts: int = 2_000
-    """Random-action steps before the first update."""
+    """Steps before the first update (random actions, unless ``warmup_from_policy``)."""
+    warmup_from_policy: bool = False
+    """Act with the policy (its mean and exploration) before the first update instead of
+    SB3's uniform actions over the whole box. A residual's uniform warm-up plays torques up
+    to its bound, three times the exploration's spread, and those samples stay in the buffer:
+    on the known answer they set the critic's action gradient against the answer for
+    thousands of updates (docs/residual.md)."""
     train_freq: int = 1
     gradient_steps: int = 1
     validate_every: int = 10_000
@@ -75,6 +81,14 @@ class SACCfg:
     critic fitted to the starting policy's data before it steers the actor."""
     fixed_alpha: float | None = None
     """A fixed entropy temperature instead of SB3's automatic one."""
+    critic_action_zero_init: bool = False
+    """Start the critics with zero weights on every action they read: the action itself and
+    the observation's entries that are earlier actions (the one in flight; ``train_sac``'s
+    ``action_obs_columns``). A critic's random start on the actions in flight is a random
+    opinion on the action: the next state's value depends on them, the target carries that
+    back to the action, and the action gradient points one way across all states (cosine
+    -0.7 with the known answer at the first probe, -0.2 at the end of the burn-in:
+    docs/residual.md) for a slow actor to climb. Zeroed, only the data sets dQ/da."""
     reward_shift_steps: int = 0
     """Store each transition with the reward this many steps later
     (:mod:`drrl_core.training.shifted_buffer`): a torque that acts only after the action
@@ -116,6 +130,12 @@ def _sac_class():
         alpha_lr: float | None = None
         actor_lr: float | None = None
         actor_burn_in_steps: int = 0
+        warmup_from_policy: bool = False
+
+        def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
+            if self.warmup_from_policy:
+                learning_starts = 0  # SB3's warm-up draws uniform actions before it
+            return super()._sample_action(learning_starts, action_noise, n_envs)
 
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)
@@ -140,6 +160,22 @@ def fold_normalisation(policy: NumpyPolicy, mean: np.ndarray, std: np.ndarray) -
     b = b0 - w0 @ (mean / std)
     return NumpyPolicy([w, *policy.weights[1:]], [b, *policy.biases[1:]],
                        policy.obs_dim, policy.act_dim)  # fmt: skip
+
+
+def zero_action_columns(model, act_dim: int, obs_columns: tuple[int, ...] = ()) -> None:
+    """Zero the weights by which each critic (and its target) reads the action and the
+    observation's ``obs_columns``: SB3's critic feeds ``cat([flattened observation, action])``
+    to its first layer, so the action is its last ``act_dim`` input columns."""
+    import torch
+
+    cols = [*obs_columns]
+    with torch.no_grad():
+        for critic in (model.critic, model.critic_target):
+            for q_net in critic.q_networks:
+                first = next(m for m in q_net if isinstance(m, torch.nn.Linear))
+                first.weight[:, -act_dim:] = 0.0
+                if cols:
+                    first.weight[:, cols] = 0.0
 
 
 def load_actor_mean(actor, policy: NumpyPolicy) -> None:
@@ -168,12 +204,18 @@ def train_sac(
     progress: bool = True,
     baseline: tuple[NumpyPolicy, float] | None = None,
     init_policy: NumpyPolicy | None = None,
+    probe: Callable[[object, Callable[[np.ndarray], np.ndarray]], None] | None = None,
+    probe_every: int = 1000,
+    action_obs_columns: tuple[int, ...] = (),
 ) -> dict:
     """Train; ``validate(policy)`` returns the mean deterministic validation return and
     ``on_best(policy, info)`` ships a new best. ``baseline`` (a policy and its validation
     return) is the first candidate: a checkpoint ships only if it beats it. ``init_policy``
-    (an exported MLP of the actor's sizes) is where the actor's mean starts. Returns the
-    run's summary."""
+    (an exported MLP of the actor's sizes) is where the actor's mean starts. ``probe(model,
+    normalise)`` is called every ``probe_every`` steps with the SB3 model and the map from raw
+    to the critic's observations (a diagnostic: it must not change the model).
+    ``action_obs_columns``: the observation's entries that are earlier actions
+    (``critic_action_zero_init``). Returns the run's summary."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
@@ -231,12 +273,15 @@ def train_sac(
     model.alpha_lr = cfg.alpha_lr
     model.actor_lr = cfg.actor_lr
     model.actor_burn_in_steps = cfg.actor_burn_in_steps
+    model.warmup_from_policy = cfg.warmup_from_policy
     if cfg.residual_start_log_std is not None and not resume:
         with torch.no_grad():
             for layer in (model.actor.mu, model.actor.log_std):
                 layer.weight.zero_()
                 layer.bias.zero_()
             model.actor.log_std.bias.fill_(cfg.residual_start_log_std)
+    if cfg.critic_action_zero_init and not resume:
+        zero_action_columns(model, env.action_space.shape[0], action_obs_columns)
     if init_policy is not None and not resume:
         load_actor_mean(model.actor, init_policy)
     if cfg.freeze_log_std:
@@ -262,10 +307,17 @@ def train_sac(
         rms = env.obs_rms
         return fold_normalisation(policy, rms.mean, np.sqrt(rms.var + env.epsilon))
 
+    def normalise(obs: np.ndarray) -> np.ndarray:
+        if not cfg.normalize_obs:
+            return np.asarray(obs, np.float32)
+        return np.asarray(env.normalize_obs(np.asarray(obs, np.float32)), np.float32)
+
     class Hooks(BaseCallback):
         def _on_step(self) -> bool:
             n = self.model.num_timesteps
             bar.update(1)
+            if probe is not None and n % probe_every == 0:
+                probe(self.model, normalise)
             if n % cfg.validate_every == 0 or n == cfg.total_steps:
                 policy = exported(self.model)
                 ret = float(validate(policy))
