@@ -39,6 +39,7 @@ from drrl_core.operator import clamp_target, workspace_violation
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.xdist_group("browser"),  # one worker: the module's server and page are shared
     pytest.mark.skipif(
         chromium_path() is None,
         reason="Debian's chromium is not installed at /usr/bin/chromium (apt-get install chromium)",
@@ -57,7 +58,8 @@ browser's own rate is ``drrl bench --serve``'s measurement."""
 
 
 def test_with_a_token_the_view_opens_after_login():
-    """First in the file: its server and browser run before the module's ones start."""
+    """First in the file: its server and browser run before the module's ones start. Then,
+    on the same server, a spectator's page, and the server's restart seen from the page."""
     from playwright.sync_api import sync_playwright
 
     pg = Playground(ServeCfg(port=free_port(), viser_port=free_port(), token=TOKEN))
@@ -83,10 +85,37 @@ def test_with_a_token_the_view_opens_after_login():
                 cookies = {c["name"]: c for c in page.context.cookies()}
                 assert cookies["drrl_view"]["httpOnly"] and TOKEN not in str(cookies)
                 _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg)
+                pg = _a_restarted_server_comes_back_in_the_view_by_itself(page, pg)
             finally:
                 browser.close()
     finally:
         pg.stop()
+
+
+def _a_restarted_server_comes_back_in_the_view_by_itself(page, pg: Playground) -> Playground:
+    """The server stopped and started again on its ports (here on another controller), the
+    page left alone: the view says it reconnects while the server is gone, then loads again
+    by itself and shows the new server's controls; no click anywhere. Returns the new one."""
+    from app.sim.config import LiveCfg
+
+    cfg = pg.cfg
+    pg.stop()
+    note = page.locator("#viewnote")
+    note.wait_for(state="visible", timeout=30_000)
+    assert "reconnecting" in note.inner_text()
+    new = Playground(ServeCfg(port=cfg.port, viser_port=cfg.viser_port, token=TOKEN),
+                     LiveCfg(controller="hold"))  # fmt: skip
+    new.start_in_thread()
+    try:
+        note.wait_for(state="hidden", timeout=90_000)
+        wait_for_robots(page)
+        _tab(page, "Agent")
+        box = _view(page).get_by_label("Controller", exact=True)
+        _wait_for(lambda: box.input_value() == "hold", timeout_s=60)
+    except BaseException:
+        new.stop()
+        raise
+    return new
 
 
 def _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg: Playground):
@@ -419,7 +448,7 @@ def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, play
     """A second page whose CPU is throttled 25x paints far slower than the view sends. The
     view waits for it (app.view.lag): its readout stays within a few of its own frames of the
     server (a frame every few seconds). Without the wait the queue only grew: 5, 34 then
-    118 s behind within the 45 s, three readings (36 s in CI, where the loop kept real time
+    118 s behind within 45 s, three readings (36 s in CI, where the loop kept real time
     and so the view its full rate)."""
     import re
 
@@ -432,10 +461,11 @@ def test_a_slow_browser_holds_the_view_back_instead_of_falling_behind(page, play
         cdp = other.context.new_cdp_session(other)
         cdp.send("Emulation.setCPUThrottlingRate", {"rate": 25})
         behind, rates = [], []
-        # 45 s, longer (up to 90) until six readings: each one takes seconds on the throttled
+        # 30 s, longer (up to 75) until six readings: each one takes seconds on the throttled
         # page, 11 s on a slow day with the other core busy (four in 45 s, all held: 11-17 s).
+        # Unheld, the queue read 5 then 34 s behind within the first 30 s.
         t0 = time.monotonic()
-        while (t := time.monotonic() - t0) < 45 or (len(behind) < 6 and t < 90):
+        while (t := time.monotonic() - t0) < 30 or (len(behind) < 6 and t < 75):
             readout = other.evaluate(READOUT_JS)  # slow itself on a throttled page
             t_server = _api(playground, "GET", "/api/state")["t"]
             m = re.search(r"^t ([0-9.]+) s", readout)
@@ -630,6 +660,9 @@ def test_record_download_replay_pause_and_scrub_from_the_page(page, playground):
     rp = _api(playground, "GET", "/api/state")["replay"]
     assert rp["max_deviation_rad"] == 0.0 and rp["desync"] == ""
     _wait_for(lambda: page.locator("#replaytime").inner_text().startswith("0.80"))
+    # The header and the view's readout show the replay's clock, not the loop's.
+    _wait_for(lambda: page.locator("#status").inner_text().startswith("replay t 0.8 s"))
+    _wait_for(lambda: _view(page).get_by_text("replay t").count() > 0, timeout_s=20)
     # An API change shows in the page: the replay stopped, a recording started.
     _api(playground, "POST", "/api/pause", json={"paused": False})
     _api(playground, "POST", "/api/replay", json={"id": None})
@@ -760,16 +793,20 @@ def test_a_lesson_from_the_gui_sets_its_scene(page, playground):
     box.press("Enter")
     _wait_for(lambda: box.input_value() == les.title, timeout_s=20)
     _wait_for(lambda: frame.get_by_text(les.caption[0][:40]).count() > 0, timeout_s=20)
+    assert frame.get_by_text("Now: neither").count() > 0  # which one runs: neither yet
     frame.get_by_role("button", name="Show B").click(timeout=30_000)
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "paper-var",
               timeout_s=20)  # fmt: skip
+    _wait_for(lambda: frame.get_by_text("Now: B").count() > 0, timeout_s=20)
     frame.get_by_role("button", name="Show A").click(timeout=30_000)
     _wait_for(lambda: _api(playground, "GET", "/api/config")["delay"] == "uniform:130:150",
               timeout_s=20)  # fmt: skip
+    _wait_for(lambda: frame.get_by_text("Now: A").count() > 0, timeout_s=20)
     assert _api(playground, "GET", "/api/config")["controller"] == "extrapolate"
     # A lesson from the API shows in the GUI: its scene in the controls.
     loss = lesson("loss")
     _api(playground, "POST", "/api/lesson", json={"name": "loss", "variant": "B"})
+    _wait_for(lambda: frame.get_by_text("Now: neither").count() > 0, timeout_s=20)  # not A
     _tab(page, "Network")
     want = str(loss.b.patch["loss"])
     packet_loss = frame.locator("label", has_text="Packet loss").get_attribute("for")
@@ -926,7 +963,13 @@ def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
         _type_into(page, loss, typed)
         _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
         assert why in page.locator("#refused").inner_text()
+        # The box shows the value in force, whatever it was left showing (a typed 2 left it
+        # at 0 while the loop ran at 0.95).
+        _wait_for(lambda: float(loss.input_value() or "nan")
+                  == _api(playground, "GET", "/api/config")["loss"], timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["loss"] <= 0.95
+    # What was refused is said for a while, then goes by itself.
+    _wait_for(lambda: page.locator("#refused").inner_text() == "", timeout_s=20)
     _tab(page, "Run")
     slow = _number_box(frame, "Slow motion").element_handle(timeout=60_000)
     _type_into(page, slow, "abc", leave=False)
@@ -994,6 +1037,12 @@ LAYOUT_JS = """async ({labels, titles}) => {
 """The boxes (in the view's frame) of the controls named, the readout and the charts."""
 
 
+TAB_TOPS_JS = """(names) => [...document.querySelectorAll('[role=tab]')]
+    .filter(t => names.includes(t.textContent.trim()) && t.getClientRects().length > 0)
+    .map(t => Math.round(t.getBoundingClientRect().top))"""
+"""The top of each visible control tab (one value: the tabs sit in one row)."""
+
+
 def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(page, playground):
     """At 1280 x 800 every control of each tab, and at 1920 x 1080 too the readout and both
     charts, inside the window (the panels unscrolled); legends naming every colour."""
@@ -1024,6 +1073,9 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             out = view.evaluate(LAYOUT_JS, {"labels": [], "titles": titles})
             r = dict(out["items"])["the chart " + titles[0]]
             chart_heights[w] = r[3] - r[1]
+            if w == 1920:  # the six control tabs in one row (at viser's medium width: two)
+                _wait_for(lambda: len(set(view.evaluate(TAB_TOPS_JS, list(CONTROL_TABS)))) == 1,
+                          timeout_s=20)  # fmt: skip
             # Every tab's controls at the smaller window; the larger one gives the panel more
             # room each way, and what grows with it (the readout, the charts) is checked too.
             for tab, labels in CONTROL_TABS.items() if w == 1280 else [("Agent", ())]:
@@ -1227,8 +1279,12 @@ def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(
     # The initial camera, side by side, whatever the module's earlier tests did to the view
     # (the projection below assumes both).
     page.reload(timeout=60_000)
+    # viser's software-WebGL notice shows at load and closes by itself (it covered part of
+    # the scene until someone closed it), before the pull aims at the gizmo.
+    notices = page.frame_locator("#view").locator(".mantine-Notification-root")
+    notices.first.wait_for(state="attached", timeout=60_000)
     wait_for_robots(page)
-    dismiss_notifications(page)
+    _wait_for(lambda: notices.count() == 0, timeout_s=30)
     assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
     _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
     # Paused while the mouse finds and pulls the handles: the gizmo holds still and the two

@@ -92,14 +92,36 @@ def test_the_api_lists_and_starts_lessons_and_refuses_unknown_ones(tmp_path):
         runner.stop()
 
 
+def test_which_variant_runs_is_read_from_the_config():
+    """in_force: the variant whose whole patch the config holds; none once a field it names
+    has changed (or for a lesson never shown)."""
+    from app.sim.lessons import in_force
+
+    runner = LiveRunner(LiveCfg())
+    try:
+        les = lesson("loss")
+        assert in_force(les, runner.cfg) is None
+        start(runner, "loss", "B")
+        assert in_force(les, runner.cfg) == "B"
+        assert in_force(lesson("variance"), runner.cfg) is None
+        start(runner, "loss", "A")
+        assert in_force(les, runner.cfg) == "A"
+        runner.apply({"loss": 0.2})  # the class moved a slider since
+        assert in_force(les, runner.cfg) is None
+    finally:
+        runner.stop()
+
+
 def test_a_lesson_turns_on_the_views_its_caption_names():
-    """The green arm is the estimate arm: a caption that names it shows it."""
+    """The green arm is the estimate arm, "Show torques" the Torques tab: a caption that
+    names one shows it, and a lesson that does not turns it off."""
     for les in LESSONS:
         runner = LiveRunner(LiveCfg())
-        runner.set_view({"estimate_arm": True})  # a view left on by what ran before
+        runner.set_view({"estimate_arm": True, "torques": True})  # left on by what ran before
         start(runner, les.name, "A")
-        names_green = "green arm" in " ".join(les.caption)
-        assert runner.view["estimate_arm"] is names_green, les.name
+        caption = " ".join(les.caption)
+        assert runner.view["estimate_arm"] is ("green arm" in caption), les.name
+        assert runner.view["torques"] is ("Show torques" in caption), les.name
 
 
 def test_the_loss_lesson_shows_what_its_caption_says():

@@ -47,22 +47,34 @@ def test_the_ab_chart_draws_both_errors_their_difference_and_clears_when_off():
 
 
 def test_the_residual_charts_draw_each_part_per_joint_and_clear_without_one():
-    from app.view.charts.residual import RESIDUAL_NONE, ResidualCharts
+    """J1-J6 (the residual's joints, as the tables), each axis fitted to its data, and a line
+    that names the controller and says what each part does, the zero correction in words."""
+    from app.view.charts.residual import MIN_RANGE_NM, RESIDUAL_OFF, ResidualCharts
 
     charts = ResidualCharts(_Gui())
-    assert [s["label"] for s in charts.learned.series][1:] == [f"J{j}" for j in range(1, 8)]
+    assert [s["label"] for s in charts.learned.series][1:] == [f"J{j}" for j in range(1, 7)]
     t = np.arange(4) * 0.004
-    learned = np.arange(28.0).reshape(4, 7)
+    learned = np.arange(28.0).reshape(4, 7)  # the history's seven joints
     cancel = np.full((4, 7), np.nan)  # a residual without a hand-written cancel
-    charts.update(t, cancel, learned, [0.0, 0.5])
+    charts.update("drrl-sac", t, cancel, learned, [0.0, 0.5])
     x, *joints = charts.learned.data
+    assert len(joints) == 6
     np.testing.assert_allclose(x, t)
     np.testing.assert_allclose(joints[2], learned[:, 2])  # J3 over time
+    assert charts.learned.scales["y"]["range"] == [-29.0, 29.0]  # 1.1 x 26 Nm, up to 0.5 Nm
     assert all(not np.any(s) for s in charts.cancel.data[1:])  # nothing to draw
-    assert charts.text.content != RESIDUAL_NONE
-    charts.update(t, cancel, np.full((4, 7), np.nan), [0.0, 0.5])  # no residual now
+    text = charts.text.content
+    assert "`drrl-sac`" in text and "learned part acts" in text and "no hand-written" in text
+    # drrl as shipped: the learned part is zero, the cancel carries the correction.
+    charts.update("drrl", t, 0.3 * np.ones((4, 7)), np.zeros((4, 7)), [0.0, 0.5])
+    assert "`drrl`" in charts.text.content and "zero correction" in charts.text.content
+    assert charts.learned.scales["y"]["range"] == [-MIN_RANGE_NM, MIN_RANGE_NM]  # not 0-100
+    assert charts.cancel.scales["y"]["range"] == [-MIN_RANGE_NM, MIN_RANGE_NM]
+    charts.update("hold", t, cancel, np.full((4, 7), np.nan), [0.0, 0.5])  # no residual now
     assert all(not np.any(s) for s in charts.learned.data[1:])
-    assert charts.text.content == RESIDUAL_NONE
+    assert charts.text.content.startswith("`hold` adds no residual torque")
+    charts.off()
+    assert charts.text.content == RESIDUAL_OFF
 
 
 def test_the_charts_grow_with_a_larger_window_and_keep_their_size_up_to_the_base():

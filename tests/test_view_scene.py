@@ -72,6 +72,10 @@ def test_trails_sliders_and_the_readout():
     # A new run (a change or a reset) shows none, whatever happened before it.
     c = stats_text({**full, "run_divergences": 0}, 0.012, 150.0, "")
     assert "(this run): 0" in c and "mean error above 1 m" not in c
+    # In a replay, the replay's own clock (the loop's runs on from where it started it).
+    r = stats_text({**full, "t": 75.0, "replay_t_s": 2.5}, 0.012, 150.0, "")
+    assert r.startswith("**replay t** 2.5 s") and "75.0" not in r
+    assert len(r.split("  \n")) == 6
 
 
 def test_the_delay_preset_hint_gives_each_paper_range():

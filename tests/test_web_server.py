@@ -76,8 +76,8 @@ route with its request and answer shapes, and since then two additions of the le
 issue (a recording's ``uploaded``; the view's ``window_px``, the page's window the charts
 are sized for), and the persistent recordings of issue 40 (a recording's ``saved``, ``file``,
 ``saving``, ``save_error``, ``dropped``; ``GET /api/recordings/storage``) and the weight sets
-(``GET /api/weights``, with its ``shipped_twins``). A deliberate API change rewrites this
-file."""
+(``GET /api/weights``, with its ``shipped_twins``), and the view's ``torques`` (issue 39).
+A deliberate API change rewrites this file."""
 
 
 def test_the_api_schema_is_the_recorded_one(client):

@@ -151,6 +151,7 @@ LESSONS: tuple[Lesson, ...] = (
             plant="payload:1",
             compare="drrl-nominal-dob",
         ),  # fmt: skip
+        view={"torques": True},
     ),
     Lesson(
         "friction",
@@ -175,6 +176,7 @@ LESSONS: tuple[Lesson, ...] = (
             plant="friction:2",
             compare="drrl-nominal-ff",
         ),  # fmt: skip
+        view={"torques": True},
     ),
     Lesson(
         "misread",
@@ -211,6 +213,19 @@ def lesson(name: str) -> Lesson:
         return BY_NAME[name]
     except KeyError:
         raise ValueError(f"unknown lesson {name!r}; choose one of {', '.join(BY_NAME)}") from None
+
+
+def in_force(les: Lesson, cfg) -> str | None:
+    """Which variant of ``les`` the config ``cfg`` (a ``LiveCfg``) runs: the one whose whole
+    patch it already holds (applying it changes nothing), or None (neither, or the config has
+    changed since)."""
+    for variant in VARIANTS:
+        try:
+            if cfg.patched(les.patch(variant)) == cfg:
+                return variant
+        except ValueError:  # a patch this config cannot take (a controller not built here)
+            continue
+    return None
 
 
 def start(runner, name: str, variant: str = "A") -> dict:

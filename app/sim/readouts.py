@@ -89,6 +89,10 @@ class Readouts:
                 "paused": self.paused,
                 "steps": self.total_steps,
                 "t": self.t_s,
+                # a replay's own clock (the readout shows it, not the loop's since its start)
+                "replay_t_s": None
+                if (rp := self.recorder.replay) is None
+                else rp.i * rp.rec.period_s,
                 "divergences": self.resets.total,
                 "last_divergence": self.resets.last,
                 "run_divergences": self.resets.run,

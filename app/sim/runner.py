@@ -42,9 +42,10 @@ from drrl_core.operator import START_TARGET_M, TargetGenerator, check_target
 FALLBACK_CONTROLLERS = ("extrapolate", "hold", "pd")
 """Hand-written controllers (no weights files) to start on when the configured one fails."""
 VIEW_DEFAULTS = {"sample_arm": False, "estimate_arm": False, "rollout": False,
-                 "compare_arm": True}  # fmt: skip
+                 "compare_arm": True, "torques": False}  # fmt: skip
 """What the 3D view draws beyond the robots (GUI and ``PUT /api/view``): the belief arms at
-the agent's sample and estimate, the estimator's rollout, the compare follower's arm."""
+the agent's sample and estimate, the estimator's rollout, the compare follower's arm, and the
+Torques tab's bars and charts ("Show torques")."""
 
 
 def _window_px(v) -> list[int] | None:

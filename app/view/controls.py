@@ -39,7 +39,7 @@ def _on(v, handle, make_patch) -> None:
     @handle.on_update
     def _(_event) -> None:
         if not v._syncing:
-            v._apply(make_patch(handle.value))
+            v._apply(make_patch(handle.value), handle)
 
 
 def add_agent_tab(v, gui, cfg: LiveCfg) -> None:
@@ -126,6 +126,7 @@ def add_view_tab(v, gui, cfg: LiveCfg) -> None:
         "estimate_arm": v.estimate_arm_box,
         "rollout": v.rollout_box,
         "compare_arm": v.compare_arm_box,
+        "torques": v.torque_box,  # a lesson that talks of the torques turns it on
     }
     for key, box in v._view_boxes.items():
         box.on_update(lambda _e, k=key, b=box: v._set_view(k, b))
@@ -159,8 +160,13 @@ def add_run_tab(v, gui, cfg: LiveCfg) -> None:
     v.clear_faults_button.on_click(lambda _e: v.runner.clear_faults())
 
 
-def _caption(les: lessons.Lesson) -> str:
-    return f"{les.caption[0]}  \n{les.caption[1]}  \nA: {les.a.label}; B: {les.b.label}"
+def lesson_caption(les: lessons.Lesson, cfg: LiveCfg) -> str:
+    """The lesson's caption, its two settings, and which of them runs now (a line always
+    there, so that the buttons below never move)."""
+    on = lessons.in_force(les, cfg)
+    state = (f"**Now: {on}** ({les.setting(on).label})" if on else
+             "Now: neither (press Show A or Show B)")  # fmt: skip
+    return f"{les.caption[0]}  \n{les.caption[1]}  \nA: {les.a.label}; B: {les.b.label}  \n{state}"
 
 
 def add_lessons_tab(v, gui, cfg: LiveCfg) -> None:
@@ -168,15 +174,17 @@ def add_lessons_tab(v, gui, cfg: LiveCfg) -> None:
         "Lesson", tuple(les.title for les in lessons.LESSONS),
         hint="a one-click scene: show A, then B, and watch the difference",
     )  # fmt: skip
-    v.lesson_caption = gui.add_markdown(_caption(lessons.LESSONS[0]))
+    v.lesson_caption = gui.add_markdown(lesson_caption(lessons.LESSONS[0], cfg))
     v.lesson_buttons = {x: gui.add_button(f"Show {x}") for x in lessons.VARIANTS}
 
     def chosen() -> lessons.Lesson:
         return next(les for les in lessons.LESSONS if les.title == v.lesson.value)
 
+    v.lesson_chosen = chosen  # the GUI's sync shows which variant runs (app.view.gui)
+
     @v.lesson.on_update
     def _(_event) -> None:
-        v.lesson_caption.content = _caption(chosen())
+        v.lesson_caption.content = lesson_caption(chosen(), v.runner.cfg)
 
     for variant, button in v.lesson_buttons.items():
         button.on_click(lambda _e, x=variant: v._attempt(lessons.start, v.runner, chosen().name, x))

@@ -173,7 +173,9 @@ def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str
         pace = f"slow motion {slow:g}x · real-time factor {rtf:.2f}"
     else:
         pace = f"real-time factor {rtf:.2f}"
-    lines = [f"**t** {m['t']:.1f} s · {pace}"]
+    replay_t = m.get("replay_t_s")
+    clock = f"**t** {m['t']:.1f} s" if replay_t is None else f"**replay t** {replay_t:.1f} s"
+    lines = [f"{clock} · {pace}"]
     if m["mean_error_m"] is not None:
         lines.append(
             f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "

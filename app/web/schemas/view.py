@@ -31,6 +31,9 @@ class ViewPatch(_Strict):
         None, description="the estimator's rollout: predicted tool positions, anchor to target"
     )
     compare_arm: StrictBool | None = Field(None, description="the compare follower's arm")
+    torques: StrictBool | None = Field(
+        None, description="the Torques tab's bars and charts (the GUI's 'Show torques')"
+    )
     window_px: WindowPx | None = Field(
         None,
         description="the browser window the view is laid out for, [width, height] px: "
@@ -46,6 +49,7 @@ class ViewOut(BaseModel):
     estimate_arm: bool
     rollout: bool
     compare_arm: bool
+    torques: bool
     window_px: list[int] | None = Field(
         None, description="the browser window the view is laid out for (None: the default)"
     )
