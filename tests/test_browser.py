@@ -881,8 +881,12 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     # is drawn flat at zero, and the cancel carries the correction.
     const = shipped_policy()[0].constant_action()
     learned_is_zero = const is not None and not np.any(const)
+    # Joints 1-6, as the table (the residual has none on J7); the line above says in words
+    # what each part does, the zero correction included.
+    if learned_is_zero:
+        assert frame.get_by_text("learned part is the zero correction", exact=False).count() > 0
     for title in titles:
-        assert charts[title]["labels"][1:] == [f"J{j}" for j in range(1, 8)], title
+        assert charts[title]["labels"][1:] == [f"J{j}" for j in range(1, 7)], title
         values = [v for s in charts[title]["data"][1:] for v in s if v is not None]
         if title.startswith("Learned") and learned_is_zero:
             assert values and all(v == 0.0 for v in values), title
@@ -963,10 +967,6 @@ def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
         _type_into(page, loss, typed)
         _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
         assert why in page.locator("#refused").inner_text()
-        # The box shows the value in force, whatever it was left showing (a typed 2 left it
-        # at 0 while the loop ran at 0.95).
-        _wait_for(lambda: float(loss.input_value() or "nan")
-                  == _api(playground, "GET", "/api/config")["loss"], timeout_s=20)  # fmt: skip
     assert _api(playground, "GET", "/api/config")["loss"] <= 0.95
     # What was refused is said for a while, then goes by itself.
     _wait_for(lambda: page.locator("#refused").inner_text() == "", timeout_s=20)
@@ -1037,12 +1037,6 @@ LAYOUT_JS = """async ({labels, titles}) => {
 """The boxes (in the view's frame) of the controls named, the readout and the charts."""
 
 
-TAB_TOPS_JS = """(names) => [...document.querySelectorAll('[role=tab]')]
-    .filter(t => names.includes(t.textContent.trim()) && t.getClientRects().length > 0)
-    .map(t => Math.round(t.getBoundingClientRect().top))"""
-"""The top of each visible control tab (one value: the tabs sit in one row)."""
-
-
 def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(page, playground):
     """At 1280 x 800 every control of each tab, and at 1920 x 1080 too the readout and both
     charts, inside the window (the panels unscrolled); legends naming every colour."""
@@ -1073,9 +1067,6 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             out = view.evaluate(LAYOUT_JS, {"labels": [], "titles": titles})
             r = dict(out["items"])["the chart " + titles[0]]
             chart_heights[w] = r[3] - r[1]
-            if w == 1920:  # the six control tabs in one row (at viser's medium width: two)
-                _wait_for(lambda: len(set(view.evaluate(TAB_TOPS_JS, list(CONTROL_TABS)))) == 1,
-                          timeout_s=20)  # fmt: skip
             # Every tab's controls at the smaller window; the larger one gives the panel more
             # room each way, and what grows with it (the readout, the charts) is checked too.
             for tab, labels in CONTROL_TABS.items() if w == 1280 else [("Agent", ())]:

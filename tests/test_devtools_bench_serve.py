@@ -10,21 +10,25 @@ from drrl_core.controllers import controller_names
 
 
 @pytest.mark.slow
-def test_bench_serve_reports_every_controller(tmp_path, capsys, monkeypatch):
+def test_bench_serve_reports_each_controller_asked(tmp_path, capsys, monkeypatch):
     # Without the browser here (tests/test_browser.py drives the same page helpers): this
     # checks the report's form, and a headless Chromium's start-up would triple its time.
+    # Five controllers of each kind (every one's build and run: tests/test_controllers.py).
     import app.devtools.bench_serve
 
     monkeypatch.setattr(app.devtools.bench_serve, "chromium_path", lambda: None)
     out = tmp_path / "serve.json"
-    assert main(["bench", "--serve", "--duration", "0.2", "--json", str(out)]) == 0
+    asked = ["pd", "hold", "oracle-ahead", "extrapolate", "drrl"]
+    assert set(asked) <= set(controller_names())
+    argv = ["bench", "--serve", "--duration", "0.2", "--json", str(out), "--controllers", *asked]
+    assert main(argv) == 0
     res = json.loads(out.read_text())
     assert res == json.loads(capsys.readouterr().out)
     assert res["duration_s"] == 0.2
     assert res["browser"] is None
-    assert list(res["controllers"]) == controller_names()
+    assert list(res["controllers"]) == asked
     measured = [row for row in res["controllers"].values() if "error" not in row]
-    assert len(measured) >= 5  # pd, hold, oracle, oracle-ahead, extrapolate at least
+    assert len(measured) == len(asked)
     for row in measured:
         assert set(row) >= {"realtime_factor", "steps", "divergences", "step_cost_median_ms",
                             "min_window_realtime_factor", "view_fps", "browser_fps",

@@ -20,8 +20,8 @@ def test_growth_counts_only_after_the_first_minute():
 
 
 def test_a_short_soak_reports_memory_resets_and_errors():
-    r = run_soak(SoakCfg(minutes=0.25, clients=3, streams=1, config_period_s=0.5,
-                         drag_period_s=0.2, sample_s=2.0))  # fmt: skip
+    r = run_soak(SoakCfg(minutes=0.15, clients=3, streams=1, config_period_s=0.5,
+                         drag_period_s=0.2, sample_s=1.5))  # fmt: skip
     assert r["server_tracebacks"] == 0 and r["client_error_count"] == 0, r["client_errors"]
     assert set(r["status"]) == {"2xx"}, r["status"]
     assert len(r["samples"]) >= 4

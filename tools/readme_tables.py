@@ -6,8 +6,9 @@
 The markers: ``<!-- table:DIR -->`` (DIR/results.md as ``drrl eval`` wrote it),
 ``<!-- headline:DIR -->`` and ``<!-- sim2real:DIR -->`` (computed from DIR/results.json,
 beside the paper's quoted rows), ``<!-- known-answer:DIR -->`` (DIR/known-answer.json of
-tools/residual_known_answer.py) and ``<!-- bench -->`` (one row per results/bench/*.json of
-``drrl bench --json``); each block ends at its closing marker. The numbers are never typed by
+tools/residual_known_answer.py), ``<!-- bench -->`` (one row per results/bench/*.json of
+``drrl bench --json``) and ``<!-- loadtest:DIR -->`` (one row per DIR/*.json of ``drrl
+loadtest --json``); each block ends at its closing marker. The numbers are never typed by
 hand: each block is what the command shown beside it wrote. ``render`` computes a page's text
 without writing it (tests/test_docs.py compares it with the file).
 """
@@ -25,6 +26,7 @@ BENCH = re.compile(r"(<!-- bench -->\n)(.*?)(<!-- /bench -->)", re.S)
 PARTS = ("leader", "channel", "estimator", "controller", "physics", "total")
 HEADLINE = re.compile(r"(<!-- headline:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /headline -->)", re.S)
 SIM2REAL = re.compile(r"(<!-- sim2real:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /sim2real -->)", re.S)
+LOADTEST = re.compile(r"(<!-- loadtest:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /loadtest -->)", re.S)
 KNOWN = re.compile(r"(<!-- known-answer:(?P<dir>[^ ]+) -->\n)(.*?)(<!-- /known-answer -->)", re.S)
 # The paper's Table "Sim-to-real tracking error comparison of DR-RL" (90-290 ms, m): quoted.
 PAPER_SIM2REAL = {"mean": (0.037, 0.045), "max": (0.063, 0.078)}
@@ -129,6 +131,35 @@ def bench_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def loadtest_table(folder: Path) -> str:
+    """One row per ``drrl loadtest --json`` report in ``folder``."""
+    lines = ["| file | controller | pollers / streams / spectators | answers (all 2xx) "
+             "| state p99 (ms) | config p50 / p99 (ms) | streams delivered "
+             "| spectators' view (messages/s, fewest) | spectator's change refused "
+             "| real time unloaded / loaded | `ok` |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for f in sorted(folder.glob("*.json")):
+        r = json.loads(f.read_text())
+        cfg, spec = r["cfg"], r.get("spectators")
+        answers = sum(r["status"].values())
+        all_2xx = r["status"].get("2xx", 0) == answers
+        cells = [
+            f"`{f.name}`",
+            f"`{cfg['controller']}`",
+            f"{cfg['clients']} / {cfg['streams']} / {cfg.get('spectators', 0)}",
+            f"{answers:,}" + ("" if all_2xx else " (not all 2xx)"),
+            f"{r['state_latency']['p99_ms']:.0f}",
+            f"{r['config_latency']['p50_ms']:.0f} / {r['config_latency']['p99_ms']:.0f}",
+            f"{100 * r['stream_delivery']:.1f} %",
+            "-" if not spec else f"{spec['view_frames_per_s']['min']:.1f}",
+            "-" if not spec else ("yes" if spec["change_refused"] else "**no**"),
+            f"{r['rtf_unloaded']:.3f} / {r['rtf_loaded']:.3f}",
+            str(r["ok"]).lower(),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def pages() -> list[Path]:
     """Every page the markers may appear in: the README and the documentation site's."""
     return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -150,12 +181,13 @@ def render(text: str) -> tuple[str, list[str]]:
     text = BENCH.sub(lambda m: m.group(1) + bench_table() + m.group(3), text)
 
     def from_json(table, name="results.json"):
-        """A block filled by ``table(dir)`` from the JSON file its marker's folder holds."""
+        """A block filled by ``table(dir)`` from the JSON file its marker's folder holds
+        (``name`` None: any JSON file of it)."""
 
         def fill_block(m: re.Match) -> str:
             src = ROOT / m.group("dir")
-            if not (src / name).is_file():
-                missing.append(str(src / name))
+            if not (any(src.glob("*.json")) if name is None else (src / name).is_file()):
+                missing.append(str(src / (name or "*.json")))
                 return m.group(0)
             return m.group(1) + table(src) + m.group(4)
 
@@ -164,6 +196,7 @@ def render(text: str) -> tuple[str, list[str]]:
     text = HEADLINE.sub(from_json(headline_table), text)
     text = SIM2REAL.sub(from_json(sim2real_table), text)
     text = KNOWN.sub(from_json(known_answer_table, "known-answer.json"), text)
+    text = LOADTEST.sub(from_json(loadtest_table, None), text)
     return text, missing
 
 

@@ -27,7 +27,8 @@ from app.web.proxy import WATCH_PATH
 from app.web.routes.state import STREAM_HZ
 
 SPECTATOR_MIN_FPS = 5.0
-"""The fewest view frames a second a watching page must receive (the view sends up to 30)."""
+"""The fewest of the view's WebSocket messages a second a watching page must receive (viser
+sends the updates of one of the view's frames, up to 30 a second, in one or a few)."""
 SPECTATOR_POLL_S = 0.25
 """A watching page's header asks for the state 4 times a second (static/index.html)."""
 

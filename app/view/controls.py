@@ -39,7 +39,7 @@ def _on(v, handle, make_patch) -> None:
     @handle.on_update
     def _(_event) -> None:
         if not v._syncing:
-            v._apply(make_patch(handle.value), handle)
+            v._apply(make_patch(handle.value))
 
 
 def add_agent_tab(v, gui, cfg: LiveCfg) -> None:

@@ -31,8 +31,6 @@ header (which polls 4 times a second)."""
 CONTROLLERS_PERIOD_S = 2.0
 """How often the controller list is refreshed (one registered later shows up)."""
 CHARTS_PANEL_PX = 380
-WIDE_WINDOW_PX = 1600
-"""From this window width up the controls' panel is viser's large one."""
 LEGEND = (
     "**Leader** red, **follower** blue (and their trails); **purple**: the compare follower "
     "(A/B). The agent's belief: **orange** its delayed sample, **green** its estimate "
@@ -91,7 +89,6 @@ class ViewerGui:
         self._plots = [c.plot for c in charts]
         self._plots += [self.residual_charts.learned, self.residual_charts.cancel]
         self._laid_out_for = None
-        self._control_width = "medium"  # viser's default
         # Docked, not floating: the robots stand in the canvas between the two panels.
         gui.main_panel.dock_right()
 
@@ -109,9 +106,8 @@ class ViewerGui:
         if not self._syncing and bool(box.value) != self.runner.view[key]:
             self.runner.set_view({key: bool(box.value)})
 
-    def _apply(self, patch: dict, handle=None) -> None:
-        """A change from ``handle`` (a control): applied, or refused and the control put back;
-        either way the control is then sent the value in force (:meth:`_resend`)."""
+    def _apply(self, patch: dict) -> None:
+        """A change from a control: applied, or refused and the control put back."""
         cur = self.runner.cfg
         if "state_delay_ms" in patch and cur.state_delay_ms is not None:
             if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
@@ -121,27 +117,7 @@ class ViewerGui:
             self._error_msg = ""
         except ValueError as e:
             self._error_msg = str(e)
-        self._sync_gui(self.runner.cfg)  # every control at the value in force
-        if handle is not None:
-            self._resend(handle)
-
-    def _resend(self, handle) -> None:
-        """Send ``handle``'s value to the browsers again, though the server holds it already.
-        viser sends a value only when it differs from the server's, and a browser's slider
-        box can show another number than the one it sent (a typed 2 clamped to 0.95 on
-        leaving, the box back at 0 while the loop ran at 0.95): the value in force, sent
-        after a different one, is what every browser then shows."""
-        value = handle.value
-        if isinstance(value, bool) or not isinstance(value, (int, float, tuple)):
-            return  # menus and checkboxes show what they sent
-        nudged = (tuple(x + 1 for x in value) if isinstance(value, tuple)
-                  else value + (1 if isinstance(value, int) else 1e-6))  # fmt: skip
-        self._syncing = True
-        try:
-            handle.value = nudged
-            handle.value = value
-        finally:
-            self._syncing = False
+            self._sync_gui(self.runner.cfg)  # put the refused control back
 
     def _lay_out(self, window_px: list[int] | None) -> None:
         """The charts and their panel sized for the browser window the page reported."""
@@ -152,12 +128,6 @@ class ViewerGui:
         h = chart_px(window_px)
         for plot in self._plots:
             plot.height = h
-        # The controls' panel wider in a wide window: at viser's medium width its six tabs
-        # wrapped onto a second row even at 1920 px.
-        width = "large" if window_px is not None and window_px[0] >= WIDE_WINDOW_PX else "medium"
-        if width != self._control_width:
-            self._control_width = width
-            self.server.gui.configure_theme(control_width=width)
 
     def _sync_gui(self, cfg: LiveCfg) -> None:
         """Show ``cfg`` in the controls (a change from the API, or a refused GUI input)."""
