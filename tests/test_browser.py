@@ -754,10 +754,9 @@ def _leader_red_pixels(page) -> int:
 
 
 def test_the_leader_shows_through_its_belief_arms(page, playground):
-    """Paused, so that nothing moves: with both belief arms on, at least 30 % of the leader's
+    """Paused, so that nothing moves: with both belief arms on, at least 35 % of the leader's
     red stays in view (the wireframe cages; filled translucent arms left about 20 % of it,
-    blurred orange over red into yellow: 0.205 against 0.47-0.56 in one probe each; the
-    share depends on the pose the pause catches, and one run read 0.33)."""
+    blurred orange over red into yellow: 0.205 against 0.47-0.56 in one probe each)."""
     wait_for_robots(page)
     _api(playground, "PUT", "/api/config", json={"controller": "drrl", "delay": "paper-low",
                                                  "compare": None})  # fmt: skip
@@ -774,7 +773,7 @@ def test_the_leader_shows_through_its_belief_arms(page, playground):
         _wait_for(lambda: _orange_pixels(page) > 300, timeout_s=30)  # the arms are drawn
         page.wait_for_timeout(1000)
         covered = _leader_red_pixels(page)
-        assert covered >= 0.30 * bare, (covered, bare)
+        assert covered >= 0.35 * bare, (covered, bare)
     finally:
         _api(playground, "PUT", "/api/view", json=off)
         _api(playground, "POST", "/api/pause", json={"paused": False})
@@ -1271,12 +1270,8 @@ def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(
     # The initial camera, side by side, whatever the module's earlier tests did to the view
     # (the projection below assumes both).
     page.reload(timeout=60_000)
-    # viser's software-WebGL notice shows at load and closes by itself (it covered part of
-    # the scene until someone closed it), before the pull aims at the gizmo.
-    notices = page.frame_locator("#view").locator(".mantine-Notification-root")
-    notices.first.wait_for(state="attached", timeout=60_000)
     wait_for_robots(page)
-    _wait_for(lambda: notices.count() == 0, timeout_s=30)
+    dismiss_notifications(page)
     assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
     _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
     # Paused while the mouse finds and pulls the handles: the gizmo holds still and the two
