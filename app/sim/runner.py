@@ -78,7 +78,7 @@ def weights_listing(ws: weights.WeightSet | None) -> dict:
         used = get_spec(name).weights
         if used:
             controllers[name] = {f: files.get(f, {"from": "shipped"})["from"] for f in used}
-    twins = [] if ws is None else [n + weights.SHIPPED_SUFFIX for n in weights.users(ws)]
+    twins = weights.shipped_twins(ws)
     for twin in twins:
         controllers[twin] = dict.fromkeys(get_spec(weights.split_shipped(twin)[0]).weights,
                                           "shipped")  # fmt: skip
@@ -168,9 +168,7 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
     def _shipped_twins(self, names: list[str]) -> list[str]:
         """With ``--weights``: each learned controller that loads one of its files, again on
         the package's weights (``drrl@shipped``), for an A/B of the shipped policy and yours."""
-        if self.weight_set is None:
-            return []
-        return [n + weights.SHIPPED_SUFFIX for n in weights.users(self.weight_set, names)]
+        return weights.shipped_twins(self.weight_set, names)
 
     # -- building -------------------------------------------------------------------------
 

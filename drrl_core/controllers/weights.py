@@ -251,6 +251,12 @@ def clear() -> None:
     _CACHE.clear()
 
 
+def shipped_twins(ws: WeightSet | None, names: list[str] | None = None) -> list[str]:
+    """``NAME@shipped`` for each controller (of ``names``) that loads a file of ``ws``: the
+    same controller on the package's weights (none without a set)."""
+    return [] if ws is None else [n + SHIPPED_SUFFIX for n in users(ws, names)]
+
+
 def users(ws: WeightSet, names: list[str] | None = None) -> list[str]:
     """The registered controllers (of ``names``) that load a file of ``ws``."""
     from drrl_core.controllers.registry import controller_names, get_spec
