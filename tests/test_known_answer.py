@@ -228,3 +228,16 @@ def test_the_warm_up_acts_with_the_policy_when_asked(tmp_path, from_policy):
     actions = load_from_pkl(tmp_path / "replay_buffer.pkl").actions[:40].reshape(-1)
     spread = float(np.std(actions))
     assert (spread < 0.3) if from_policy else (spread > 0.45), spread
+
+
+def test_a_pulse_along_the_answer_pays_only_after_the_action_delay():
+    """Known answer of the loop's timing: a torque sent at one decision acts after the 50 ms
+    action delay (more than the decision's 40 ms), so the state's reward of that decision
+    and the next cannot see it; the following ones gain (the payload's torque helps). The
+    reward shift the known-answer case stores its transitions with rests on it."""
+    cfg = ka.KnownAnswerCfg(estimator="extrapolate", episode_steps=600)
+    response = ka.pulse_response(cfg, cfg.validation_env(), seed=500, at=15, horizon=8)
+    assert len(response) == 9
+    peak = int(np.argmax(response))
+    assert abs(response[0]) < 1e-9 and abs(response[1]) < 0.1 * response[peak], response
+    assert 2 <= peak <= 7 and response[peak] > 0.1, response

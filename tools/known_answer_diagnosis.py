@@ -8,7 +8,9 @@ with its ``probes.json`` (:func:`drrl_core.training.known_answer.critic_alignmen
 tool also measures the true slope along the answer by finite differences in the simulation
 (:func:`~drrl_core.training.known_answer.pulse_gain`: a pulse of +-0.2 of the answer at one
 decision of a held-out episode under the zero correction, the discounted return over the
-next 20 decisions), at four decisions of each of two held-out episodes. ``DIR`` gets
+next 20 decisions), at four decisions of each of two held-out episodes, and the same
+pulses' reward decision by decision (:func:`~drrl_core.training.known_answer.pulse_response`:
+when a torque's effect shows, what the reward shift rests on). ``DIR`` gets
 ``results.json`` and ``results.md`` (the table ``make readme`` pastes).
 """
 
@@ -27,6 +29,7 @@ from drrl_core.training import known_answer
 PULSE_SEEDS = (500, 501)
 PULSE_AT = (20, 50, 80, 110)
 PROBE_STEPS = (500, 1000, 2000, 3000)
+RESPONSE_LAGS = 12
 
 
 def run_row(run: Path) -> dict:
@@ -39,19 +42,20 @@ def run_row(run: Path) -> dict:
         "warmup": "policy" if sac.get("warmup_from_policy") else "uniform",
         "critic_action_zero_init": bool(sac.get("critic_action_zero_init")),
         "explore_std": round(math.exp(sac["residual_start_log_std"]), 3),
+        "reward_shift": int(sac.get("reward_shift_steps", 0)),
         "critic_cos": {str(k): probes.get(k) for k in PROBE_STEPS},
     }
 
 
 def markdown(res: dict) -> str:
-    head = ("| warm-up | critic's start on actions | exploration std | seed | "
+    head = ("| warm-up | critic's start on actions | exploration std | reward shift | seed | "
             + " | ".join(f"critic cos at {k}" for k in PROBE_STEPS) + " |")  # fmt: skip
-    lines = [head, "|" + "---|" * (4 + len(PROBE_STEPS))]
+    lines = [head, "|" + "---|" * (5 + len(PROBE_STEPS))]
     for r in res["runs"]:
         cos = [r["critic_cos"][str(k)] for k in PROBE_STEPS]
         lines.append(
             f"| {r['warmup']} | {'zero' if r['critic_action_zero_init'] else 'random'} | "
-            f"{r['explore_std']:g} | {r['seed']} | "
+            f"{r['explore_std']:g} | {r['reward_shift']} | {r['seed']} | "
             + " | ".join("-" if c is None else f"{c:+.2f}" for c in cos)
             + " |"
         )
@@ -60,6 +64,13 @@ def markdown(res: dict) -> str:
     lines += ["", f"True slope along the answer (finite differences, {n} states of "
               f"{len(PULSE_SEEDS)} held-out episodes): mean {g['mean']:+.2f}, min "
               f"{g['min']:+.2f}, positive at {g['positive']} of {n}."]  # fmt: skip
+    resp = res.get("pulse_response")
+    if resp:
+        lines += ["", "The same pulses' state reward, decision by decision after the pulse "
+                  "(mean over the states):", "",
+                  "| decisions after | " + " | ".join(str(j) for j in range(len(resp))) + " |",
+                  "|" + "---|" * (len(resp) + 1),
+                  "| slope | " + " | ".join(f"{x:+.2f}" for x in resp) + " |"]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -74,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = known_answer.KnownAnswerCfg()
     env = cfg.validation_env()
     gains = [known_answer.pulse_gain(cfg, env, s, k) for s in PULSE_SEEDS for k in PULSE_AT]
+    responses = [known_answer.pulse_response(cfg, env, s, k, horizon=RESPONSE_LAGS)
+                 for s in PULSE_SEEDS for k in PULSE_AT]  # fmt: skip
     res = {
         "runs": [run_row(r) for r in args.runs],
         "pulse_gain": {
@@ -84,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": list(PULSE_SEEDS),
             "at_decisions": list(PULSE_AT),
         },  # fmt: skip
+        "pulse_response": [round(float(x), 4) for x in np.mean(responses, axis=0)],
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(res, indent=1) + "\n")

@@ -137,6 +137,14 @@ def train_residual_parser(sub) -> None:
                    help="sac: start the critics with zero weights on the action, so that "
                    "their action gradient starts at 0 (default: the preset's; the "
                    "known-answer case's is on)")  # fmt: skip
+    p.add_argument("--reward-shift", type=int, default=None, metavar="N",
+                   help="sac: store each transition with the state's reward N environment "
+                   "steps (decisions) later, when its torque has acted (default: the "
+                   "preset's; the known-answer case's 4)")  # fmt: skip
+    p.add_argument("--paper-row", action="store_true",
+                   help="instead: drrl-paper, the paper's configuration (no cancel) with SAC "
+                   "posed as the known-answer case, on the randomised plants; --ship copies "
+                   "it to drrl_core/weights/residual_paper.pt")  # fmt: skip
     p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
                    help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
                    "no cancel; scored against the exact J^T m g on held-out episodes); with "
@@ -261,11 +269,36 @@ def cmd_known_answer(args, parser) -> int:
     return rc
 
 
+def cmd_paper_row(args, parser) -> int:
+    """``drrl train-residual --paper-row``: drrl-paper's SAC run (one seed, or ``--seeds``)."""
+    from dataclasses import replace
+
+    from drrl_core.training import paper_row
+
+    given = [f for f, v in (("--init", args.init), ("--stage", args.stage),
+                            ("--bound-nm", args.bound_nm), ("--rounds", args.rounds),
+                            ("--known-answer", args.known_answer)) if v]  # fmt: skip
+    if given:
+        parser.error(f"--paper-row fixes its own set-up: drop {', '.join(given)}")
+    try:
+        cfg = paper_row.PaperRowCfg()
+        if args.plant is not None:
+            cfg = replace(cfg, plants=args.plant)
+        sac = replace(cfg.sac, seed=args.seed, device=args.device)
+        cfg = replace(cfg, sac=_sac_budget(sac, args))
+    except ValueError as e:
+        parser.error(str(e))
+    return training(args, parser, paper_row, cfg,
+                    lambda: paper_row.train(cfg, args.out, resume=args.resume))  # fmt: skip
+
+
 def cmd_train_residual(args, parser) -> int:
     from dataclasses import replace
 
     from drrl_core.training import residual
 
+    if args.paper_row:
+        return cmd_paper_row(args, parser)
     if args.known_answer is not None:
         return cmd_known_answer(args, parser)
 
@@ -315,6 +348,8 @@ def _sac_budget(sac, args):
         sac = replace(sac, warmup_from_policy=args.warmup_from_policy)
     if getattr(args, "critic_zero_init", None) is not None:
         sac = replace(sac, critic_action_zero_init=args.critic_zero_init)
+    if getattr(args, "reward_shift", None) is not None:
+        sac = replace(sac, reward_shift_steps=args.reward_shift)
     if args.max_wall_min is not None:
         sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
     return sac

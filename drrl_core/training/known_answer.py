@@ -14,6 +14,13 @@ How SAC is posed here, and why (each a :class:`~drrl_core.training.sac.SACCfg` o
   only after the 50 ms action delay, and a critic scoring one 4 ms action at a time sees its
   effect drown in the actions around it;
 - gamma 0.95 over those decisions: a horizon of 0.8 s, twice the delay's round trip;
+- each decision is stored with the state's reward of the decision 4 later
+  (``reward_shift_steps``, :mod:`~drrl_core.training.shifted_buffer`): a torque acts after the
+  50 ms action delay, and :func:`pulse_response` measures what it buys: nothing in its own
+  decision and the next, the most 4-5 decisions on. Scored by its own decision's reward, the
+  critic had to carry every bit of the action's effect back through its bootstrap (its
+  gradient's cosine with the answer at the first probe, seeds 0-2: +0.87, +0.68 and +0.48
+  with the shift, -0.26, -0.14 and +0.04 without);
 - the critic learns first with the actor still (``actor_burn_in_steps``), then the actor
   moves 100x slower than the critic (``actor_lr`` 3e-6 against 3e-4), around a zero start
   with a fixed exploration of std 0.2 of the bound (``residual_start_log_std``,
@@ -100,6 +107,7 @@ class KnownAnswerCfg:
             warmup_from_policy=True,
             critic_action_zero_init=True,
             normalize_obs=True,
+            reward_shift_steps=4,
             validate_every=3_000,
             checkpoint_every=3_000,
             max_wall_s=1200.0,
@@ -241,28 +249,41 @@ def critic_alignment(model, obs: np.ndarray, answers: np.ndarray) -> dict[str, f
     }
 
 
-def pulse_gain(cfg: KnownAnswerCfg, env: TeleopEnv, seed: int, at: int, eps: float = 0.2,
-               horizon: int = 20) -> float:  # fmt: skip
-    """The true slope of the critic's target along the known answer u, by finite differences
-    in the simulation itself: the discounted return over ``horizon`` decisions after decision
-    ``at`` of an episode (seed ``seed``) under the zero correction, with +eps u and -eps u
-    played at that one decision, (R+ - R-) / (2 eps). What dQ/da . u of a critic of the zero
-    policy should read there (positive: a pulse toward the answer pays)."""
-    returns = []
+def pulse_response(cfg: KnownAnswerCfg, env: TeleopEnv, seed: int, at: int, eps: float = 0.2,
+                   horizon: int = 20) -> np.ndarray:  # fmt: skip
+    """The state's reward of each decision after a one-decision pulse along the known answer
+    u, by finite differences in the simulation itself: an episode (seed ``seed``) under the
+    zero correction with +eps u and -eps u played at decision ``at``, the difference of the
+    state's reward (the reward less its regulariser, ``info["own_reward"]``) at decisions
+    ``at`` .. ``at + horizon``, over 2 eps. Element j is what the pulse bought j decisions
+    later: 0 at j = 0 and 1 (a torque acts after the 50 ms action delay), its peak 4-5
+    decisions on (docs/residual.md, "SAC on a known answer")."""
+    rewards = []
     for sign in (1.0, -1.0):
         exact = ExactAnswer(env, cfg, "exact")
         obs, _ = env.reset(seed=int(seed))
         zero = np.zeros(cfg.residual.act_dim)
-        total = 0.0
+        got = []
         for k in range(at + horizon + 1):
             action = sign * eps * exact(obs) if k == at else zero
-            obs, r, term, trunc, _ = env.step(action)
+            obs, r, term, trunc, info = env.step(action)
             if k >= at:
-                total += cfg.sac.gamma ** (k - at) * r
+                got.append(r - info["own_reward"])
             if term or trunc:
                 break
-        returns.append(total)
-    return (returns[0] - returns[1]) / (2 * eps)
+        rewards.append(np.asarray(got))
+    n = min(len(r) for r in rewards)
+    return (rewards[0][:n] - rewards[1][:n]) / (2 * eps)
+
+
+def pulse_gain(cfg: KnownAnswerCfg, env: TeleopEnv, seed: int, at: int, eps: float = 0.2,
+               horizon: int = 20) -> float:  # fmt: skip
+    """The true slope of the critic's target along the known answer u: the discounted sum
+    of :func:`pulse_response` over ``horizon`` decisions (the regulariser of a +-eps pulse
+    is the same both ways). What dQ/da . u of a critic of the zero policy should read there
+    (positive: a pulse toward the answer pays)."""
+    response = pulse_response(cfg, env, seed, at, eps, horizon)
+    return float(np.sum(cfg.sac.gamma ** np.arange(len(response)) * response))
 
 
 def replayed_answer_mm(cfg: KnownAnswerCfg) -> dict[str, float]:
