@@ -22,7 +22,7 @@ run: venv
 # The unit and integration tests spread over the cores (pytest-xdist); the browser tests
 # after them, one at a time (each drives a real Chromium against one shared server).
 test: venv
-	$(PY) -m pytest -q -n auto -m "not browser"
+	$(PY) -m pytest -q -n auto --dist worksteal -m "not browser"
 	$(PY) -m pytest -q -m browser
 
 lint: venv
@@ -78,6 +78,8 @@ eval: venv
 	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) --out results/room
 	$(VENV)/bin/drrl eval --controller drrl-nominal-adapt drrl-nominal-dob drrl-nominal-gated \
 	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) payload:1.0 friction:2 --out results/room-gated
+	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-paper drrl drrl-teacher --delay paper-var \
+	  --seeds 0 1 2 --plant nominal payload:1.0 friction:2 tilt:3 --out results/paper-row
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \
 	  drrl-nominal-adapt drrl drrl-bc-scale drrl-teacher --delay uniform:90:290 \
 	  --seeds 0 1 2 --plant nominal sim2real --out results/sim2real

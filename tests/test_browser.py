@@ -19,6 +19,7 @@ from app.devtools import free_port
 from app.devtools.browser import (
     CHROMIUM_ARGS,
     VIEWPORT,
+    cap_fps,
     chromium_path,
     dismiss_notifications,
     gl_contexts_lost,
@@ -33,6 +34,7 @@ from app.devtools.browser import (
 )
 from app.sim import lessons
 from app.view.controls import FAULT_BUTTONS
+from app.view.gui import TORQUE_TABLES
 from app.web.server import Playground, ServeCfg
 from drrl_core.controllers.residual import shipped_policy
 from drrl_core.operator import clamp_target, workspace_violation
@@ -70,6 +72,7 @@ def test_with_a_token_the_view_opens_after_login():
                                          args=list(CHROMIUM_ARGS), headless=True)  # fmt: skip
             try:
                 page = browser.new_page(viewport=VIEWPORT)
+                cap_fps(page, MAX_FPS)  # (as the module's page: the suite's time)
                 page.goto(pg.url, timeout=60_000)
                 view = page.frame_locator("#view")
                 # No cookie yet: the frame holds the login form, not viser's client.
@@ -125,6 +128,7 @@ def _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg: Play
     driving side changes shows on it."""
     bearer = {"Authorization": f"Bearer {TOKEN}"}
     context = browser.new_context(viewport=VIEWPORT)  # no cookie of the driving page
+    cap_fps(context, MAX_FPS)
     try:
         watcher = context.new_page()
         watcher.goto(pg.url + "?watch", timeout=60_000)
@@ -140,7 +144,7 @@ def _a_spectator_watches_without_the_token_and_changes_nothing(browser, pg: Play
         _type_into(watcher, loss.element_handle(timeout=60_000), "0.5")
         _tab(watcher, "Run")
         paused = frame.get_by_label("Paused", exact=True)
-        assert paused.is_disabled()
+        _wait_for(paused.is_disabled, timeout_s=20)  # the page disables a tab's boxes as it mounts
         paused.click(force=True, timeout=60_000)
         box = watcher.locator("#view").bounding_box()
         watcher.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
@@ -340,6 +344,11 @@ def test_the_page_shows_both_robots(page, playground):
     cols_red = np.nonzero(((rgb[..., 0].astype(int) - rgb[..., 2]) > 60).any(axis=0))[0]
     cols_blue = np.nonzero(((rgb[..., 2].astype(int) - rgb[..., 0]) > 60).any(axis=0))[0]
     assert np.median(cols_red) > np.median(cols_blue)
+    # Software WebGL (this suite's SwiftShader): viser's toast over the scene is hidden.
+    visible_toasts_js = """() => [...document.querySelectorAll('.mantine-Notification-root')]
+        .filter(e => e.checkVisibility()).map(e => e.textContent)"""
+    _wait_for(lambda: not any("software WebGL" in t for t in _view(page).evaluate(
+        visible_toasts_js)), timeout_s=30)  # fmt: skip
     out = os.environ.get("DRRL_SCREENSHOT_DIR")
     if out:
         page.wait_for_timeout(4000)  # let the trails grow
@@ -374,6 +383,9 @@ def test_an_api_change_shows_in_the_browser_gui(page, playground):
     _tab(page, "Agent")
     box = _view(page).get_by_label("Controller", exact=True)
     _wait_for(lambda: box.input_value() == "oracle-ahead")
+    # The readout's first line names the controller it measures.
+    _tab(page, "Tracking")
+    _wait_for(lambda: " · oracle-ahead · " in page.evaluate(READOUT_JS), timeout_s=30)
 
 
 def test_moving_the_target_moves_the_leader(page, playground):
@@ -862,7 +874,8 @@ def test_torque_bars_from_the_gui_and_gains_after_an_api_change(page, playground
     box = frame.get_by_label("Show torques", exact=True)
     box.check(timeout=90_000)
     # The bars for drrl: the nominal torque against each joint's limit, the residual
-    # against its bound.
+    # against its bound, in a folder closed at first (open, the tab scrolled).
+    frame.get_by_text(TORQUE_TABLES, exact=True).click(timeout=60_000)
     _wait_for(lambda: frame.get_by_text("share of its bound", exact=False).count() > 0, 30)
     assert frame.get_by_text("/ 87 Nm", exact=False).count() > 0  # J1's limit is marked
     torque = _api(playground, "GET", "/api/state")["torque"]
@@ -967,7 +980,26 @@ def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
         _type_into(page, loss, typed)
         _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
         assert why in page.locator("#refused").inner_text()
+
+        # The box shows the value in force (a refused "2" once left it at 0 while the loop
+        # ran at 0.95).
+        def shows_the_value_in_force() -> bool:
+            return float(loss.input_value()) == _api(playground, "GET", "/api/config")["loss"]
+
+        _wait_for(shows_the_value_in_force, timeout_s=20)
     assert _api(playground, "GET", "/api/config")["loss"] <= 0.95
+    # The uniform delay's ends, shown as numbers and typed from the keyboard (a range slider
+    # showed neither and took no key): the preset becomes custom, U(200, 300) ms, the min
+    # left where it was while "3" and "30" pass below it.
+    _api(playground, "PUT", "/api/config", json={"delay": "paper-high"})
+    top = _number_box(frame, "Delay max (ms)")
+    _wait_for(lambda: _number_box(frame, "Delay min (ms)").input_value() == "200", timeout_s=30)
+    assert top.input_value() == "240"
+    _type_into(page, top.element_handle(timeout=60_000), "300")
+    _wait_for(lambda: _api(playground, "GET", "/api/config")["state_delay_ms"] == [200, 300],
+              timeout_s=20)  # fmt: skip
+    assert _api(playground, "GET", "/api/config")["delay"] == "uniform:200:300"
+    _api(playground, "PUT", "/api/config", json={"delay": "paper-var"})
     # What was refused is said for a while, then goes by itself.
     _wait_for(lambda: page.locator("#refused").inner_text() == "", timeout_s=20)
     _tab(page, "Run")
@@ -1003,8 +1035,8 @@ def test_lesson_titles_fit_their_dropdown(page, playground):
 
 CONTROL_TABS = {
     "Agent": ("Controller", "Compare with", "Receiver", "Follower plant"),
-    "Network": ("State delay", "State delay (ms)", "Obs. delay (ms)", "Action delay (ms)",
-                "Packet loss"),
+    "Network": ("State delay", "Delay min (ms)", "Delay max (ms)", "Obs. delay (ms)",
+                "Action delay (ms)", "Packet loss"),
     "Leader": ("Mode", "Speed", "Overlay the robots"),
     "View": ("Arm at its sample", "Arm at its estimate", "Estimator's rollout", "Compare arm",
              "Show torques"),
@@ -1012,6 +1044,13 @@ CONTROL_TABS = {
     "Lessons": ("Lesson", "Show A", "Show B"),
 }  # fmt: skip
 """Every control of the GUI, by tab (what the layout test checks is on screen)."""
+
+
+CHART_TABS = ("Tracking", "A/B", "Torques", "Delay")
+TAB_ROWS_JS = """(groups) => groups.map(names => [...document.querySelectorAll('[role=tab]')]
+    .filter(e => names.includes(e.textContent.trim()) && e.getClientRects().length)
+    .map(e => Math.round(e.getBoundingClientRect().top)))"""
+"""The top of each visible tab of each group named: one row when the tops agree."""
 
 
 LAYOUT_JS = """async ({labels, titles}) => {
@@ -1067,6 +1106,11 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
             out = view.evaluate(LAYOUT_JS, {"labels": [], "titles": titles})
             r = dict(out["items"])["the chart " + titles[0]]
             chart_heights[w] = r[3] - r[1]
+            # Each panel's tabs on one row (six control tabs wrapped even at 1920 px).
+            rows = view.evaluate(TAB_ROWS_JS, [list(CONTROL_TABS), list(CHART_TABS)])
+            counts = (len(CONTROL_TABS), len(CHART_TABS))
+            assert all(len(set(tops)) == 1 and len(tops) == n
+                       for tops, n in zip(rows, counts, strict=True)), (w, rows)  # fmt: skip
             # Every tab's controls at the smaller window; the larger one gives the panel more
             # room each way, and what grows with it (the readout, the charts) is checked too.
             for tab, labels in CONTROL_TABS.items() if w == 1280 else [("Agent", ())]:
@@ -1077,16 +1121,34 @@ def test_the_layout_shows_controls_readout_and_both_charts_without_scrolling(pag
                     x0, y0, x1, y1 = r
                     inside = 0 <= x0 and x1 <= out["w"] + 1 and 0 <= y0 and y1 <= out["h"] + 1
                     assert inside, f"{tab}: {what} at {w} x {h} is off screen: {r} in {out}"
+        # The Torques tab, its torques on: the line and both charts without scrolling, at
+        # both sizes (the window resized while the tab is open: a chart resized while its
+        # tab was hidden came back narrow and tall, here and in the Tracking tab alike).
+        _api(playground, "PUT", "/api/view", json={"torques": True})
+        _tab(page, "Torques")
+        torque_titles = ["Learned residual per joint (Nm)", "Hand-written cancel per joint (Nm)"]
+
+        def torques_fit() -> bool:
+            out = view.evaluate(LAYOUT_JS, {"labels": [TORQUE_TABLES], "titles": torque_titles})
+            boxes = [r for what, r in out["items"] if what != "the readout"]
+            return all(r is not None and r[3] <= out["h"] + 1 for r in boxes)
+
+        for w, h in ((1280, 800), (1920, 1080)):
+            page.set_viewport_size({"width": w, "height": h})
+            _wait_for(torques_fit, timeout_s=20)
     finally:
+        _api(playground, "PUT", "/api/view", json={"torques": False})
         page.set_viewport_size(VIEWPORT)
+        _tab(page, "Tracking")
         _tab(page, "Agent")
     assert chart_heights[1920] > 1.4 * chart_heights[1280], chart_heights
     # The legend names every colour of the scene; each chart's legend every series.
     legend = frame.get_by_text("their trails", exact=False).inner_text().lower()
     for colour in ("red", "blue", "purple", "orange", "green"):
         assert colour in legend, colour
+    # (the Tracking tab just opened again: its charts come back within a few frames)
+    _wait_for(lambda: set(titles) <= set(_charts(page)), timeout_s=20)
     charts = _charts(page)
-    assert set(titles) <= set(charts)
     for title, c in charts.items():
         assert all(c["labels"]), title
         # The chart whose title is exactly this one ("Tracking error" is also a substring of

@@ -67,6 +67,9 @@ def test_trails_sliders_and_the_readout():
     ab = stats_text(ab_metrics, 0.012, 150.0, "")
     assert len(a.split("  \n")) == len(b.split("  \n")) == len(ab.split("  \n")) == 6
     assert "compare: off" in b and "compare (hold): mean 100.0 mm" in ab and "resets 2" in ab
+    # The first line names the controller that drives the follower.
+    named = stats_text({**full, "controller": "drrl"}, 0.012, 150.0, "")
+    assert named.startswith("**t** 0.0 s · drrl · ") and len(named.split("  \n")) == 6
     assert "paused" in a and "slower than real time" in b and "12.0 mm" in b
     assert "resets after divergence (this run): 1" in b and "refused: speed" in b
     # A new run (a change or a reset) shows none, whatever happened before it.

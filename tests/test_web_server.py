@@ -297,12 +297,22 @@ def test_gui_and_api_change_the_same_state(client, runner):
         client.put("/api/config", json={"controller": "hold", "state_delay_ms": [200, 400]})
         assert viewer.controller.value == "hold"
         assert viewer.delay_preset.value == "custom"
-        assert tuple(viewer.delay_range.value) == (200, 400)
+        assert (viewer.delay_min.value, viewer.delay_max.value) == (200, 400)
         viewer.obs_delay.value = 80.0  # as a user moving the slider
         viewer.delay_preset.value = "paper-low"
         cfg = client.get("/api/config").json()
         assert cfg["obs_delay_ms"] == 80.0 and cfg["delay"] == "paper-low"
-        assert tuple(viewer.delay_range.value) == (120, 160)
+        assert (viewer.delay_min.value, viewer.delay_max.value) == (120, 160)
+        viewer.delay_max.value = 300  # as typed: "3" and "30" on the way are below the min
+        for typed in (3, 30, 300):
+            viewer.delay_max.value = typed
+        assert client.get("/api/config").json()["state_delay_ms"] == [120.0, 300.0]
+        viewer.delay_min.value = 400  # past the max: not applied, and said
+        assert client.get("/api/config").json()["state_delay_ms"] == [120.0, 300.0]
+        assert "not applied" in viewer._stats_text()
+        viewer.delay_min.value = 100  # the next change taken clears what was said
+        assert client.get("/api/config").json()["state_delay_ms"] == [100.0, 300.0]
+        assert viewer._error_msg == ""
         viewer.paused_box.value = True
         assert client.get("/api/config").json()["paused"] is True
         client.post("/api/step", json={"n": 30})

@@ -77,6 +77,12 @@ CHARTS_PANEL_PX = gui.CHARTS_PANEL_PX + 20
 """The readout and charts panel, docked on the left (with a margin)."""
 
 
+def cap_fps(target, max_fps: float) -> None:
+    """Every page a Playwright page or browser context ``target`` loads from now on (their
+    iframes too) paints at most ``max_fps`` frames a second (:data:`FPS_CAP_JS`)."""
+    target.add_init_script(f"({FPS_CAP_JS})({float(max_fps)});")
+
+
 def chromium_path() -> str | None:
     """Debian's chromium, if installed (never Playwright's own download)."""
     if Path(CHROMIUM).exists():
@@ -99,7 +105,7 @@ def open_page(url: str, timeout_s: float = 60.0, max_fps: float | None = None):
         try:
             page = browser.new_page(viewport=VIEWPORT)
             if max_fps is not None:
-                page.add_init_script(f"({FPS_CAP_JS})({float(max_fps)});")
+                cap_fps(page, max_fps)
             page.add_init_script(GL_WATCH_JS)
             page.goto(url, timeout=timeout_s * 1000)
             frame = page.frame_locator("#view")
@@ -229,7 +235,9 @@ def dismiss_notifications(page) -> int:
     """Close viser's toasts (e.g. "software WebGL rendering") so a screenshot shows the
     scene; returns how many were closed."""
     buttons = page.frame_locator("#view").locator(".mantine-Notification-root button")
-    n = buttons.count()
-    for i in reversed(range(n)):
-        buttons.nth(i).click()
-    return n
+    shown = [
+        b for b in (buttons.nth(i) for i in reversed(range(buttons.count()))) if b.is_visible()
+    ]  # (the page hides the software-WebGL one itself)
+    for b in shown:
+        b.click()
+    return len(shown)

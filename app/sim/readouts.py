@@ -85,6 +85,7 @@ class Readouts:
             return {
                 **stats,
                 "realtime_factor": 0.0 if self.paused else float(self.realtime_factor),
+                "controller": self.cfg.controller,
                 "sim_speed": self.cfg.sim_speed,
                 "paused": self.paused,
                 "steps": self.total_steps,

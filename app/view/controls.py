@@ -39,7 +39,7 @@ def _on(v, handle, make_patch) -> None:
     @handle.on_update
     def _(_event) -> None:
         if not v._syncing:
-            v._apply(make_patch(handle.value))
+            v._apply(make_patch(handle.value), handle)
 
 
 def add_agent_tab(v, gui, cfg: LiveCfg) -> None:
@@ -68,22 +68,35 @@ def add_network_tab(v, gui, cfg: LiveCfg) -> None:
         "State delay", (*DELAY_PRESETS, "custom"), initial_value=cfg.delay_preset,
         hint=preset_hint(),
     )  # fmt: skip
-    top = int(MAX_DELAY_MS)
-    v.delay_range = gui.add_multi_slider(
-        "State delay (ms)", 0, top, 5, v._slider_range(cfg), min_range=0,
-        marks=tuple((x, f"{x}") for x in range(0, top + 1, top // 4)),
-        hint="a uniform per-packet delay U(min, max) ms; the readout shows the values",
-    )  # fmt: skip
+    # The uniform delay's two ends, each a slider with its number box (typed, or the arrow
+    # keys): a range slider showed neither number and took no keys.
+    lo, hi = v._slider_range(cfg)
+    hint = "a uniform per-packet delay U(min, max) ms (the preset becomes custom)"
+    v.delay_min = gui.add_slider("Delay min (ms)", 0, MAX_DELAY_MS, 5, lo, hint=hint)
+    v.delay_max = gui.add_slider("Delay max (ms)", 0, MAX_DELAY_MS, 5, hi, hint=hint)
     v.obs_delay = gui.add_slider("Obs. delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.obs_delay_ms)
     v.action_delay = gui.add_slider(
         "Action delay (ms)", 0.0, MAX_DELAY_MS, 4.0, cfg.loop.action_delay_ms
     )
     v.loss = gui.add_slider("Packet loss", 0.0, 0.95, 0.01, cfg.loop.loss)
     _on(v, v.delay_preset, v._preset_patch)
-    _on(v, v.delay_range, lambda x: {"state_delay_ms": [float(x[0]), float(x[1])]})
+    _on(v, v.delay_min, lambda x: _delay_ends(v, "min", x))
+    _on(v, v.delay_max, lambda x: _delay_ends(v, "max", x))
     _on(v, v.obs_delay, lambda x: {"obs_delay_ms": float(x)})
     _on(v, v.action_delay, lambda x: {"action_delay_ms": float(x)})
     _on(v, v.loss, lambda x: {"loss": float(x)})
+
+
+def _delay_ends(v, end: str, x: float) -> dict:
+    """The uniform delay with one end moved. An end past the other is not applied (said in
+    the readout): the box sends each keystroke, and "3" on the way to a max of "300" would
+    otherwise have pulled the min down to 3."""
+    lo, hi = (x, v.delay_max.value) if end == "min" else (v.delay_min.value, x)
+    if lo > hi:
+        v._error_msg = (f"Delay {end} {x:g} ms: the min would be above the max ({lo:g} > "
+                        f"{hi:g} ms), not applied")  # fmt: skip
+        return {}
+    return {"state_delay_ms": [float(lo), float(hi)]}
 
 
 def add_leader_tab(v, gui, cfg: LiveCfg) -> None:

@@ -38,6 +38,8 @@ LEGEND = (
 )
 """The view's legend: every colour drawn in the scene (the charts have their own)."""
 TORQUES_OFF = 'Turn on "Show torques" in the View tab.'
+TORQUE_TABLES = "This step's torques, per joint"
+"""The Torques tab's folder of tables (the nominal torque, the residual and its parts)."""
 
 
 class ViewerGui:
@@ -76,8 +78,11 @@ class ViewerGui:
         with self.charts.add_tab("A/B"):
             self.ab_chart = ABChart(gui)
         with self.charts.add_tab("Torques"):  # its own tab: the bars push no chart down
-            self.torques = gui.add_markdown(TORQUES_OFF)
+            # The line and the two charts first; the per-joint tables (13 rows) in a folder
+            # closed at first: open, the tab needed scrolling at 1280 x 800 and 1920 x 1080.
             self.residual_charts = ResidualCharts(gui)
+            with gui.add_folder(TORQUE_TABLES, expand_by_default=False):
+                self.torques = gui.add_markdown(TORQUES_OFF)
         with self.charts.add_tab("Delay"):
             self.network_text = gui.add_markdown("")
             self.age_histogram = AgeHistogramChart(gui)
@@ -98,7 +103,7 @@ class ViewerGui:
 
     def _preset_patch(self, preset: str) -> dict:
         if preset == "custom":
-            lo, hi = self.delay_range.value
+            lo, hi = self.delay_min.value, self.delay_max.value
             return {"state_delay_ms": [float(lo), float(hi)]}
         return {"delay": preset}
 
@@ -106,8 +111,11 @@ class ViewerGui:
         if not self._syncing and bool(box.value) != self.runner.view[key]:
             self.runner.set_view({key: bool(box.value)})
 
-    def _apply(self, patch: dict) -> None:
-        """A change from a control: applied, or refused and the control put back."""
+    def _apply(self, patch: dict, handle=None) -> None:
+        """A change from a control (``handle``): applied, or refused and the control put
+        back."""
+        if not patch:
+            return  # (nothing to apply; the control said why in the readout)
         cur = self.runner.cfg
         if "state_delay_ms" in patch and cur.state_delay_ms is not None:
             if tuple(patch["state_delay_ms"]) == tuple(cur.state_delay_ms):
@@ -115,9 +123,30 @@ class ViewerGui:
         try:
             self.runner.apply(patch)
             self._error_msg = ""
+            if id(handle) in self._put_back:
+                self._put_back.discard(id(handle))
+                self._echo(handle)
         except ValueError as e:
             self._error_msg = str(e)
             self._sync_gui(self.runner.cfg)  # put the refused control back
+            if handle is not None:
+                self._put_back.add(id(handle))
+
+    def _echo(self, handle) -> None:
+        """Send ``handle``'s value to the page again. A box refused a typed value (loss "2"),
+        the server put the old one back, and the box clamped the text on leaving (0.95),
+        which the server took: the put-back, still on its way, then overwrote the box, which
+        showed 0 while the loop ran at 0.95. Viser sends only a changed value, so the value
+        goes out twice, the second time the one in force."""
+        value = handle.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return  # (only the number boxes clamp what they were given)
+        self._syncing = True
+        try:
+            handle.value = value + 1
+            handle.value = value
+        finally:
+            self._syncing = False
 
     def _lay_out(self, window_px: list[int] | None) -> None:
         """The charts and their panel sized for the browser window the page reported."""
@@ -142,7 +171,7 @@ class ViewerGui:
             self.compare.value = cfg.compare or COMPARE_OFF
             self.delay_preset.value = cfg.delay_preset
             if cfg.state_delay_ms is not None:
-                self.delay_range.value = self._slider_range(cfg)
+                self.delay_min.value, self.delay_max.value = self._slider_range(cfg)
             self.obs_delay.value = cfg.loop.obs_delay_ms
             self.action_delay.value = cfg.loop.action_delay_ms
             self.loss.value = cfg.loop.loss

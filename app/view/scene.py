@@ -147,7 +147,7 @@ def trail_segments(points_m) -> np.ndarray:
 
 
 def slider_range(state_delay_ms: tuple[float, float] | None, max_ms: float) -> tuple[int, int]:
-    """A [min, max] delay as the range slider's whole milliseconds, within its scale."""
+    """A [min, max] delay as the delay sliders' whole milliseconds, within their scale."""
     r = state_delay_ms or (0.0, 0.0)
     return (int(round(min(r[0], max_ms))), int(round(min(r[1], max_ms))))
 
@@ -175,7 +175,10 @@ def stats_text(metrics: dict, error_m: float, sample_age_ms: float, refused: str
         pace = f"real-time factor {rtf:.2f}"
     replay_t = m.get("replay_t_s")
     clock = f"**t** {m['t']:.1f} s" if replay_t is None else f"**replay t** {replay_t:.1f} s"
-    lines = [f"{clock} · {pace}"]
+    # The controller that drives the follower, named on the first line (in the error line it
+    # wrapped that line in the panel at 1280 x 800 and pushed the lower chart off screen).
+    who = f" · {m['controller']}" if m.get("controller") else ""
+    lines = [f"{clock}{who} · {pace}"]
     if m["mean_error_m"] is not None:
         lines.append(
             f"error (last {m['window_s']:.0f} s): mean {m['mean_error_m'] * 1000:.1f} mm · "

@@ -86,6 +86,9 @@ class Viewer(ViewerGui):
         self.overlay = False
         self._dragging = False
         self._syncing = False
+        self._put_back: set[int] = set()
+        """The controls (their ``id``) whose refused value the server put back
+        (:meth:`_apply`); viser's handles are not hashable."""
         self.pacer = ViewPacer()
         self.lag = ViewLag(self.server)
         self._trail_l: deque = deque(maxlen=int(TRAIL_S * VIEW_HZ))

@@ -76,6 +76,8 @@ BC_SIZE_FILE = "residual_bc_size.pt"
 BC_SCALE_FILE = "residual_bc_scale.pt"
 """The previous shipped student: a multiple of the cancel's friction reading, on the cancel
 of one friction column read on all seven joints."""
+PAPER_FILE = "residual_paper.pt"
+"""``drrl-paper``'s policy (:mod:`drrl_core.training.paper_row`)."""
 
 
 class ResidualAgent(NominalAgent):
@@ -370,3 +372,11 @@ def _drrl_bc_scale(ctx: AgentContext) -> ResidualAgent:
           weights=("estimator.pt", SAC_FILE))  # fmt: skip
 def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
     return _policy_agent("drrl-sac", SAC_FILE, ctx)
+
+
+@register("drrl-paper", "the paper's configuration: the LSTM estimator, the nominal law and a "
+          "SAC residual torque (Eq. 5) with no hand-written cancel, SAC posed as the "
+          "known-answer case, trained on the randomised plants",
+          weights=("estimator.pt", PAPER_FILE))  # fmt: skip
+def _drrl_paper(ctx: AgentContext) -> ResidualAgent:
+    return _policy_agent("drrl-paper", PAPER_FILE, ctx)
