@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drrl_core.controllers.residual import PAPER_FILE
 from drrl_core.controllers.residual_cfg import ResidualCfg
 from drrl_core.controllers.weights import WEIGHTS_DIR
 from drrl_core.policy_io import NumpyPolicy, save_policy
@@ -39,7 +40,7 @@ from drrl_core.training.reward import RewardCfg
 from drrl_core.training.sac import SACCfg, train_sac
 from drrl_core.training.sweep import Trainer
 
-PAPER_POLICY_FILE = WEIGHTS_DIR / "residual_paper.pt"
+PAPER_POLICY_FILE = WEIGHTS_DIR / PAPER_FILE
 
 _KNOWN = KnownAnswerCfg()
 
