@@ -17,6 +17,7 @@ import pytest
 
 from app.devtools import free_port
 from app.devtools.browser import (
+    CAP_WARM_S,
     CHROMIUM_ARGS,
     VIEWPORT,
     cap_fps,
@@ -305,6 +306,9 @@ def test_the_test_page_paints_at_most_its_cap_and_uncapped_at_its_own_rate(page)
     """The module's page is capped at :data:`MAX_FPS` (the suite's time depends on it), and
     ``uncapped`` lifts the cap."""
     wait_for_robots(page)
+    # (a page paints at its own rate for its first seconds: CAP_WARM_S)
+    _wait_for(lambda: view_frame(page).evaluate("() => performance.now()") > 1000 * CAP_WARM_S,
+              timeout_s=2 * CAP_WARM_S)  # fmt: skip
 
     def fps(span_s: float = 4.0) -> float:
         f0, t0 = page_frames(page), time.monotonic()
@@ -355,6 +359,61 @@ def test_the_page_shows_both_robots(page, playground):
         dismiss_notifications(page)
         path = save_screenshot(page, Path(out) / "playground.png")
         assert 10_000 < path.stat().st_size < 500_000
+
+
+def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(
+    page_at_its_own_rate, playground
+):
+    """An arrow and a 400 px pull out of the workspace, with the real mouse on the 3D
+    canvas: the target moves (along the arrow, then clamped to
+    where the leader can go), grabbing it switches the autopilot to drag, the leader follows,
+    and no follower resets in the next 10 s (a long pull put the target behind the base and
+    the follower reset twice a second); the gizmo stays drawn. The hint says what to drag."""
+    # (at the page's own rate throughout: capped, the pull aimed at a gizmo drawn where it
+    # was seconds ago)
+    page = page_at_its_own_rate
+    # Early in the module: the view still has its initial camera, side by side (the
+    # projection below assumes both; a reload to restore them cost 12 s).
+    wait_for_robots(page)
+    dismiss_notifications(page)
+    assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
+    _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
+    # Paused while the mouse finds and pulls the handles: the gizmo holds still and the two
+    # cores draw the view instead of stepping the loop.
+    _api(playground, "POST", "/api/pause", json={"paused": True})
+    try:
+        page.wait_for_timeout(1500)
+        h = _gizmo_handles(page, playground)
+        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        _drag(page, h["x"]["middle"], 60 * h["x"]["dir"])
+        _wait_for(lambda: _api(playground, "GET", "/api/config")["leader_mode"] == "drag", 30)
+        _wait_for(lambda: np.linalg.norm(np.array(_api(playground, "GET", "/api/state")[
+            "target_m"]) - before) > 0.03, 30)  # fmt: skip
+        after = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        # Along the arrow, then clamped into the workspace (where the pull left it, so the
+        # clamp of some pull along x is where the target is).
+        pulls = [clamp_target(before + [dx, 0.0, 0.0]) for dx in np.linspace(0.0, 0.4, 401)]
+        miss = min(np.linalg.norm(after - q) for q in pulls)
+        assert after[0] - before[0] > 0.05 and miss < 0.01, (before, after, miss)
+        # The long pull: the x arrow 400 px back, behind the base.
+        page.wait_for_timeout(1500)
+        h = _gizmo_handles(page, playground)
+        resets = _api(playground, "GET", "/api/state")["divergences"]
+        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
+        _drag(page, h["x"]["middle"], -400 * h["x"]["dir"], steps=20)
+        page.wait_for_timeout(1000)
+    finally:
+        _api(playground, "POST", "/api/pause", json={"paused": False})
+    target = np.array(_api(playground, "GET", "/api/state")["target_m"])
+    # Pulled back toward (and past) the base: held on the workspace's boundary, not refused.
+    assert target[0] < before[0] - 0.15 and workspace_violation(target) == "", (target, before)
+    assert workspace_violation(target, 5e-3) != "", target
+    time.sleep(10.0)
+    s = _api(playground, "GET", "/api/state")
+    assert s["divergences"] == resets, s.get("last_divergence")
+    assert np.linalg.norm(np.array(s["leader"]["ee_m"]) - target) < 0.02
+    _gizmo_handles(page, playground)  # still drawn where the target is
+    _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous"})  # as it was
 
 
 def test_a_delay_chosen_in_the_gui_reaches_the_simulation(page, playground):
@@ -1316,58 +1375,3 @@ def _drag(page, start, offset, steps: int = 12) -> None:
     page.wait_for_timeout(300)
     page.mouse.up()
     page.mouse.move(5, 5)  # off the handle: a hovered handle is drawn in another colour
-
-
-def test_dragging_the_gizmo_with_the_mouse_moves_the_target_and_never_resets(
-    page_at_its_own_rate, playground
-):
-    """An arrow and a 400 px pull out of the workspace, with the real mouse on the 3D
-    canvas: the target moves (along the arrow, then clamped to
-    where the leader can go), grabbing it switches the autopilot to drag, the leader follows,
-    and no follower resets in the next 10 s (a long pull put the target behind the base and
-    the follower reset twice a second); the gizmo stays drawn. The hint says what to drag."""
-    # (at the page's own rate throughout, the reload too: capped, the pull aimed at a gizmo
-    # drawn where it was seconds ago, and after a capped reload found none at all)
-    page = page_at_its_own_rate
-    # The initial camera, side by side, whatever the module's earlier tests did to the view
-    # (the projection below assumes both).
-    page.reload(timeout=60_000)
-    wait_for_robots(page)
-    dismiss_notifications(page)
-    assert "Drag the coloured arrows" in page.locator("#hint").inner_text()
-    _api(playground, "PUT", "/api/config", json={"leader_mode": "lissajous", "compare": None})
-    # Paused while the mouse finds and pulls the handles: the gizmo holds still and the two
-    # cores draw the view instead of stepping the loop.
-    _api(playground, "POST", "/api/pause", json={"paused": True})
-    try:
-        page.wait_for_timeout(1500)
-        h = _gizmo_handles(page, playground)
-        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
-        _drag(page, h["x"]["middle"], 60 * h["x"]["dir"])
-        _wait_for(lambda: _api(playground, "GET", "/api/config")["leader_mode"] == "drag", 30)
-        _wait_for(lambda: np.linalg.norm(np.array(_api(playground, "GET", "/api/state")[
-            "target_m"]) - before) > 0.03, 30)  # fmt: skip
-        after = np.array(_api(playground, "GET", "/api/state")["target_m"])
-        # Along the arrow, then clamped into the workspace (where the pull left it, so the
-        # clamp of some pull along x is where the target is).
-        pulls = [clamp_target(before + [dx, 0.0, 0.0]) for dx in np.linspace(0.0, 0.4, 401)]
-        miss = min(np.linalg.norm(after - q) for q in pulls)
-        assert after[0] - before[0] > 0.05 and miss < 0.01, (before, after, miss)
-        # The long pull: the x arrow 400 px back, behind the base.
-        page.wait_for_timeout(1500)
-        h = _gizmo_handles(page, playground)
-        resets = _api(playground, "GET", "/api/state")["divergences"]
-        before = np.array(_api(playground, "GET", "/api/state")["target_m"])
-        _drag(page, h["x"]["middle"], -400 * h["x"]["dir"], steps=20)
-        page.wait_for_timeout(1000)
-    finally:
-        _api(playground, "POST", "/api/pause", json={"paused": False})
-    target = np.array(_api(playground, "GET", "/api/state")["target_m"])
-    # Pulled back toward (and past) the base: held on the workspace's boundary, not refused.
-    assert target[0] < before[0] - 0.15 and workspace_violation(target) == "", (target, before)
-    assert workspace_violation(target, 5e-3) != "", target
-    time.sleep(10.0)
-    s = _api(playground, "GET", "/api/state")
-    assert s["divergences"] == resets, s.get("last_divergence")
-    assert np.linalg.norm(np.array(s["leader"]["ee_m"]) - target) < 0.02
-    _gizmo_handles(page, playground)  # still drawn where the target is

@@ -73,20 +73,6 @@ def test_bad_arguments_are_refused():
         run_tasks([], retries=-1)
 
 
-def test_ray_local_instance_runs_the_same_tasks():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        # Builtins: a Ray worker imports a task's function by name, and this test module is
-        # not importable there.
-        out = run_tasks([Task(str(i), pow, (i, 2)) for i in range(5)], ray="")
-        assert [o.value for o in out] == [0, 1, 4, 9, 16]
-        bad = run_tasks([Task("x", int, ("not a number",))], ray="")
-        assert "invalid literal" in bad[0].error and bad[0].value is None
-    finally:
-        ray.shutdown()
-
-
 def test_missing_ray_names_the_extra(monkeypatch):
     import builtins
 

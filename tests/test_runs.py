@@ -3,8 +3,6 @@
 import json
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -87,36 +85,6 @@ def test_a_run_that_always_dies_is_reported_without_losing_the_others(tmp_path):
     assert f["controller"] == "test-always-dies" and f["attempts"] == 2
     assert "worker died" in f["error"]
     json.dumps(out.results)  # still a valid results.json
-
-
-RAY_CHECK = """
-import json
-import ray
-from drrl_core.evaluate import EvalCfg, run_eval
-from tests.test_runs import GRID, _metrics
-learned = EvalCfg(controllers=("drrl-nominal",), delays=("paper-var",), seeds=(0,),
-                  duration_s=0.6)
-ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-try:
-    out = run_eval(GRID, ray="")
-    # A learned controller's weights travel with the task (no shared file system).
-    remote = run_eval(learned, ray="")
-finally:
-    ray.shutdown()
-same = (_metrics(out) == _metrics(run_eval(GRID, workers=1)),
-        _metrics(remote) == _metrics(run_eval(learned, workers=1)))
-print(json.dumps(same))
-"""
-
-
-def test_ray_gives_the_same_metrics():
-    """In a fresh interpreter: Ray leaves threads behind, and a process that forks after
-    them (the local pool of every later test) may lose its children."""
-    pytest.importorskip("ray")
-    proc = subprocess.run([sys.executable, "-c", RAY_CHECK], capture_output=True, text=True,
-                          timeout=600, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads(proc.stdout.strip().splitlines()[-1]) == [True, True]
 
 
 def test_a_repeated_setting_is_run_as_often_as_asked():

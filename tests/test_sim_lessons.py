@@ -163,7 +163,8 @@ def test_the_residual_lessons_show_the_torques_their_captions_name():
 
 def test_the_misread_lesson_shows_the_gated_cancel_below_drrls_cancel():
     """On `tilt:3` the adaptive cancel's misreading costs millimetres that the gated cancel
-    does not (the room tables: 12.9 against 5.0 mm over 50 s), from 3 s to 8 s."""
+    does not (the room tables: 12.9 against 5.0 mm over 50 s), from 3 s to 5 s (0.48 of
+    it there, 0.43 from 3 s to 8 s)."""
     import numpy as np
 
     err = {}
@@ -171,7 +172,7 @@ def test_the_misread_lesson_shows_the_gated_cancel_below_drrls_cancel():
         runner = LiveRunner(LiveCfg().patched(lesson("misread").patch(v)))
         runner.step(750)
         e = []
-        for _ in range(50):
+        for _ in range(20):
             runner.step(25)
             e.append(runner.snapshot().record.error_m)
         err[v] = float(np.mean(e))

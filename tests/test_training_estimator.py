@@ -20,6 +20,9 @@ def _tiny(**kw) -> TrainCfg:
         updates=20,
         bank_figure8=1,
         bank_lissajous=1,
+        bank_circle=0,  # (the operator families' defaults solve 48 paths more: 14 s a bank)
+        bank_reaches=0,
+        bank_spline=0,
         bank_duration_s=0.8,
         streams=3,
         refresh_every=5,
@@ -194,7 +197,10 @@ def test_the_edge_reference_has_the_evaluation_curves_speed_and_not_its_path():
 def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
     """Known answer: the read-loss network (results/estimator/training-read-loss/seed8) read
     22-37 % worse than the shipped one on the main table while the three validation
-    references ranked it 2.5 % better; the edge reference alone must rank it worse."""
+    references ranked it 2.5 % better; the edge reference alone must rank it worse. Over
+    the edge path's first 4 s (the shipped network reads 0.80 of the other's error there,
+    0.795 over the cpu preset's 8 s: half the time, the same margin)."""
+    import dataclasses
     from pathlib import Path
 
     from drrl_core import ik
@@ -209,7 +215,7 @@ def test_the_edge_validation_ranks_two_networks_as_the_main_table_does():
         validate,
     )
 
-    cfg = PRESETS["cpu"]
+    cfg = dataclasses.replace(PRESETS["cpu"], val_duration_s=4.0)
     ref = edge_lissajous(np.random.default_rng([EDGE_SEED, 0x13]))  # as validation_paths does
     steps = steps_of(cfg.val_duration_s) + LOOKAHEAD_STEPS
     edge = [(EDGE_REF, ik.solve_path(ref, steps, CONTROL_PERIOD_S, ik.LeaderIK()))]

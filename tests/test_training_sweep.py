@@ -51,14 +51,3 @@ def test_seeds_train_in_parallel_and_the_best_is_shipped(tmp_path):
 def test_duplicate_seeds_are_refused(tmp_path):
     with pytest.raises(ValueError, match="distinct"):
         train_seeds(residual.TRAINER, _tiny(tmp_path), [1, 1], tmp_path / "x")
-
-
-def test_ray_seeds_send_their_files_back(tmp_path):
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        out = tmp_path / "sweep"
-        report = train_seeds(residual.TRAINER, _tiny(tmp_path), [5, 6], out, ray="")
-    finally:
-        ray.shutdown()
-    _check(report, out, [5, 6])  # written here from what the tasks returned

@@ -37,39 +37,57 @@ GL_WATCH_JS = """window.addEventListener('webglcontextlost',
                    requestAnimationFrame(tick); })();"""
 """In every frame of the page: counts lost WebGL contexts (:func:`gl_contexts_lost`) and
 painted animation frames (:func:`page_frames`)."""
-FPS_CAP_JS = """(fps) => {
+CAP_WARM_S = 10.0
+"""A capped page paints at its own rate for its document's first seconds (viser's client,
+loaded at the cap, settled on a washed-out scene: :data:`FPS_CAP_JS`)."""
+
+FPS_CAP_JS = """(fps, WARM_MS) => {
   // requestAnimationFrame's callbacks run at most window.__drrlMaxFps times a second (0: no
-  // cap): the frames between are skipped, each callback asked again for the next one
-  // (cancel still cancels it).
+  // cap): the frames between are skipped (cancel still cancels a callback).
   // (uncapped() keeps its choice across a reload in the tab's session storage)
   let kept = null;
   try { kept = sessionStorage.getItem("drrlMaxFps"); } catch (e) { /* an opaque origin */ }
   window.__drrlCapFps = fps;
   window.__drrlMaxFps = kept === null ? fps : Number(kept);
   const raf = window.requestAnimationFrame.bind(window);
-  const caf = window.cancelAnimationFrame.bind(window);
-  const inner = new Map();
-  let open = -1e9, next = 1;
+  // Between allowed frames the callbacks wait on one timer, not on the next frame: a frame
+  // asked for at every vsync kept Chromium's compositor (its GPU process) ticking at 60 Hz,
+  // 0.55 of a core at 1 frame a second, 0.38 on the timer. They run together, in one frame.
+  const waiting = new Map();
+  let open = -1e9, next = 1, frame = null, timer = null;
+  const flush = (t) => {
+    frame = null;
+    // Uncapped for a document's first WARM_MS: viser's client, loaded at 0.5-1 frames a
+    // second, settled on a washed-out scene for the page's life (the robots' colours
+    // faded below the tests' thresholds: 4 of them failed in one run, from the first on).
+    const cap = t < WARM_MS ? 0 : window.__drrlMaxFps;
+    const wait = cap > 0 ? open + 1000 / cap - 2 - t : 0;  // (timestamps jitter by 1 ms)
+    if (wait > 0) {
+      timer = setTimeout(() => { timer = null; frame = raf(flush); }, wait);
+      return;
+    }
+    open = t;
+    const due = [...waiting.values()];
+    waiting.clear();
+    for (const cb of due) {
+      try { cb(t); } catch (e) { setTimeout(() => { throw e; }); }
+    }
+  };
   window.requestAnimationFrame = (cb) => {
     const id = next++;
-    const run = (t) => {
-      const cap = window.__drrlMaxFps;
-      // (a frame's timestamps jitter by a millisecond)
-      if (!(cap > 0) || t === open || t - open >= 1000 / cap - 2) {
-        open = t; inner.delete(id); cb(t);
-      } else inner.set(id, raf(run));
-    };
-    inner.set(id, raf(run));
+    waiting.set(id, cb);
+    if (frame === null && timer === null) frame = raf(flush);
     return id;
   };
-  window.cancelAnimationFrame = (id) => {
-    if (inner.has(id)) { caf(inner.get(id)); inner.delete(id); }
-  };
+  window.cancelAnimationFrame = (id) => { waiting.delete(id); };
 }"""
 """Caps a page's painting rate (the tests'). Chromium's software renderer otherwise paints
 as often as a core allows, and viser's client applies the server's messages in those same
 frames: the page's scripts, the server and the tests wait behind the paint. A person's
-browser is left alone."""
+browser is left alone. Measured with the playground's server and one capped page, idle, 2
+cores: the server's simulation, Chromium's renderer and its GPU process 0.62 + 0.16 + 0.55
+cores when a skipped frame was asked for again at every vsync; 0.49 + 0.12 + 0.38 on the
+timer."""
 VIEWPORT = {"width": 1280, "height": 900}
 GUI_PANEL_PX = 360
 """Viser's control panel, docked on the right (with a margin)."""
@@ -80,7 +98,7 @@ CHARTS_PANEL_PX = gui.CHARTS_PANEL_PX + 20
 def cap_fps(target, max_fps: float) -> None:
     """Every page a Playwright page or browser context ``target`` loads from now on (their
     iframes too) paints at most ``max_fps`` frames a second (:data:`FPS_CAP_JS`)."""
-    target.add_init_script(f"({FPS_CAP_JS})({float(max_fps)});")
+    target.add_init_script(f"({FPS_CAP_JS})({float(max_fps)}, {1000 * CAP_WARM_S});")
 
 
 def chromium_path() -> str | None:
