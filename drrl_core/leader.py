@@ -16,6 +16,12 @@ from drrl_core import panda
 from drrl_core.ik import LeaderIK, LeaderPath
 from drrl_core.timing import CONTROL_PERIOD_S
 
+REST_SOLVES_KEPT = 16
+"""Rest configurations :class:`LiveLeader` remembers (each a 200-iteration IK solve, 35 ms:
+the playground builds a new loop, and so a leader, at every change of its network or
+controller, two solves a build, and its load test changes the config 10 times a second)."""
+_rest_solves: dict[tuple, np.ndarray] = {}
+
 
 class LeaderSource(Protocol):
     def reset(self) -> None:
@@ -84,9 +90,21 @@ class LiveLeader:
         self.reset()
 
     def reset(self, q0: np.ndarray | None = None) -> None:
-        self.ik.reset(q0)
-        x0 = self.target_fn(0.0)
-        q = self.ik.solve(x0, iterations=200)
+        x0 = np.asarray(self.target_fn(0.0), float)
+        # The solve is deterministic from (start, target, IK settings): a remembered one is
+        # the same configuration to the bit.
+        key = (None if q0 is None else np.asarray(q0, float).tobytes(), x0.tobytes(),
+               self.ik.cfg)  # fmt: skip
+        q = _rest_solves.get(key)
+        if q is None:
+            self.ik.reset(q0)
+            q = self.ik.solve(x0, iterations=200)
+            if len(_rest_solves) >= REST_SOLVES_KEPT:
+                _rest_solves.pop(next(iter(_rest_solves)))
+            _rest_solves[key] = q.copy()
+        else:
+            self.ik.reset(q)
+            q = self.ik.q
         self._q = np.tile(q, (self.n, 1))
         self._x = np.tile(self.ik.tcp_position(), (self.n, 1))
         self._solved = self.lookahead  # steps 0..lookahead are at rest in q
