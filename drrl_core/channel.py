@@ -272,6 +272,22 @@ class StateChannel:
         self.step_index = 0
         self.last_packet: Packet | None = None
 
+    def retune(self, cfg: ChannelCfg) -> None:
+        """New network conditions mid-run: the packets sent from the next step on follow
+        ``cfg``'s delay, loss and receiver; under ``newest`` the ones in flight keep their
+        arrival while the receiver stays (a switch of receiver carries none over). The
+        agent's held sample stays. The period, the history and the faults cannot change here
+        (``ValueError``)."""
+        kept = ("period_s", "history_steps", "faults")
+        if any(getattr(cfg, f) != getattr(self.cfg, f) for f in kept):
+            raise ValueError(f"a retune changes the delay, loss and receiver only, not {kept}")
+        if cfg.receiver != self.cfg.receiver:
+            self._arrivals[:] = -(10**9)
+        if cfg.delay != self.spec:
+            self._packet = 0  # a delay trace starts from its first packet, as on a reset
+        self.cfg, self.spec = cfg, cfg.delay
+        self._draw_pos = len(self._draws)  # the next packet draws from the new conditions
+
     def _next_draw(self) -> tuple[int, bool]:
         if self._draw_pos >= len(self._draws):
             ms = self.spec.sample_ms(self.rng, self._BLOCK, start=self._packet)

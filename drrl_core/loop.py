@@ -38,6 +38,11 @@ DIVERGE_JOINT_MARGIN_RAD = 0.1
 DIVERGE_MEAN_ERROR_M = 1.0
 
 
+RETUNABLE_FIELDS = ("delay", "loss", "receiver")
+"""The :class:`LoopCfg` fields a running loop takes in place (:meth:`TeleopLoop.retune`):
+the network's conditions. Any other field needs a new loop."""
+
+
 @dataclass(frozen=True)
 class LoopCfg:
     """The simulated teleoperation setting (docs/benchmark.md, "The experiment")."""
@@ -88,6 +93,11 @@ class LoopCfg:
                 f"got {self.follower_predictor!r}"
             )
         self.channel_cfg()  # validates the delay spec, the loss and the faults
+
+    def retunable_to(self, new: LoopCfg) -> bool:
+        """Whether a loop running this config takes ``new`` in place (it differs from this
+        one in :data:`RETUNABLE_FIELDS` at most)."""
+        return replace(new, **{f: getattr(self, f) for f in RETUNABLE_FIELDS}) == self
 
     def channel_cfg(self) -> ChannelCfg:
         return ChannelCfg(
@@ -148,6 +158,15 @@ class TeleopLoop:
         """A second follower on this loop's packet stream (A/B), or None."""
         self.compare_record: CompareRecord | None = None
         self.reset(seed=0)
+
+    def retune(self, cfg: LoopCfg) -> None:
+        """New network conditions while running (:meth:`StateChannel.retune`): the follower,
+        the agent and the leader go on as they are. ``ValueError`` for a config that needs
+        a new loop (:meth:`LoopCfg.retunable_to`)."""
+        if not self.cfg.retunable_to(cfg):
+            raise ValueError(f"only {RETUNABLE_FIELDS} change in a running loop")
+        self.channel.retune(cfg.channel_cfg())
+        self.cfg = cfg
 
     def _build_plant(self, params: PlantParams) -> None:
         """The follower's MuJoCo model for ``params`` (rebuilt only when its structure

@@ -189,3 +189,41 @@ def test_a_trace_gives_its_own_frequencies(tmp_path):
     f.write_text("10\n10\n30\n100\n")
     j, p = parse_delay(f"trace:{f}").step_masses(DT)
     assert j.tolist() == [3, 8, 25] and p == pytest.approx([0.5, 0.25, 0.25])
+
+
+@pytest.mark.parametrize("receiver", ["resample", "newest"])
+def test_a_retune_changes_the_packets_sent_from_then_on(receiver):
+    """New network conditions mid-run: every packet sent after the retune follows them;
+    under ``newest`` a packet already in flight still arrives when it was due."""
+    ch = StateChannel(ChannelCfg(delay="constant:100", receiver=receiver))
+    ch.reset(np.zeros(7), seed=0)
+    for k in range(60):
+        ch.step(np.full(7, k, float), np.zeros(7))
+    ch.retune(ChannelCfg(delay="constant:20", receiver=receiver))
+    ages = []
+    for k in range(60, 120):
+        out = ch.step(np.full(7, k, float), np.zeros(7))
+        assert ch.last_packet.arrival_step - ch.last_packet.sent_step == 5
+        ages.append(out.age_steps)
+    assert ages[-1] == 5  # 20 ms
+    if receiver == "newest":
+        # The packets sent at 40-59 (100 ms, arriving at 65-84) came in behind fresher ones:
+        # the agent held the newest it had, never an older one.
+        assert all(a <= 25 for a in ages) and ages[0] == 25
+    with pytest.raises(ValueError, match="period_s"):
+        ch.retune(ChannelCfg(delay="constant:20", receiver=receiver, period_s=0.002))
+
+
+def test_a_retune_takes_the_new_loss_and_receiver():
+    ch = StateChannel(ChannelCfg(delay="constant:200", receiver="newest"))
+    ch.reset(np.zeros(7), seed=0)
+    for k in range(30):
+        ch.step(np.full(7, k, float), np.zeros(7))
+        assert not ch.last_packet.lost
+    ch.retune(ChannelCfg(delay="constant:200", receiver="resample", loss=0.5))
+    lost = []
+    for k in range(30, 430):
+        ch.step(np.full(7, k, float), np.zeros(7))
+        lost.append(ch.last_packet.lost)
+        assert ch.last_packet.arrival_step == k  # resample's packet: this step's draw
+    assert 0.4 < np.mean(lost) < 0.6

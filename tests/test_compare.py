@@ -69,8 +69,10 @@ def test_runner_compare_is_validated_and_does_not_touch_the_main_follower():
         assert s.compare["controller"] == "hold" and s.compare["error_m"] >= 0
         assert r.metrics()["compare_mean_error_m"] is not None
         assert np.isfinite(r.chart_data()[3]).sum() == 50  # the steps it ran
-        # A config change rebuilds both followers; compare stays on.
+        # A network change keeps both followers running; a rebuild keeps compare on.
         r.apply({"delay": "paper-low"})
+        assert r.loop is loop and r.loop.compare.name == "hold"
+        r.apply({"natural_freq_rad_s": 25.0})
         assert r.loop is not loop and r.loop.compare.name == "hold"
         r.apply({"compare": None})
         assert r.loop.compare is None and r.snapshot().compare is None

@@ -79,8 +79,9 @@ def test_exported_csv_in_drrl_eval_gives_the_live_mean_error(runner, tmp_path, c
 
 
 def _record_a_busy_run(runner, steps=(100, 150, 100, 100, 100, 150, 100), reset=True) -> str:
-    """A recording with every kind of event: a compare follower, a drag, a fault, a rebuild
-    and (with ``reset``) a reset; ``steps`` are run before the start and between events."""
+    """A recording with every kind of event: a compare follower, a drag, a fault, a network
+    change, a rebuild and (with ``reset``) a reset; ``steps`` are run before the start and
+    between events."""
     runner.step(steps[0])
     rid = runner.record(True)["id"]
     runner.step(steps[1])
@@ -90,7 +91,8 @@ def _record_a_busy_run(runner, steps=(100, 150, 100, 100, 100, 150, 100), reset=
     runner.step(steps[3])
     runner.inject_fault("burst:0:0.2:0.5")
     runner.step(steps[4])
-    runner.apply({"delay": "paper-high", "speed": 1.5})  # a rebuild
+    runner.apply({"delay": "paper-high", "speed": 1.5})  # the network, retuned in place
+    runner.apply({"natural_freq_rad_s": 25.0})  # a rebuild (new gains)
     runner.step(steps[5])
     if reset:
         runner.reset()
@@ -235,7 +237,7 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     assert body["lookahead_steps"] == 13 and body["events"][0]["cfg"]["compare"] == "hold"
     up = runner.upload_recording(body)
     assert up["id"] not in (rid, body["id"]) and up["id"] == "rec-0002"  # the server's id
-    assert not up["recording"] and up["steps"] == rec.n == 700 and up["events"] == 6
+    assert not up["recording"] and up["steps"] == rec.n == 700 and up["events"] == 7
     assert up["uploaded"] and not rec.summary()["uploaded"]  # the list tells them apart
     assert up["mean_error_m"] == rec.summary()["mean_error_m"]
     loaded = runner.recorder.store.get(up["id"])
@@ -257,14 +259,37 @@ def test_an_uploaded_download_replays_exactly_under_a_new_id(runner):
     runner.replay(None)
 
 
+def test_an_older_download_whose_network_change_rebuilt_loads_and_replays_so(runner, download):
+    """Before the channel was retuned in place, a delay change rebuilt the loop and its
+    event says ``rebuilt: true``; such a file (a download, or one kept in the data folder)
+    still loads, and its replay rebuilds there, as that run did."""
+    import copy
+
+    body = copy.deepcopy(download)
+    assert body["events"][4]["patch"]["delay"] == "paper-high"
+    body["events"][4]["rebuilt"] = True
+    del body["events"][5]  # (the gains' rebuild at the same step)
+    up = runner.upload_recording(body)
+    loaded = runner.recorder.store.get(up["id"])
+    assert loaded.events[4]["rebuilt"] is True
+    runner.replay(up["id"])
+    loop = runner.loop
+    runner.step(loaded.events[4]["step"] + 1)
+    assert runner.loop is not loop  # rebuilt at the network change, as recorded
+    assert runner.cfg.loop.delay.text == "paper-high"
+    runner.replay(None)
+
+
 @pytest.fixture(scope="module")
 def download() -> dict:
-    """A short recording's JSON with a compare follower, a drag, a fault and a rebuild."""
+    """A short recording's JSON with a compare follower, a drag, a fault, a network change
+    and a rebuild."""
     r = LiveRunner()
     rid = _record_a_busy_run(r, steps=(0, 30, 20, 20, 10, 20), reset=False)
     body = _download(r, rid)
     assert [e["kind"] for e in body["events"]] == ["config", "config", "target", "fault",
-                                                   "config"]  # fmt: skip
+                                                   "config", "config"]  # fmt: skip
+    assert [e["rebuilt"] for e in body["events"][4:]] == [False, True]
     return body
 
 
@@ -312,8 +337,8 @@ _DROP = object()
         (_set("events.4.step", 101), "events[4].step 101: expected a step in [0, 100]"),
         (_set("events.3.spec", "outage:x"), "events[3].spec: "),
         (
-            _set("events.4.rebuilt", False),
-            "events[4].rebuilt is false, but the config change it records gives true",
+            _set("events.5.rebuilt", False),
+            "events[5].rebuilt is false, but the config change it records gives true",
         ),
         (
             _set("target_calls.12", lambda c: [c[0], float("nan"), *c[2:]]),

@@ -192,3 +192,20 @@ def test_an_injected_outage_stops_new_samples_for_its_window_then_clears(runner)
     assert runner.metrics()["injected_faults"] == [] and not runner.loop.channel.faults
     with pytest.raises(ValueError, match="unknown fault"):
         runner.inject_fault("meteor:1")
+
+
+def test_a_network_change_goes_on_with_the_run_and_a_gains_change_rebuilds(runner):
+    """The delay, loss and receiver retune the running channel: the follower is not put
+    back at rest, the history and the resets counted stay; other loop fields build a loop."""
+    runner.step(100)
+    loop, follower = runner.loop, runner.loop.data.qpos.copy()
+    held = len(runner.history.ordered()[0])
+    runner.apply({"delay": "constant:60", "loss": 0.1, "receiver": "newest"})
+    assert runner.loop is loop and runner.loop.cfg == runner.cfg.loop
+    assert np.array_equal(runner.loop.data.qpos, follower)
+    runner.step(50)
+    assert runner.loop.channel.cfg.receiver == "newest" and runner.loop.channel.cfg.loss == 0.1
+    assert runner.snapshot().step == 150
+    assert len(runner.history.ordered()[0]) == held + 50  # the charts keep the run's past
+    runner.apply({"natural_freq_rad_s": 25.0})
+    assert runner.loop is not loop

@@ -564,7 +564,9 @@ def test_network_shows_the_held_ages_and_the_packets_and_follows_a_config_change
     edges = h["edges_ms"]
     at_100 = [i for i in range(len(edges) - 1) if edges[i] < 100 < edges[i + 1]]
     assert h["configured"][at_100[0]] == pytest.approx(1.0)
-    assert h["held"][at_100[0]] > 0.9  # the rest: the first 100 ms after the rebuild
+    # The run goes on (the channel retuned in place): the window holds its 900 steps, the
+    # 300 since the change each 100 ms old, the 600 before it from U(40, 240).
+    assert 300 / 900 <= h["held"][at_100[0]] < 0.5
 
 
 def test_the_page_has_an_icon(client):

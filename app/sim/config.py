@@ -163,9 +163,11 @@ class LiveCfg:
             raise ValueError(f"bad config value: {e}") from None
 
     def needs_new_loop(self, old: LiveCfg) -> bool:
-        """Whether going from ``old`` to this config needs a new loop (channel, delays, gains,
-        controller); the leader's mode and speed and the slow motion change in place."""
-        return self.loop != old.loop or self.controller != old.controller
+        """Whether going from ``old`` to this config needs a new loop (controller, gains, the
+        observation and action delays, plant); the network's delay, loss and receiver
+        (:meth:`TeleopLoop.retune`), the leader's mode and speed and the slow motion change
+        in place."""
+        return self.controller != old.controller or not old.loop.retunable_to(self.loop)
 
     def to_dict(self) -> dict:
         """The flat JSON of ``GET /api/config`` (without ``paused``, the runner's)."""

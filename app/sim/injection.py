@@ -18,7 +18,8 @@ class FaultInjection:
     def inject_fault(self, spec: str) -> dict:
         """A network fault now: ``outage:T:D`` and ``burst:T:D:P`` start T s from now, a
         ``spike:P:MS`` holds until cleared (the specs of ``drrl eval --fault``). It lasts
-        until the loop is rebuilt (a config change or a reset). Raises ``ValueError``."""
+        until the loop is rebuilt (a reset, or a change other than the network's delay, loss
+        and receiver: ``LiveCfg.needs_new_loop``). Raises ``ValueError``."""
         self._refuse_in_replay("faults")
         return self._inject(spec)
 

@@ -172,6 +172,10 @@ def _events_of(events, n: int, cfg: LiveCfg, period_s: float) -> list[dict]:
                 raise ValueError(f"{at}.patch: expected an object, got {_what(e['patch'])}")
             want = {"rebuilt": new.needs_new_loop(prev), "compare_changed":
                     new.compare != prev.compare}  # fmt: skip
+            # A network change rebuilt the loop in recordings made before it was retuned in
+            # place: kept as recorded (the replay rebuilds there, as that run did).
+            if e["rebuilt"] is True and new.loop != prev.loop:
+                want["rebuilt"] = True
             for k, v in want.items():
                 if e[k] is not v:
                     raise ValueError(f"{at}.{k} is {json.dumps(e[k])}, but the config change "

@@ -135,7 +135,9 @@ class ReplayControl:
             cfg = replace(e["cfg"], sim_speed=self.cfg.sim_speed)
             if e["rebuilt"]:
                 self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
-            elif e["compare_changed"]:
+            elif cfg.loop != self.cfg.loop:
+                self.loop.retune(cfg.loop)
+            if not e["rebuilt"] and e["compare_changed"]:
                 self.loop.attach_compare(self._make_compare(cfg))
                 self.compare_resets.run = 0
             self.cfg = cfg

@@ -327,7 +327,9 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
             with self._lock:
                 if rebuild:
                     self._build(new, controller, compare)
-                elif compare_changed:
+                elif new.loop != self.cfg.loop:
+                    self.loop.retune(new.loop)  # the network's conditions: the run goes on
+                if not rebuild and compare_changed:
                     # The compare follower starts at rest on the leader from the next step;
                     # the main one is not touched.
                     self.loop.attach_compare(compare)
