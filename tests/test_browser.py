@@ -905,7 +905,9 @@ def test_the_delay_charts_show_held_ages_and_packets_and_follow_the_gui(page, pl
         d = _charts(page).get(packets)
         return 0 if d is None else sum(v is not None for v in d["data"][3])
 
-    assert in_flight() == 0  # resample: every draw is delivered at its step
+    # resample: every draw is delivered at its step (the chart's 2 s, once past what an
+    # earlier test's newest receiver sent: the channel is retuned in place, the run goes on)
+    _wait_for(lambda: in_flight() == 0, timeout_s=30)
     # The GUI's receiver reaches the simulation, and the charts show what it does: packets
     # in flight, and held samples younger than the per-packet delay.
     _tab(page, "Agent")
@@ -1037,7 +1039,12 @@ def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
     }
     for typed, why in cases.items():
         _type_into(page, loss, typed)
-        _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
+        try:
+            _wait_for(lambda w=why: w in frame.evaluate(NOTE_JS), timeout_s=20)
+        except AssertionError as e:  # which case, and what the page said instead
+            raise AssertionError(f"typed {typed!r}: no note {why!r}; the note: "
+                                 f"{frame.evaluate(NOTE_JS)!r}, the box: "
+                                 f"{loss.input_value()!r}") from e  # fmt: skip
         assert why in page.locator("#refused").inner_text()
 
         # The box shows the value in force (a refused "2" once left it at 0 while the loop
