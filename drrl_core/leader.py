@@ -17,9 +17,10 @@ from drrl_core.ik import LeaderIK, LeaderPath
 from drrl_core.timing import CONTROL_PERIOD_S
 
 REST_SOLVES_KEPT = 16
-"""Rest configurations :class:`LiveLeader` remembers (each a 200-iteration IK solve, 35 ms:
-the playground builds a new loop, and so a leader, at every change of its network or
-controller, two solves a build, and its load test changes the config 10 times a second)."""
+"""Rest configurations :class:`LiveLeader` remembers, each a 200-iteration IK solve: the
+playground builds a new loop, and with it a leader, at each change of its controller, gains,
+observation or action delay or plant, and a build solves the rest twice (the leader made,
+then reset by the loop)."""
 _rest_solves: dict[tuple, np.ndarray] = {}
 
 
