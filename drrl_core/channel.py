@@ -13,7 +13,7 @@ models:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -188,6 +188,11 @@ def delay_steps(delay_ms: np.ndarray | float, period_s: float) -> np.ndarray:
     return np.ceil(np.asarray(delay_ms) / (period_s * 1000.0) - 1e-9).astype(np.int64)
 
 
+RETUNABLE_FIELDS = ("delay", "loss", "receiver")
+"""The network's conditions: the fields a running channel takes in place
+(:meth:`StateChannel.retune`; :class:`~drrl_core.loop.LoopCfg` names them the same)."""
+
+
 @dataclass(frozen=True)
 class ChannelCfg:
     """The leader-to-agent state channel."""
@@ -276,11 +281,13 @@ class StateChannel:
         """New network conditions mid-run: the packets sent from the next step on follow
         ``cfg``'s delay, loss and receiver; under ``newest`` the ones in flight keep their
         arrival while the receiver stays (a switch of receiver carries none over). The
-        agent's held sample stays. The period, the history and the faults cannot change here
-        (``ValueError``)."""
-        kept = ("period_s", "history_steps", "faults")
-        if any(getattr(cfg, f) != getattr(self.cfg, f) for f in kept):
-            raise ValueError(f"a retune changes the delay, loss and receiver only, not {kept}")
+        agent's held sample stays. Only :data:`RETUNABLE_FIELDS` may change (``ValueError``)."""
+        kept = replace(cfg, **{f: getattr(self.cfg, f) for f in RETUNABLE_FIELDS})
+        if kept != self.cfg:
+            bad = [
+                f.name for f in fields(cfg) if getattr(kept, f.name) != getattr(self.cfg, f.name)
+            ]
+            raise ValueError(f"a retune changes {RETUNABLE_FIELDS} only, not {', '.join(bad)}")
         if cfg.receiver != self.cfg.receiver:
             self._arrivals[:] = -(10**9)
         if cfg.delay != self.spec:

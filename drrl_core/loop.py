@@ -20,6 +20,7 @@ import numpy as np
 
 from drrl_core import panda
 from drrl_core.channel import (
+    RETUNABLE_FIELDS,
     ChannelCfg,
     DelayLine,
     DelaySpec,
@@ -36,11 +37,6 @@ from drrl_core.timing import CONTROL_PERIOD_S, PHYSICS_DT_S
 FOLLOWER_PREDICTORS = ("model", "none")
 DIVERGE_JOINT_MARGIN_RAD = 0.1
 DIVERGE_MEAN_ERROR_M = 1.0
-
-
-RETUNABLE_FIELDS = ("delay", "loss", "receiver")
-"""The :class:`LoopCfg` fields a running loop takes in place (:meth:`TeleopLoop.retune`):
-the network's conditions. Any other field needs a new loop."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +92,8 @@ class LoopCfg:
 
     def retunable_to(self, new: LoopCfg) -> bool:
         """Whether a loop running this config takes ``new`` in place (it differs from this
-        one in :data:`RETUNABLE_FIELDS` at most)."""
+        one in the channel's :data:`~drrl_core.channel.RETUNABLE_FIELDS` at most); any other
+        field needs a new loop."""
         return replace(new, **{f: getattr(self, f) for f in RETUNABLE_FIELDS}) == self
 
     def channel_cfg(self) -> ChannelCfg:
