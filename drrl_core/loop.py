@@ -73,21 +73,16 @@ class LoopCfg:
             raise ValueError(f"period_s must be in (0, 0.1] s, got {self.period_s}")
         ratio = self.period_s / self.physics_dt_s
         if self.physics_dt_s > 0.002 or abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(
-                f"physics_dt_s must be at most 2 ms and divide the control period: "
-                f"{self.physics_dt_s}"
-            )
+            msg = "physics_dt_s must be at most 2 ms and divide the control period"
+            raise ValueError(f"{msg}: {self.physics_dt_s}")
         for k in ("obs_delay_ms", "action_delay_ms"):
             v = getattr(self, k)
             if not (math.isfinite(v) and 0 <= v <= 1000):
                 raise ValueError(f"{k} must be in [0, 1000] ms, got {v}")
         if not (math.isfinite(self.natural_freq_rad_s) and self.natural_freq_rad_s > 0):
             raise ValueError(f"natural_freq_rad_s must be > 0, got {self.natural_freq_rad_s}")
-        if self.follower_predictor not in FOLLOWER_PREDICTORS:
-            raise ValueError(
-                f"follower_predictor must be one of {FOLLOWER_PREDICTORS}, "
-                f"got {self.follower_predictor!r}"
-            )
+        if (fp := self.follower_predictor) not in FOLLOWER_PREDICTORS:
+            raise ValueError(f"follower_predictor must be one of {FOLLOWER_PREDICTORS}: {fp!r}")
         self.channel_cfg()  # validates the delay spec, the loss and the faults
 
     def retunable_to(self, new: LoopCfg) -> bool:

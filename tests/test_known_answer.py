@@ -14,6 +14,7 @@ import pytest
 from drrl_core.controllers.residual_cfg import ResidualCfg
 from drrl_core.policy_io import NumpyPolicy, load_policy
 from drrl_core.training import known_answer as ka
+from drrl_core.training.known_answer_report import report
 from drrl_core.training.sac import fold_normalisation
 
 
@@ -109,7 +110,7 @@ def test_a_test_sized_run_writes_its_curve_references_and_a_policy_of_raw_inputs
     pol, _ = load_policy(tmp_path / "seed0" / "best_policy.pt", cfg.residual.obs_dim, 6)
     np.testing.assert_allclose(pol(np.ones(cfg.residual.obs_dim)), 0.0, atol=1e-9)
     assert out["best_gap_closed"] == pytest.approx(0.0, abs=1e-6)
-    res = ka.report([tmp_path / "seed0"], tmp_path / "report")
+    res = report([tmp_path / "seed0"], tmp_path / "report")
     assert res["seeds_meeting_target"] == 0
     assert (tmp_path / "report" / "curves.png").stat().st_size > 1000
     md = (tmp_path / "report" / "results.md").read_text().splitlines()
@@ -241,3 +242,23 @@ def test_a_pulse_along_the_answer_pays_only_after_the_action_delay():
     peak = int(np.argmax(response))
     assert abs(response[0]) < 1e-9 and abs(response[1]) < 0.1 * response[peak], response
     assert 2 <= peak <= 7 and response[peak] > 0.1, response
+
+
+@pytest.mark.parametrize("freeze_at", [None, 40])
+def test_the_observation_statistics_stop_at_the_freeze(tmp_path, freeze_at):
+    """SACCfg.normalize_freeze_steps: the running statistics take no observation after the
+    freeze (one a step, and the first reset's), so that a later diverging episode cannot
+    move every stored transition's inputs; without it they take every step's."""
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    cfg = _small(total_steps=80, net_arch=(16, 16), batch_size=16, learning_starts=16,
+                 buffer_size=1000, validate_every=80, checkpoint_every=80,
+                 normalize_freeze_steps=freeze_at)  # fmt: skip
+    ka.train(cfg, tmp_path, progress=False)
+    count = load_from_pkl(tmp_path / "obs_normalisation.pkl").obs_rms.count
+    assert count == pytest.approx(41 if freeze_at else 81, abs=0.01)
+
+
+def test_a_freeze_without_normalisation_is_refused_by_name():
+    with pytest.raises(ValueError, match="normalize_freeze_steps"):
+        replace(_small().sac, normalize_obs=False, normalize_freeze_steps=10)

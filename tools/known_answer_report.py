@@ -6,7 +6,7 @@
 Each run folder holds the ``known_answer.json`` its training wrote (the references, the
 learning curve on the held-out validation episodes, the best policy's gap closed); the
 folder gets ``results.json``, ``results.md`` (the table ``make readme`` pastes) and
-``curves.png`` (:func:`drrl_core.training.known_answer.report`).
+``curves.png`` (:func:`drrl_core.training.known_answer_report.report`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from drrl_core.training import known_answer
+from drrl_core.training.known_answer_report import report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         )  # (the validation set-up; the residual is the default's)
         cfg = known_answer.KnownAnswerCfg(**{k: saved[k] for k in keep})
         replayed = known_answer.replayed_answer_mm(cfg)
-    res = known_answer.report(args.runs, args.out, replayed)
+    res = report(args.runs, args.out, replayed)
     print(f"{res['seeds_meeting_target']} of {len(args.runs)} seeds closed at least "
           f"{100 * res['target_gap_closed']:.0f} % of the gap: {args.out}/results.md",
           file=sys.stderr)  # fmt: skip

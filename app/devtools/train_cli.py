@@ -141,10 +141,23 @@ def train_residual_parser(sub) -> None:
                    help="sac: store each transition with the state's reward N environment "
                    "steps (decisions) later, when its torque has acted (default: the "
                    "preset's; the known-answer case's 4)")  # fmt: skip
+    p.add_argument("--freeze-obs-norm", type=int, default=None, metavar="N",
+                   help="sac: stop updating the observation's running normalisation after N "
+                   "environment steps (default: the preset's; never)")  # fmt: skip
+    p.add_argument("--gradient-steps", type=int, default=None, metavar="N",
+                   help="sac: critic and actor updates per environment step (default: the "
+                   "preset's; 1)")  # fmt: skip
     p.add_argument("--paper-row", action="store_true",
                    help="instead: drrl-paper, the paper's configuration (no cancel) with SAC "
                    "posed as the known-answer case, on the randomised plants; --ship copies "
                    "it to drrl_core/weights/residual_paper.pt")  # fmt: skip
+    p.add_argument("--action-cost", type=float, default=None, metavar="LAMBDA",
+                   help="known-answer, paper-row: the reward's cost of the correction, "
+                   "-LAMBDA mean(a^2) of its fraction of the bound (default: the mismatch "
+                   "reward's 0.5)")  # fmt: skip
+    p.add_argument("--observe-mismatch", action=argparse.BooleanOptionalAction, default=None,
+                   help="paper-row: also observe the follower-side predictor's innovation "
+                   "and disturbance estimate (default: the paper's observation alone)")  # fmt: skip
     p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
                    help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
                    "no cancel; scored against the exact J^T m g on held-out episodes); with "
@@ -250,11 +263,14 @@ def cmd_known_answer(args, parser) -> int:
 
     given = [f for f, v in (("--init", args.init), ("--stage", args.stage), ("--ship", args.ship),
                             ("--bound-nm", args.bound_nm), ("--plant", args.plant),
-                            ("--rounds", args.rounds)) if v]  # fmt: skip
+                            ("--rounds", args.rounds),
+                            ("--observe-mismatch", args.observe_mismatch is not None))
+             if v]  # fmt: skip
     if given:
         parser.error(f"--known-answer fixes its own set-up: drop {', '.join(given)}")
     try:
         cfg = known_answer.KnownAnswerCfg(case=args.known_answer)
+        cfg = _with_action_cost(cfg, args.action_cost)
         sac = replace(cfg.sac, seed=args.seed, device=args.device)
         cfg = replace(cfg, sac=_sac_budget(sac, args))
     except ValueError as e:
@@ -262,7 +278,9 @@ def cmd_known_answer(args, parser) -> int:
     rc = training(args, parser, known_answer, cfg,
                   lambda: known_answer.train(cfg, args.out, resume=args.resume))  # fmt: skip
     if args.seeds:
-        res = known_answer.report([args.out / f"seed{s}" for s in args.seeds], args.out)
+        from drrl_core.training.known_answer_report import report
+
+        res = report([args.out / f"seed{s}" for s in args.seeds], args.out)
         print(f"{res['seeds_meeting_target']} of {len(args.seeds)} seeds closed at least "
               f"{100 * res['target_gap_closed']:.0f} % of the gap: {args.out}/results.md",
               file=sys.stderr)  # fmt: skip
@@ -281,9 +299,12 @@ def cmd_paper_row(args, parser) -> int:
     if given:
         parser.error(f"--paper-row fixes its own set-up: drop {', '.join(given)}")
     try:
-        cfg = paper_row.PaperRowCfg()
+        cfg = _with_action_cost(paper_row.PaperRowCfg(), args.action_cost)
         if args.plant is not None:
             cfg = replace(cfg, plants=args.plant)
+        if args.observe_mismatch is not None:
+            observe = args.observe_mismatch
+            cfg = replace(cfg, residual=replace(cfg.residual, observe_mismatch=observe))
         sac = replace(cfg.sac, seed=args.seed, device=args.device)
         cfg = replace(cfg, sac=_sac_budget(sac, args))
     except ValueError as e:
@@ -301,6 +322,10 @@ def cmd_train_residual(args, parser) -> int:
         return cmd_paper_row(args, parser)
     if args.known_answer is not None:
         return cmd_known_answer(args, parser)
+    if args.observe_mismatch is not None:
+        parser.error("--observe-mismatch is for --paper-row (the mismatch design observes it)")
+    if args.action_cost is not None:
+        parser.error("--action-cost is for --known-answer and --paper-row")
 
     try:
         init = None
@@ -332,6 +357,17 @@ def cmd_train_residual(args, parser) -> int:
                      lambda: residual.train(cfg, args.out, resume=args.resume))  # fmt: skip
 
 
+def _with_action_cost(cfg, action_cost: float | None):
+    """``cfg`` (a known-answer or paper-row config) with its reward's cost of the action."""
+    from dataclasses import replace
+
+    if action_cost is None:
+        return cfg
+    if not (math.isfinite(action_cost) and action_cost >= 0):
+        raise ValueError(f"--action-cost must be a finite number >= 0, got {action_cost}")
+    return replace(cfg, reward=replace(cfg.reward, lambda_a=action_cost))
+
+
 def _sac_budget(sac, args):
     """A SAC config with the budget flags (``--steps``, ``--max-wall-min``) applied."""
     from dataclasses import replace
@@ -350,6 +386,10 @@ def _sac_budget(sac, args):
         sac = replace(sac, critic_action_zero_init=args.critic_zero_init)
     if getattr(args, "reward_shift", None) is not None:
         sac = replace(sac, reward_shift_steps=args.reward_shift)
+    if getattr(args, "freeze_obs_norm", None) is not None:
+        sac = replace(sac, normalize_freeze_steps=args.freeze_obs_norm)
+    if getattr(args, "gradient_steps", None) is not None:
+        sac = replace(sac, gradient_steps=args.gradient_steps)
     if args.max_wall_min is not None:
         sac = replace(sac, max_wall_s=60.0 * args.max_wall_min)
     return sac

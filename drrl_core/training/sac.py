@@ -40,6 +40,12 @@ class SACCfg:
     """Normalise observations by their running mean and standard deviation (SB3's
     ``VecNormalize``); the exported policy has them folded into its first layer, so it reads
     raw observations as every deployed policy does."""
+    normalize_freeze_steps: int | None = None
+    """Stop updating the running statistics after this many steps (None: they follow every
+    step). SB3 stores raw observations and normalises each batch with the statistics of the
+    moment, so every shift of them moves the inputs of every stored transition, of the
+    critic's target and of the actor at once; the states of a diverging episode shift them
+    most, exactly when the actor has gone wrong."""
     alpha_lr: float = 3e-4
     """Entropy-temperature learning rate (the paper: 3e-4)."""
     alpha_init: float = 1.0
@@ -112,6 +118,11 @@ class SACCfg:
             raise ValueError(f"SACCfg.fixed_alpha must be >= 0: {self.fixed_alpha}")
         if self.freeze_log_std and self.residual_start_log_std is None:
             raise ValueError("SACCfg.freeze_log_std needs residual_start_log_std")
+        if self.normalize_freeze_steps is not None and (
+            not self.normalize_obs or self.normalize_freeze_steps < 1
+        ):
+            raise ValueError("SACCfg.normalize_freeze_steps needs normalize_obs and must be "
+                             f">= 1: {self.normalize_freeze_steps}")  # fmt: skip
         if self.reward_shift_steps < 0:
             raise ValueError(f"SACCfg.reward_shift_steps must be >= 0: {self.reward_shift_steps}")
         if not (0 < self.gamma < 1 and 0 < self.tau <= 1):
@@ -312,10 +323,17 @@ def train_sac(
             return np.asarray(obs, np.float32)
         return np.asarray(env.normalize_obs(np.asarray(obs, np.float32)), np.float32)
 
+    def freeze_normalisation(n: int) -> None:
+        if cfg.normalize_freeze_steps is not None and n >= cfg.normalize_freeze_steps:
+            env.training = False  # VecNormalize's statistics stay as they are from here on
+
+    freeze_normalisation(model.num_timesteps)  # (a resumed run past the freeze)
+
     class Hooks(BaseCallback):
         def _on_step(self) -> bool:
             n = self.model.num_timesteps
             bar.update(1)
+            freeze_normalisation(n)
             if probe is not None and n % probe_every == 0:
                 probe(self.model, normalise)
             if n % cfg.validate_every == 0 or n == cfg.total_steps:
