@@ -35,6 +35,8 @@ def test_a_termination_gives_its_reward_to_the_held_ones_and_a_truncation_drops_
         _add(buf, k)
     _add(buf, 4, done=True)  # a divergence: the actions before it caused it
     assert _stored(buf) == [(0, 30), (1, 40), (2, 40), (3, 40), (4, 40)]
+    # ... and the held ones end there: none bootstraps the penalty a second time.
+    assert buf.dones[: buf.size(), 0].tolist() == [0, 1, 1, 1, 1]
     buf = _buffer(3)
     for k in range(4):
         _add(buf, k)

@@ -73,6 +73,11 @@ CASES = {"payload": "payload:1.0"}
 """Each known-answer case and its plant."""
 TARGET_GAP_CLOSED = 0.8
 """What the issue asks of SAC: 80 % of the gap between zero and the exact answer."""
+DECISION_REWARD = replace(MISMATCH_REWARD, divergence_steps=20)
+"""The mismatch reward with a divergence costing the floor over the decisions' horizon,
+1 / (1 - 0.95) = 20 decisions (``MISMATCH_REWARD`` counts 100: its horizon in control steps at
+gamma 0.99). At 100, a divergence's -2,000 set the scale of the critic's targets against the
+-20 to -60 of a tracking state."""
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,7 @@ class KnownAnswerCfg:
             decision_steps=10,
         )
     )
-    reward: RewardCfg = MISMATCH_REWARD
+    reward: RewardCfg = DECISION_REWARD
     sac: SACCfg = field(
         default_factory=lambda: SACCfg(
             total_steps=200_000,  # decisions; the wall clock ends it first
