@@ -95,6 +95,49 @@ def test_the_weight_follows_a_change_of_regime():
     assert np.all(f.weight < 0.3)
 
 
+class SwitchesAt(Scripted):
+    """A network exact until step ``at`` and 0.01 rad off from then on (or the reverse)."""
+
+    def __init__(self, at: int, exact_first: bool):
+        super().__init__("net", 0.0)
+        self.at, self.exact_first = at, exact_first
+
+    def estimate(self, inp):
+        q, qd = truth(inp.step + inp.lead_steps, True)
+        bias = 0.01 if (inp.step >= self.at) == self.exact_first else 0.0
+        return LeaderEstimate(q + bias, qd + bias, np.zeros(7))
+
+
+def _switch_time_s(cfg: FusionCfg, exact_first: bool) -> float:
+    """Seconds from the network's change (at 6 s, the Kalman arm 0.004 rad off throughout)
+    until the fused position weight has followed the right arm (below 0.1, or above 0.9)."""
+    at = 1500
+    base = Scripted("base", 0.004)
+    base.moving = True
+    f = InnovationFusion(base, SwitchesAt(at, exact_first), cfg)
+    f.reset(np.zeros(7))
+    for k in range(at + 750):
+        j = max(k - DELAY, -1)
+        f.estimate(EstimatorInput(k, Received(*truth(j, True), j, k - j, True), LEAD))
+        if k == at - 1:
+            assert (f.weight[0] > 0.99) if exact_first else (f.weight[0] < 0.01)
+        followed = (f.weight[0] < 0.1) if exact_first else (f.weight[0] > 0.9)
+        if k >= at and followed:
+            return (k - at) * 0.004
+    return float("inf")
+
+
+@pytest.mark.parametrize("exact_first", [True, False], ids=["goes-wrong", "comes-right"])
+def test_the_selecting_fusion_follows_the_exact_arm_within_half_a_second(exact_first):
+    """The issue's known answer: one arm exact, the other off, and then the other way round.
+    The first evidence reaches the fusion 0.17 s after the change (the samples' 120 ms delay
+    and the 52 ms lead); with the selection (0.1 s) the weight has followed within 0.5 s,
+    where the least-squares weight alone takes over a second or does not follow in 3 s."""
+    fast = _switch_time_s(FusionCfg(select_memory_s=0.1), exact_first)
+    slow = _switch_time_s(FusionCfg(), exact_first)
+    assert fast <= 0.5 and slow > 1.0, (fast, slow)
+
+
 def test_a_zero_threshold_is_the_plain_least_squares_weight():
     f = InnovationFusion(Scripted("base", 0.01), Scripted("net", 0.0), FusionCfg(threshold=0.0))
     f.reset(np.zeros(7))
@@ -124,6 +167,7 @@ def test_velocities_get_weight_only_where_positions_do():
         ({"agree_rad": float("nan")}, "agree_rad"),
         ({"ring_steps": 1}, "ring_steps"),
         ({"threshold": 0.5}, "threshold"),
+        ({"select_memory_s": 0.0}, "select_memory_s"),
     ],  # fmt: skip
 )
 def test_bad_config_names_the_field(kw, field):

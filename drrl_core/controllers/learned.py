@@ -14,6 +14,8 @@ has (a leader at rest, a slow path).
 - ``drrl-nominal-unblended``: ``drrl-nominal`` whose network re-anchors reach the law as steps.
 - ``drrl-nominal-ff``: ``drrl-nominal`` whose law feeds the identified Coulomb friction
   forward: the strongest hand-written rival of the residual (the mismatch issue).
+- ``drrl-nominal-select``: ``drrl-nominal`` whose fusion follows the best-predicting of its
+  least-squares weight, the Kalman filter and the network over the last 0.1 s of samples.
 
 The shipped weights (``drrl_core/weights/estimator.pt``) are loaded once per process
 (:mod:`drrl_core.controllers.weights`); the training code swaps in the network being trained
@@ -73,15 +75,26 @@ def lstm_estimator(
     return LSTMEstimator(shipped_net(), cfg, name)
 
 
+SELECT_MEMORY_S = 0.1
+"""``drrl-nominal-select``'s selection memory (:attr:`FusionCfg.select_memory_s`): the
+known-answer switch follows the exact arm within 0.21 s of a network gone wrong and 0.42 s
+of one come right (0.17 s of it the samples' delay and the lead), against 1.1 s and never
+within 3 s for the least-squares weight alone (``tests/test_fusion.py``)."""
+
+
 def agent_estimator(
-    ctx: AgentContext, name: str, blend_steps: float = BLEND_STEPS, lead_steps: int | None = None
+    ctx: AgentContext,
+    name: str,
+    blend_steps: float = BLEND_STEPS,
+    lead_steps: int | None = None,
+    fusion: FusionCfg = FusionCfg(),
 ) -> InnovationFusion:
     """The agent's estimator to ``lead_steps`` past now (None: the time the torque acts): the
     Kalman extrapolation corrected by the network as far as its recent innovations earn (the
     estimator issue)."""
     lstm = lstm_estimator(ctx, "lstm", lead_steps, "rollout", blend_steps)
     kalman = KalmanExtrapolator(period_s=ctx.period_s)
-    return InnovationFusion(kalman, lstm, FusionCfg(), name, ctx.period_s)
+    return InnovationFusion(kalman, lstm, fusion, name, ctx.period_s)
 
 
 def _agent(
@@ -91,10 +104,11 @@ def _agent(
     lead_steps: int | None = None,
     blend_steps: float = BLEND_STEPS,
     dyn: ArmDynamics | None = None,
+    fusion: FusionCfg = FusionCfg(),
 ) -> NominalAgent:
     """``mode``: ``fused`` (the agent's estimator) or the network alone (``rollout``, ``hold``)."""
     if mode == "fused":
-        est = agent_estimator(ctx, name, blend_steps, lead_steps)
+        est = agent_estimator(ctx, name, blend_steps, lead_steps, fusion)
     else:
         est = lstm_estimator(ctx, name, lead_steps, mode, blend_steps)
     return NominalAgent(name, est, replace(ctx.nominal, lead_steps=lead_steps), dyn or ctx.dyn())
@@ -141,3 +155,11 @@ def _drrl_nominal_unblended(ctx: AgentContext):
           weights=ESTIMATOR_WEIGHTS)  # fmt: skip
 def _drrl_nominal_ff(ctx: AgentContext):
     return _agent("drrl-nominal-ff", ctx, dyn=ArmDynamics(DynamicsCfg(law_friction=True)))
+
+
+@register("drrl-nominal-select", "drrl-nominal whose fusion follows whichever of its "
+          "least-squares weight, the Kalman filter alone and the network alone predicted the "
+          "last 0.1 s of samples best (a candidate for the agent's estimator)",
+          weights=ESTIMATOR_WEIGHTS)  # fmt: skip
+def _drrl_nominal_select(ctx: AgentContext):
+    return _agent("drrl-nominal-select", ctx, fusion=FusionCfg(select_memory_s=SELECT_MEMORY_S))

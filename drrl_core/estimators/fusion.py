@@ -22,6 +22,17 @@ Kalman filter while the arms agree to within ``agree_rad``, where the ratio says
 
 The weight moves with a time constant of ``memory_s``, so it adds no step to the law.
 
+With ``select_memory_s`` the fusion follows whichever of three candidate weights has
+predicted the latest samples best: the least-squares weight above, 0 (the Kalman filter
+alone) and 1 (the network alone), per (q, qd). At each arrival every candidate is scored by
+the squared error of the fused prediction it gives for that sample, the scores forget with
+``select_memory_s``, and the weight in force is the candidates blended by their inverse
+scores to the fourth (the best dominates; continuous, so no step). The least-squares
+weight's memory must forget the old regime before it moves (its weight reaches 0.9 only
+once the window is nearly all new evidence); a fixed candidate needs no such memory, so a
+network that has just gone wrong, or just come right, is dropped or taken within a
+fraction of a second past the samples' delay (``tests/test_fusion.py`` times both).
+
 How the choices were made (closed loop, 20-30 s, ``drrl-nominal``). First on evaluation
 settings, which docs/estimator.md gives: ``lissajous`` and ``jumps`` (seed 0), the slow circle,
 ``figure8`` seeds 100-101: a weight per joint, or the positions' weight for the velocities
@@ -63,6 +74,10 @@ class FusionCfg:
     """The network's position weight counts only past this, fully past twice it
     (w' = w clip((w - t) / t, 0, 1)): on slow paths the least-squares weight wandered at
     0.05-0.1 and cost 0.3-3 % against the Kalman filter alone."""
+    select_memory_s: float | None = None
+    """Follow, of the least-squares weight, the Kalman filter alone and the network alone,
+    whichever has predicted the samples of about this long (s) best (see the module
+    docstring). None: the least-squares weight alone."""
     ring_steps: int = 512
     """Targets remembered (control periods): longer than any delay that still carries news
     (the estimators' horizon caps are 73-75)."""
@@ -74,6 +89,9 @@ class FusionCfg:
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"FusionCfg.{k} must be a finite number > 0, got {v}")
+        f = self.select_memory_s
+        if f is not None and not (math.isfinite(f) and f > 0):
+            raise ValueError(f"FusionCfg.select_memory_s must be a finite number > 0, got {f}")
         if not (isinstance(self.ring_steps, int) and self.ring_steps >= 2):
             raise ValueError(f"FusionCfg.ring_steps must be an integer >= 2, got {self.ring_steps}")
 
@@ -98,6 +116,7 @@ class InnovationFusion:
         self.cfg = cfg
         self.name = name
         self._lam_per_step = math.exp(-period_s / cfg.memory_s)
+        self._lam_select = math.exp(-period_s / (cfg.select_memory_s or 1.0))
         self._eps = np.array([1.0, 100.0]) * cfg.agree_rad**2
 
     def reset(self, q0: np.ndarray) -> None:
@@ -111,6 +130,10 @@ class InnovationFusion:
         self._ring = np.zeros((r, 2, 2, len(q0)))  # slot, arm (base, correction), (q, qd)
         self._A = np.zeros(2)  # per (q, qd)
         self._B = np.zeros(2)
+        # The candidate weights (least squares, the Kalman filter, the network) per (q, qd),
+        # and each one's recent squared prediction error.
+        self._candidates = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]])
+        self._scores = np.zeros((3, 2))
         self._newest = -1  # send step of the newest sample scored
         self.weight = np.zeros(2)
         """The network's weight now on (positions, velocities); 0: the Kalman filter alone."""
@@ -135,6 +158,19 @@ class InnovationFusion:
             wq *= min(1.0, max(0.0, (wq - t) / t))
         # Velocities only where positions have earned some weight too: on a slow circle the
         # network's qd took w_v 0.35 at w_q = 0 and cost 4 % of tracking error.
+        w_ls = np.array([wq, min(wv, VELOCITY_GATE * wq)])
+        if self.cfg.select_memory_s is None:
+            self.weight = w_ls
+            return
+        # How well each candidate would have predicted this sample (with the weights it
+        # had before the sample): the squared error of its fused prediction, per (q, qd).
+        miss = (y - k)[None] - self._candidates[:, :, None] * d[None]
+        self._scores = self._lam_select**gap * self._scores + np.sum(miss * miss, axis=2)
+        self._candidates[0] = w_ls
+        # The candidates blended by inverse scores to the fourth (the best one dominates
+        # while the blend stays continuous).
+        inv = 1.0 / (self._scores**4 + 1e-120)
+        wq, wv = np.sum(inv * self._candidates, axis=0) / np.sum(inv, axis=0)
         self.weight = np.array([wq, min(wv, VELOCITY_GATE * wq)])
 
     @property
