@@ -255,8 +255,12 @@ def jumps(
     return Reference("jumps", path, params, ramp_s=0.0)
 
 
+HAND_DURATION_S = 120.0
+"""How long a ``hand`` reference's hand moves (then it holds): longer than any trial."""
+
+
 def parse_trajectory(spec: str, seed: int = 0) -> Reference:
-    """``lissajous``, ``figure8`` (drawn from ``seed``), ``jumps`` (drawn from ``seed``),
+    """``lissajous``, ``figure8``, ``jumps`` and ``hand`` (each drawn from ``seed``),
     ``circle:RADIUS_M:HZ``, ``rest:X:Y:Z`` or ``csv:PATH``."""
     name, _, args = spec.partition(":")
     if name == "lissajous" and not args:
@@ -266,6 +270,10 @@ def parse_trajectory(spec: str, seed: int = 0) -> Reference:
         return figure8(np.random.default_rng([seed, 8]))
     if name == "jumps" and not args:
         return jumps(np.random.default_rng([seed, 11]))
+    if name == "hand" and not args:
+        from drrl_core.hand import random_drag  # (hand.py builds on this module)
+
+        return random_drag(np.random.default_rng([seed, 13]), HAND_DURATION_S)
     if name == "circle":
         parts = args.split(":")
         if len(parts) != 2:
@@ -289,6 +297,6 @@ def parse_trajectory(spec: str, seed: int = 0) -> Reference:
     if name == "csv" and args:
         return from_csv(args)
     raise ReferenceError(
-        f"unknown trajectory {spec!r}: use lissajous, figure8, jumps, circle:RADIUS_M:HZ, "
+        f"unknown trajectory {spec!r}: use lissajous, figure8, jumps, hand, circle:RADIUS_M:HZ, "
         "rest:X:Y:Z or csv:PATH"
     )

@@ -116,3 +116,21 @@ def test_the_jumps_box_lies_inside_the_live_workspace():
 
     for corner in product(*references.JUMPS_BOX_M):
         check_target(corner)
+
+
+def test_hand_is_seeded_pauses_and_stays_in_the_drag_box():
+    """``--trajectory hand``: a hand-like drag drawn from the seed, with rests between moves
+    (the family the fused estimator is validated on beside the fast draws)."""
+    from drrl_core.hand import BOX_M
+
+    a, b, c = (parse_trajectory("hand", s) for s in (300, 300, 301))
+    t = np.arange(0.0, 30.0, 0.004)
+    xa = a.position_m(t)
+    np.testing.assert_array_equal(xa, b.position_m(t))
+    assert not np.allclose(xa, c.position_m(t))
+    speed = np.linalg.norm(np.diff(xa, axis=0), axis=1) / 0.004
+    assert 0.05 < speed.max() < 1.0  # a hand's moves, under the operator's 1 m/s limit
+    moved = np.linalg.norm(xa[125:] - xa[:-125], axis=1)  # over each 0.5 s
+    assert np.mean(moved < 0.005) > 0.2 and np.mean(moved > 0.05) > 0.1  # rests and moves
+    box = np.asarray(BOX_M)
+    assert np.all(xa >= box[:, 0] - 0.05) and np.all(xa <= box[:, 1] + 0.05)
