@@ -21,6 +21,12 @@ How SAC is posed here, and why (each a :class:`~drrl_core.training.sac.SACCfg` o
   critic had to carry every bit of the action's effect back through its bootstrap (its
   gradient's cosine with the answer at the first probe, seeds 0-2: +0.87, +0.68 and +0.48
   with the shift, -0.26, -0.14 and +0.04 without);
+- a divergence costs the reward's floor over the decisions' horizon, 20 decisions
+  (:data:`DECISION_REWARD`), and the transitions the shift holds before it end there
+  (:mod:`~drrl_core.training.shifted_buffer`): counted over 100 and bootstrapped from states
+  that held it again, one seed's few divergences set the critic's targets (-2,100 a
+  transition against a tracking decision's -22 at worst) and its actor followed the wrecked
+  gradient to the wrong sign;
 - the critic learns first with the actor still (``actor_burn_in_steps``), then the actor
   moves 100x slower than the critic (``actor_lr`` 3e-6 against 3e-4), around a zero start
   with a fixed exploration of std 0.2 of the bound (``residual_start_log_std``,
