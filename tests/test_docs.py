@@ -122,3 +122,19 @@ def test_the_site_builds_strict_and_offline(tmp_path):
     assert "fonts.googleapis" not in index and "fonts.gstatic" not in index
     for figure in ("results/estimator-horizon/horizon.png", "results/residual-training/stages.png"):
         assert (tmp_path / "s" / figure).is_file(), figure
+
+
+def test_the_candidate_table_is_what_its_runs_and_the_shipped_tables_give():
+    """results/fusion-select/results.md is tools/candidate_table.py's output over its runs and
+    the shipped tables' rows (a rerun of `make eval` that moves a shipped row shows here)."""
+    spec = importlib.util.spec_from_file_location("candidate_table",
+                                                  ROOT / "tools/candidate_table.py")  # fmt: skip
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    folder = ROOT / "results/fusion-select"
+    tables = sorted(p.parent.name for p in folder.glob("*/results.json") if p.parent.name != "hand")
+    got = tool.table("drrl-nominal-select", folder, tables)
+    want = (folder / "results.md").read_text().splitlines()
+    assert sorted(got.splitlines()[2:]) == sorted(want[2:]) and got.splitlines()[0] == want[0]
+    with pytest.raises(ValueError, match="no such results file"):
+        tool.table("drrl-nominal-select", folder, ["hand"])  # (no shipped table of that name)
