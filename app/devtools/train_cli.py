@@ -157,7 +157,8 @@ def train_residual_parser(sub) -> None:
                    "reward's 0.5)")  # fmt: skip
     p.add_argument("--observe-mismatch", action=argparse.BooleanOptionalAction, default=None,
                    help="paper-row: also observe the follower-side predictor's innovation "
-                   "and disturbance estimate (default: the paper's observation alone)")  # fmt: skip
+                   "and disturbance estimate (default: on; --no-observe-mismatch: the "
+                   "paper's observation alone)")  # fmt: skip
     p.add_argument("--known-answer", choices=["payload"], default=None, metavar="CASE",
                    help="instead: the known-answer benchmark of SAC (payload: a 1 kg payload, "
                    "no cancel; scored against the exact J^T m g on held-out episodes); with "

@@ -36,7 +36,7 @@ from drrl_core.training.env import EpisodeCfg, TeleopEnv
 from drrl_core.training.known_answer import KnownAnswerCfg, validation_error_mm
 from drrl_core.training.residual import MISMATCH_BANK, ROOM_TRAINING_PLANTS
 from drrl_core.training.residual_task import ResidualTask
-from drrl_core.training.reward import MISMATCH_REWARD, RewardCfg
+from drrl_core.training.reward import RewardCfg
 from drrl_core.training.sac import SACCfg, train_sac
 from drrl_core.training.sweep import Trainer
 
@@ -50,9 +50,11 @@ class PaperRowCfg:
     """One ``drrl train-residual --paper-row`` run: the known-answer case's residual, reward
     and SAC, on a family of plants."""
 
-    residual: ResidualCfg = _KNOWN.residual
-    reward: RewardCfg = MISMATCH_REWARD
-    """(the shipped run's; the known-answer case now counts a divergence over its decisions)"""
+    residual: ResidualCfg = replace(_KNOWN.residual, observe_mismatch=True)
+    """The known-answer case's residual, also observing the follower-side predictor's
+    innovation and disturbance estimate: with the paper's observation alone SAC learned one
+    average correction for every plant (docs/residual.md)."""
+    reward: RewardCfg = _KNOWN.reward
     sac: SACCfg = field(default_factory=lambda: replace(_KNOWN.sac, max_wall_s=2400.0))
     plants: str = ROOM_TRAINING_PLANTS
     estimator: str = "lstm"
