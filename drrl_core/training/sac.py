@@ -44,8 +44,9 @@ class SACCfg:
     """Stop updating the running statistics after this many steps (None: they follow every
     step). SB3 stores raw observations and normalises each batch with the statistics of the
     moment, so every shift of them moves the inputs of every stored transition, of the
-    critic's target and of the actor at once; the states of a diverging episode shift them
-    most, exactly when the actor has gone wrong."""
+    critic's target and of the actor at once, most when a diverging episode's states come
+    in. (Frozen after the burn-in, the known answer's failing seed failed the same way; its
+    cause was the divergence's penalty: docs/residual.md.)"""
     alpha_lr: float = 3e-4
     """Entropy-temperature learning rate (the paper: 3e-4)."""
     alpha_init: float = 1.0
