@@ -82,8 +82,8 @@ TARGET_GAP_CLOSED = 0.8
 DECISION_REWARD = replace(MISMATCH_REWARD, divergence_steps=20)
 """The mismatch reward with a divergence costing the floor over the decisions' horizon,
 1 / (1 - 0.95) = 20 decisions (``MISMATCH_REWARD`` counts 100: its horizon in control steps at
-gamma 0.99). At 100, a divergence's -2,000 set the scale of the critic's targets against the
--20 to -60 of a tracking state."""
+gamma 0.99). At 100, a divergence's -2,000 set the scale of the critic's targets, where no
+tracking decision's reward in the known answer's buffers was below -22."""
 
 
 @dataclass(frozen=True)
