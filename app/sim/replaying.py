@@ -133,13 +133,10 @@ class ReplayControl:
         kind = e["kind"]
         if kind == "config":
             cfg = replace(e["cfg"], sim_speed=self.cfg.sim_speed)
-            if e["rebuilt"]:
-                self._build(cfg, self._make_controller(cfg), self._make_compare(cfg))
-            elif cfg.loop != self.cfg.loop:
-                self.loop.retune(cfg.loop)
-            if not e["rebuilt"] and e["compare_changed"]:
-                self.loop.attach_compare(self._make_compare(cfg))
-                self.compare_resets.run = 0
+            rebuilt, changed = e["rebuilt"], e["compare_changed"]
+            controller = self._make_controller(cfg) if rebuilt else None
+            compare = self._make_compare(cfg) if rebuilt or changed else None
+            self._change_loop(cfg, rebuilt, changed, controller, compare)
             self.cfg = cfg
             self._notify_pending = True
         elif kind == "reset":

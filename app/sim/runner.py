@@ -204,6 +204,27 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
         self._rtf_marks.clear()
         self._at_rest()
 
+    def _change_loop(
+        self,
+        cfg: LiveCfg,
+        rebuilt: bool,
+        compare_changed: bool,
+        controller: Controller | None,
+        compare: Controller | None,
+    ) -> None:
+        """A config change's effect on the running loop (under ``_lock``), live or replayed:
+        a new loop when ``rebuilt``; otherwise the network retuned in place (the run goes
+        on) and, when the compare controller changed, its follower attached anew at rest on
+        the leader from the next step, the main one untouched."""
+        if rebuilt:
+            self._build(cfg, controller, compare)
+            return
+        if cfg.loop != self.cfg.loop:
+            self.loop.retune(cfg.loop)
+        if compare_changed:
+            self.loop.attach_compare(compare)
+            self.compare_resets.run = 0
+
     def _target_call(self, t_s: float) -> np.ndarray:
         """The leader's target at loop time ``t_s`` (the generator's: drag, autopilot; the
         recorded one in a replay)."""
@@ -325,15 +346,8 @@ class LiveRunner(RealTime, ReplayControl, FaultInjection, Readouts):
             compare_changed = new.compare != self.cfg.compare
             compare = self._make_compare(new) if rebuild or compare_changed else None
             with self._lock:
-                if rebuild:
-                    self._build(new, controller, compare)
-                elif new.loop != self.cfg.loop:
-                    self.loop.retune(new.loop)  # the network's conditions: the run goes on
+                self._change_loop(new, rebuild, compare_changed, controller, compare)
                 if not rebuild and compare_changed:
-                    # The compare follower starts at rest on the leader from the next step;
-                    # the main one is not touched.
-                    self.loop.attach_compare(compare)
-                    self.compare_resets.run = 0
                     self._latest = replace(self._latest, compare=compare_view(self.loop))
                 self.target.mode = new.leader_mode
                 self.target.speed = new.speed
