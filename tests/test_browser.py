@@ -1066,8 +1066,14 @@ def test_refused_gui_input_says_what_and_why(page_at_its_own_rate, playground):
     _wait_for(lambda: _number_box(frame, "Delay min (ms)").input_value() == "200", timeout_s=30)
     assert top.input_value() == "240"
     _type_into(page, top.element_handle(timeout=60_000), "300")
-    _wait_for(lambda: _api(playground, "GET", "/api/config")["state_delay_ms"] == [200, 300],
-              timeout_s=20)  # fmt: skip
+    try:
+        _wait_for(lambda: _api(playground, "GET", "/api/config")["state_delay_ms"] == [200, 300],
+                  timeout_s=20)  # fmt: skip
+    except AssertionError as e:  # what the box, the server and the page held instead
+        cfg = _api(playground, "GET", "/api/config")
+        raise AssertionError(f"typed '300' into the max: the box {top.input_value()!r}, the "
+                             f"delay {cfg['delay']!r} {cfg['state_delay_ms']}, the note "
+                             f"{frame.evaluate(NOTE_JS)!r}") from e  # fmt: skip
     assert _api(playground, "GET", "/api/config")["delay"] == "uniform:200:300"
     _api(playground, "PUT", "/api/config", json={"delay": "paper-var"})
     # What was refused is said for a while, then goes by itself.

@@ -3,6 +3,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -313,6 +314,14 @@ def test_gui_and_api_change_the_same_state(client, runner):
         viewer.delay_min.value = 100  # the next change taken clears what was said
         assert client.get("/api/config").json()["state_delay_ms"] == [100.0, 300.0]
         assert viewer._error_msg == ""
+        # A client's change runs in viser's thread pool while another thread (an API call's
+        # sync) shows the config in the controls: the change is the user's, and applied.
+        viewer._syncing = True  # this thread, mid-sync
+        typed = threading.Thread(target=lambda: setattr(viewer.obs_delay, "value", 40.0))
+        typed.start()
+        typed.join()
+        viewer._syncing = False
+        assert client.get("/api/config").json()["obs_delay_ms"] == 40.0
         viewer.paused_box.value = True
         assert client.get("/api/config").json()["paused"] is True
         client.post("/api/step", json={"n": 30})

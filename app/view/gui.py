@@ -45,6 +45,18 @@ TORQUE_TABLES = "This step's torques, per joint"
 class ViewerGui:
     """The controls and panels of a :class:`~app.view.viewer.Viewer`."""
 
+    @property
+    def _syncing(self) -> bool:
+        """Whether this thread is showing the config in the controls, so that a control's
+        callback is the echo of that, not a user's change. Per thread: viser runs a client's
+        changes in its thread pool, and a flag shared with an API call's sync dropped a
+        change typed meanwhile."""
+        return getattr(self._sync_state, "on", False)
+
+    @_syncing.setter
+    def _syncing(self, on: bool) -> None:
+        self._sync_state.on = on
+
     def _add_gui(self) -> None:
         gui = self.server.gui
         gui.add_markdown(LEGEND)

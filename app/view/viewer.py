@@ -85,7 +85,7 @@ class Viewer(ViewerGui):
         self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
         self.overlay = False
         self._dragging = False
-        self._syncing = False
+        self._sync_state = threading.local()
         self._put_back: set[int] = set()
         """The controls (their ``id``) whose refused value the server put back
         (:meth:`_apply`); viser's handles are not hashable."""
