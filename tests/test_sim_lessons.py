@@ -177,3 +177,24 @@ def test_the_misread_lesson_shows_the_gated_cancel_below_drrls_cancel():
             e.append(runner.snapshot().record.error_m)
         err[v] = float(np.mean(e))
     assert err["B"] < 0.7 * err["A"], err
+
+
+def test_the_learned_lesson_shows_a_learned_torque_and_less_sag():
+    """drrl-paper's learned part acts (the caption: J4 near the payload's +4.3 Nm; the
+    learned-torque table reads +4.30 over 50 s), and the follower sags less than with no
+    residual (22 against 38 mm over 50 s), here from 2 s to 6 s."""
+    import numpy as np
+
+    err, j4 = {}, {}
+    for v in VARIANTS:
+        runner = LiveRunner(LiveCfg().patched(lesson("learned").patch(v)))
+        runner.step(500)
+        e, t4 = [], []
+        for _ in range(40):
+            runner.step(25)
+            snap = runner.snapshot()
+            e.append(snap.record.error_m)
+            t4.append(snap.torque_nm["learned"][3] if "learned" in snap.torque_nm else 0.0)
+        err[v], j4[v] = float(np.mean(e)), float(np.mean(t4))
+    assert j4["A"] == 0.0 and j4["B"] > 2.0, (j4, err)
+    assert err["B"] < 0.8 * err["A"], err

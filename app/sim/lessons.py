@@ -179,6 +179,32 @@ LESSONS: tuple[Lesson, ...] = (
         view={"torques": True},
     ),
     Lesson(
+        "learned",
+        "What the residual learned",
+        (
+            "1 kg at the tool that the agent's model lacks. A: drrl-nominal, no residual: the "
+            "follower sags (38 mm on the paper-row table);",
+            "B: drrl-paper, a SAC residual alone (the paper's design). Show torques, 'learned': "
+            "J4 near the payload's +4.3 Nm, J2 at half its -4.1 (22 mm; the teacher 4.7). It "
+            "learned levels, not their shape, and adds 1-2 Nm on the nominal plant too.",
+        ),
+        _s(
+            "drrl-nominal (no residual)",
+            controller="drrl-nominal",
+            delay="paper-var",
+            plant="payload:1",
+            compare="drrl-paper",
+        ),  # fmt: skip
+        _s(
+            "drrl-paper (a SAC residual alone)",
+            controller="drrl-paper",
+            delay="paper-var",
+            plant="payload:1",
+            compare="drrl-nominal",
+        ),  # fmt: skip
+        view={"torques": True},
+    ),
+    Lesson(
         "misread",
         "A tilted base the cancel misreads",
         (

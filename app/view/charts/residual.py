@@ -35,7 +35,9 @@ def residual_text(controller: str, learned: str, cancel: str) -> str:
         parts.append("its learned part is the zero correction: the shipped residual adds "
                      "nothing (the cancel carries the correction; docs: the residual)")  # fmt: skip
     elif learned == "acts":
-        parts.append("its learned part acts (upper chart)")
+        parts.append("its learned part acts (upper chart: a level held on a joint is a "
+                     "torque the model lacks, such as a payload's weight; what swings with "
+                     "the arm beyond it is the policy's own)")  # fmt: skip
     else:
         parts.append("it has no learned part (upper chart empty)")
     if cancel == "none":
