@@ -69,3 +69,56 @@ def test_on_a_tilted_base_the_gated_cancel_beats_the_adaptive_cancel(lissajous_p
         if name == "drrl-nominal-gated":
             assert np.all(agent.gate.weight[:6] < 0.5)
     assert err["drrl-nominal-gated"] < 0.75 * err["drrl-nominal-adapt"]
+
+
+def test_the_gate_action_is_a_share_of_the_step_to_the_gated_cancel():
+    """``action='gate'``: the share is the action clipped to [0, 1] (a negative action is the
+    adaptive cancel, never past it), times the step, within the bound."""
+    from drrl_core.controllers.residual_cfg import GATE_RESIDUAL
+
+    step = np.array([1.0, -2.0, 0.5, 10.0, 0.2, -0.2])
+    out = GATE_RESIDUAL.residual_nm(np.array([0.5, 1.0, -0.7, 1.0, 2.0, 0.0]), gate_step_nm=step)
+    assert out[:6] == pytest.approx([0.5, -2.0, 0.0, 3.0, 0.2, 0.0])  # J4 at its 3 Nm bound
+    assert out[6] == 0.0 and GATE_RESIDUAL.obs_dim == 18 and GATE_RESIDUAL.act_dim == 6
+    assert GATE_RESIDUAL.action_obs_columns == ()
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="action 'gate' steps from the adaptive cancel"):
+        replace(GATE_RESIDUAL, cancel="dob")
+    with pytest.raises(ValueError, match="observation must be one of"):
+        replace(GATE_RESIDUAL, observation="all")
+
+
+@pytest.mark.slow
+def test_a_share_of_one_is_the_gated_cancel_and_zero_the_adaptive(lissajous_path_10s):
+    """On `tilt:3`, an agent on :data:`GATE_RESIDUAL` whose policy holds a share of 0
+    commands what `drrl-nominal-adapt` does, step for step; a share of 1 tracks as
+    `drrl-nominal-gated` does (within 5 % over 2-8 s: the adaptive cancel's own update sees
+    the step as the learned part, not as cancel, so the two are not identical), a third of
+    the adaptive cancel's error below it."""
+    from drrl_core.controllers.residual import ResidualAgent, agent_dynamics, make_estimator
+    from drrl_core.controllers.residual_cfg import GATE_RESIDUAL
+
+    cfg = LoopCfg(plant="tilt:3", delay="paper-var")
+    err = {}
+    for share, rival in ((0.0, "drrl-nominal-adapt"), (1.0, "drrl-nominal-gated")):
+        ctx = AgentContext.for_loop(cfg)
+        agent = ResidualAgent("gate", make_estimator("lstm", ctx), ctx.nominal,
+                              agent_dynamics(ctx, GATE_RESIDUAL), GATE_RESIDUAL,
+                              lambda _obs, s=share: np.full(6, s))  # fmt: skip
+        other = make_controller(rival, AgentContext.for_loop(cfg))
+        loops = [TeleopLoop(cfg, a, PathLeader(lissajous_path_10s)) for a in (agent, other)]
+        for loop in loops:
+            loop.reset(0)
+        gap, e = 0.0, {share: [], rival: []}
+        for k in range(2000):
+            for name, loop in zip((share, rival), loops, strict=True):
+                r = loop.step()
+                if k >= 500:
+                    e[name].append(r.error_m)
+            gap = max(gap, float(np.max(np.abs(agent.last_residual_nm - other.last_residual_nm))))
+        err.update({k: float(np.mean(v)) for k, v in e.items()})
+        if share == 0.0:
+            assert gap < 1e-9, gap
+    assert abs(err[1.0] - err["drrl-nominal-gated"]) < 0.05 * err["drrl-nominal-gated"], err
+    assert err[1.0] < 0.75 * err[0.0], err

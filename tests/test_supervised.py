@@ -200,3 +200,28 @@ def test_the_plant_scale_label_is_the_friction_error_and_its_gain_the_cancels_re
     assert label == pytest.approx([np.clip(1.0 - theta, -0.95 * gain[0], 0.95 * gain[0])])
     env.agent.adaptive.theta[:] = 0.0  # nothing read: no correction to learn, no weight
     assert teacher_label(env, teacher, 0.95) == (pytest.approx([0.0]), pytest.approx([0.0]))
+
+
+def test_the_gate_label_is_the_teachers_torque_and_its_gain_the_step_to_the_gated_cancel(cfg):
+    """The learned gate's target on `tilt:3`: the teacher's torque minus the adaptive cancel,
+    reachable by gain * tanh within the step (gain: the gated cancel minus the adaptive one)."""
+    from dataclasses import replace
+
+    from drrl_core.controllers.residual_cfg import GATE_RESIDUAL
+    from drrl_core.training.supervised import teacher_label
+
+    episode = replace(cfg.episode, plant="tilt:3")
+    env = TeleopEnv(replace(cfg, residual=GATE_RESIDUAL, episode=episode).task, episode)
+    obs, _ = env.reset(seed=501)
+    assert obs.shape == (18,)
+    teacher = _Teachers()(env)
+    for _ in range(200):
+        env.step(np.zeros(6))
+    step = env.agent.gate_step_nm()
+    want = (teacher.for_agent(env.agent) - env.agent.cancel_nm())[:6]
+    label, gain = teacher_label(env, teacher, 0.95)
+    assert gain == pytest.approx(step) and np.abs(step).max() > 0.1  # the cancels disagree
+    assert label == pytest.approx(np.clip(want, -0.95 * np.abs(step), 0.95 * np.abs(step)))
+    # On the tilt the step points where the teacher does, on the joints it is large on.
+    big = np.abs(step) > 0.2
+    assert np.all(np.sign(step[big]) == np.sign(want[big])), (step, want)

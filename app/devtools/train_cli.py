@@ -111,11 +111,12 @@ def train_residual_parser(sub) -> None:
     p.add_argument(
         "--rounds", type=int, default=None, metavar="N", help="bc: DAgger rounds (default 8)"
     )
-    p.add_argument("--student", choices=["scale", "room"], default="scale",
+    p.add_argument("--student", choices=["scale", "room", "gate"], default="scale",
                    help="bc: scale, a multiple of the adaptive cancel's friction reading on "
-                   "the mismatch plants (the shipped file's, default); room, a torque on the "
-                   "cancel, trained also on tilted bases, perturbed links, ripple and "
-                   "per-joint friction")  # fmt: skip
+                   "the mismatch plants (default); room, a torque on the cancel, trained "
+                   "also on tilted bases, perturbed links, ripple and per-joint friction; "
+                   "gate, per joint the share of the step from the adaptive cancel to the "
+                   "gated one, on the room's family")  # fmt: skip
     p.add_argument("--init", type=Path, default=None, metavar="POLICY",
                    help="sac: fine-tune from this policy file (a bc stage's student): "
                    "critic burn-in, fixed exploration, a trust region toward it")  # fmt: skip

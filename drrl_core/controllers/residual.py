@@ -54,6 +54,7 @@ from drrl_core.controllers.residual_cfg import (  # noqa: F401 (the residual's n
     BASIS_SCALE_PER_NM,
     CANCELS,
     ESTIMATORS,
+    GATE_RESIDUAL,
     LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
     PLANT_ACTION_SPAN,
@@ -119,7 +120,8 @@ class ResidualAgent(NominalAgent):
                                   rcfg.viscous_basis)  # fmt: skip
             ridge = None if rcfg.viscous_prior else AdaptiveCancel.RIDGE
             self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints, ridge)
-        self.gate = PredictionGate(self.horizon_steps) if rcfg.cancel == "gated" else None
+        gated = rcfg.cancel == "gated" or rcfg.action == "gate" or rcfg.observation == "gate"
+        self.gate = PredictionGate(self.horizon_steps) if gated else None
         self.lag_replay = None
         if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
                 and self.horizon_steps >= 1):  # fmt: skip
@@ -190,6 +192,10 @@ class ResidualAgent(NominalAgent):
         return super().nominal_torque(lq, lqd, lqdd, fq, fqd, kp, kd)
 
     def policy_observation(self) -> np.ndarray:
+        if self.rcfg.observation == "gate":
+            return observation([self.gate.weight[:6],
+                                D_HAT_SCALE_PER_NM * self.gate_step_nm(),
+                                D_HAT_SCALE_PER_NM * self.innovation.d_hat_nm[:6]])  # fmt: skip
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
         parts = tracking_features(self.info) + hist
         if self.innovation is not None:
@@ -225,13 +231,23 @@ class ResidualAgent(NominalAgent):
             if self.rcfg.cancel == "adaptive":
                 want = self.adaptive.torque_nm()
             elif self.rcfg.cancel == "gated":
-                a = self.adaptive
-                change = a.torque_nm() - a.basis.filtered.T @ a.theta  # (Y_now - Y_filt) theta
-                want = -self.innovation.d_hat_nm + self.gate.weight * change
+                want = self._gated_nm()
             else:
                 want = -self.innovation.d_hat_nm
             out[:6] = np.clip(want[:6], -cb, cb)
         return out
+
+    def _gated_nm(self) -> np.ndarray:
+        """-d_hat plus the reading's predicted change of it by the gate's weight, per joint."""
+        a = self.adaptive
+        change = a.torque_nm() - a.basis.filtered.T @ a.theta  # (Y_now - Y_filt) theta
+        return -self.innovation.d_hat_nm + self.gate.weight * change
+
+    def gate_step_nm(self) -> np.ndarray:
+        """The gated cancel minus the adaptive one, each within the bound (joints 1-6)."""
+        cb = np.asarray(self.rcfg.cancel_bound_nm)
+        gated = np.clip(self._gated_nm()[:6], -cb, cb)
+        return gated - np.clip(self.adaptive.torque_nm()[:6], -cb, cb)
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         info = self.info
@@ -245,7 +261,8 @@ class ResidualAgent(NominalAgent):
             if np.all(np.isfinite(a)):  # (a non-finite action must not stick in the filter)
                 self._action_f += self._action_decay * (a - self._action_f)
                 action = self._action_f.copy()
-        learned = self.rcfg.residual_nm(action, basis, theta)
+        step = self.gate_step_nm() if self.rcfg.action == "gate" else None
+        learned = self.rcfg.residual_nm(action, basis, theta, step)
         res = learned + self.cancel_nm()
         if not np.all(np.isfinite(res)):
             # A non-finite policy output or estimate: the nominal torque alone.

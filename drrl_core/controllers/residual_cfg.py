@@ -22,8 +22,9 @@ ESTIMATORS = ("lstm", "extrapolate")
 CANCELS = ("dob", "adaptive", "gated")
 BASIS_CANCELS = ("adaptive", "gated")
 """The cancels built on the adaptive cancel's reading."""
-ACTIONS = ("torque", "plant", "plant-scale")
+ACTIONS = ("torque", "plant", "plant-scale", "gate")
 PLANT_ACTIONS = ("plant", "plant-scale")
+OBSERVATIONS = ("full", "gate")
 PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0, 2.0])
 """The ``plant`` action's correction at +-1: 1 kg of payload, 30 % of link mass, twice the
 identified friction (the training plants' spread about what the estimate reads); with the
@@ -121,7 +122,16 @@ class ResidualCfg:
     ``bound_nm``); ``plant``, a correction of the adaptive cancel's plant estimate (payload,
     mass, friction; :data:`PLANT_ACTION_SPAN` at +-1) that the mismatch basis turns into
     torque where the arm will be (then clipped to ``bound_nm``): the physics is built in,
-    the policy learns what the hand-written estimate gets wrong."""
+    the policy learns what the hand-written estimate gets wrong; ``gate``, per joint, the
+    share (the action clipped to [0, 1]) of the step from the adaptive cancel to the gated
+    cancel that the residual adds (within ``bound_nm``): 0 leaves the adaptive cancel, 1
+    is the gated one (:mod:`drrl_core.controllers.prediction_gate`), and the policy learns
+    when which holds."""
+    observation: str = "full"
+    """What the policy observes: ``full``, the tracking features, the follower history and
+    what the ``observe_*`` flags add; ``gate``, per joint on joints 1-6 only the gate's
+    weight w, the step from the adaptive to the gated cancel and the disturbance estimate
+    (18 numbers: what tells a plant the adaptive cancel reads from one it misreads)."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -137,6 +147,15 @@ class ResidualCfg:
             raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        if self.action == "gate" and self.cancel != "adaptive":
+            raise ValueError("action 'gate' steps from the adaptive cancel: set cancel to "
+                             "'adaptive'")  # fmt: skip
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got "
+                             f"{self.observation!r}")  # fmt: skip
+        if self.observation == "gate" and self.cancel not in BASIS_CANCELS:
+            raise ValueError(f"observation 'gate' reads the adaptive cancel's reading: set "
+                             f"cancel to one of {BASIS_CANCELS}")  # fmt: skip
         if self.action in PLANT_ACTIONS and self.cancel not in BASIS_CANCELS:
             raise ValueError(
                 f"action {self.action!r} corrects the adaptive cancel's reading: set cancel "
@@ -174,6 +193,8 @@ class ResidualCfg:
         """The observation's entries that are the agent's own residual actions: the last one
         (the end of the mismatch part) and the mean of those in flight. A critic's prior on
         them is a prior on the action (``SACCfg.critic_action_zero_init``)."""
+        if self.observation == "gate":
+            return ()  # (it observes no action)
         start = 6 * N + 2 * N * self.history_steps
         cols: list[int] = []
         if self.observe_mismatch:
@@ -186,6 +207,8 @@ class ResidualCfg:
 
     @property
     def obs_dim(self) -> int:
+        if self.observation == "gate":
+            return 3 * 6
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
         in_flight = self.act_dim if self.observe_in_flight else 0
         basis = (2 * self.n_basis * 6 + self.n_basis) if self.observe_basis else 0
@@ -206,13 +229,18 @@ class ResidualCfg:
         return action * PLANT_ACTION_SPAN[terms]
 
     def residual_nm(self, action: np.ndarray, basis_nm: np.ndarray | None = None,
-                    theta: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+                    theta: np.ndarray | None = None,
+                    gate_step_nm: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
         """The learned torque of ``action`` (for a plant action, ``basis_nm``: the mismatch
-        basis now, and ``theta``: the adaptive cancel's estimate)."""
+        basis now, and ``theta``: the adaptive cancel's estimate; for ``gate``,
+        ``gate_step_nm``: the gated cancel minus the adaptive one, joints 1-6)."""
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         out = np.zeros(N)
         bound = np.asarray(self.bound_nm)
-        if self.action in PLANT_ACTIONS:
+        if self.action == "gate":
+            share = np.clip(a, 0.0, 1.0)
+            out[:6] = np.clip(share * np.asarray(gate_step_nm)[:6], -bound, bound)
+        elif self.action in PLANT_ACTIONS:
             terms = list(self.plant_terms)
             d_theta = self.plant_correction(a, theta)
             out[:6] = np.clip((basis_nm[terms].T @ d_theta)[:6], -bound, bound)
@@ -266,3 +294,12 @@ represent (a tilted base, perturbed links, a torque ripple): the teacher's torqu
 cancel is 1-1.6 Nm at its 95th percentile on `tilt:3` and under 1 Nm on `links:0.2:1` and
 `ripple:0.3:32`, and it follows minus the disturbance estimate minus the cancel (correlation
 0.95-1.0 per joint on `tilt:3`, 0.6-0.94 on `links:0.2:1`)."""
+GATE_RESIDUAL = replace(LEARNED_RESIDUAL, action="gate", observation="gate",
+                        observe_basis=False, observe_in_flight=False,
+                        bound_nm=(3.0, 3.0, 3.0, 3.0, 1.5, 1.5))  # fmt: skip
+"""The learned gate (``drrl train-residual --student gate``): on top of
+:data:`LEARNED_RESIDUAL`'s adaptive cancel, per joint the share of the step to the gated
+cancel, observing the gate's weight, that step and the disturbance estimate. On a plant the
+basis spans (a payload) the gated cancel's horizon-old base costs 5-13 % against the
+adaptive cancel; on a tilted base or per-link errors the adaptive cancel misreads and costs
+up to 3x (results/room-gated): which one a plant wants is what the policy learns."""

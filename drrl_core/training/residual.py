@@ -28,6 +28,7 @@ from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.residual import (
     BC_FILE,
     ESTIMATORS,
+    GATE_RESIDUAL,
     LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
     SAC_FILE,
@@ -112,11 +113,13 @@ REWARD_SHIFT_STEPS = NominalCfg().action_delay_steps + 1
 
 DESIGNS = ("mismatch", "paper")
 STAGES = ("bc", "sac")
-STUDENTS = ("scale", "room")
+STUDENTS = ("scale", "room", "gate")
 """The supervised student's residual and family: ``scale``, a multiple of the adaptive
 cancel's Coulomb reading (:data:`LEARNED_RESIDUAL`) on :data:`TRAINING_PLANTS` (the shipped
 file's); ``room``, a torque on that cancel (:data:`STUDENT_RESIDUAL`) on
-:data:`ROOM_TRAINING_PLANTS`, for what the cancel's basis cannot represent."""
+:data:`ROOM_TRAINING_PLANTS`, for what the cancel's basis cannot represent; ``gate``, the
+share of the step from that cancel to the gated one, per joint (:data:`GATE_RESIDUAL`), on
+the same family."""
 
 
 @dataclass(frozen=True)
@@ -207,7 +210,7 @@ class ResidualTrainCfg:
             if student == "scale":
                 overrides["residual"] = LEARNED_RESIDUAL
             else:
-                overrides["residual"] = STUDENT_RESIDUAL
+                overrides["residual"] = STUDENT_RESIDUAL if student == "room" else GATE_RESIDUAL
                 if "episode" not in overrides_given:
                     overrides["episode"] = EpisodeCfg(plant=ROOM_TRAINING_PLANTS,
                                                       bank=MISMATCH_BANK)  # fmt: skip

@@ -89,7 +89,8 @@ def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
     (gain 1, within +-``limit``); for a ``plant`` action, the true plant's sizes minus the
     cancel's estimate as a fraction of their span (gain 1); for ``plant-scale``, that error
     in the sizes' own units, and the gain is what an action of 1 adds (the span times the
-    cancel's reading: where nothing is read, the label has no weight)."""
+    cancel's reading: where nothing is read, the label has no weight); for ``gate``, the
+    teacher's torque minus the cancel, and the gain the step to the gated cancel."""
     agent = env.agent
     rcfg = agent.rcfg
     act_dim = rcfg.act_dim
@@ -103,6 +104,12 @@ def teacher_label(env: TeleopEnv, teacher: MismatchTeacher, limit: float):
             return np.clip(err, -reach, reach), gain
         return np.clip(err / PLANT_ACTION_SPAN[terms], -limit, limit), np.ones(act_dim)
     want = teacher.for_agent(agent) - agent.cancel_nm()
+    if rcfg.action == "gate":
+        # The share times the step to the gated cancel should be what the teacher adds:
+        # fitted in torque, so a joint where the two cancels agree carries no weight.
+        step = agent.gate_step_nm()
+        reach = limit * np.abs(step)
+        return np.clip(want[:6], -reach, reach), step
     label = np.clip(want[:act_dim] / np.asarray(rcfg.bound_nm), -limit, limit)
     return label, np.ones(act_dim)
 
