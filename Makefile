@@ -78,6 +78,12 @@ eval: venv
 	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) --out results/room
 	$(VENV)/bin/drrl eval --controller drrl-nominal-adapt drrl-nominal-dob drrl-nominal-gated \
 	  --delay paper-var --seeds 0 1 2 --plant $(ROOM) payload:1.0 friction:2 --out results/room-gated
+	$(VENV)/bin/drrl eval --controller drrl-gate --delay paper-var --seeds 0 1 2 \
+	  --plant $(ROOM) $(filter-out nominal,$(PLANTS)) $(HELDOUT) \
+	  --out results/residual-gate
+	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-adapt drrl-nominal-gated \
+	  drrl-gate drrl-teacher --delay paper-var --seeds 0 1 2 --plant tilt:2:60+links:0.1:7 \
+	  tilt:1.5:200+joint-friction:0.3:5 links:0.15:4+gaz-friction --out results/room-combinations
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-paper drrl drrl-teacher --delay paper-var \
 	  --seeds 0 1 2 --plant nominal payload:1.0 friction:2 tilt:3 --out results/paper-row
 	$(VENV)/bin/drrl eval --controller drrl-nominal drrl-nominal-ff drrl-nominal-dob \

@@ -225,3 +225,22 @@ def test_the_gate_label_is_the_teachers_torque_and_its_gain_the_step_to_the_gate
     # On the tilt the step points where the teacher does, on the joints it is large on.
     big = np.abs(step) > 0.2
     assert np.all(np.sign(step[big]) == np.sign(want[big])), (step, want)
+
+
+def test_a_learned_gate_ships_as_drrl_gates_file_alone(tmp_path):
+    """A gate student's run ships to ``residual_gate.pt`` (``drrl-gate``), never over
+    ``drrl``'s policy."""
+    from drrl_core.controllers.residual_cfg import GATE_RESIDUAL
+    from drrl_core.policy_io import save_policy
+
+    out = tmp_path / "gate"
+    out.mkdir()
+    cfg = ResidualTrainCfg(residual=GATE_RESIDUAL, stage="bc", design="mismatch")
+    (out / "train_config.json").write_text(json.dumps({"stage": "bc", "residual": {
+        "action": cfg.residual.action}}))  # fmt: skip
+    (out / "summary.json").write_text("{}")
+    save_policy(zero_policy(cfg.task.obs_dim, cfg.task.act_dim), out / "best_policy.pt", {})
+    weights = tmp_path / "weights"
+    shipped = ship(out, weights / "residual_policy.pt")
+    assert [p.name for p in shipped] == ["residual_gate.pt"]
+    assert not (weights / "residual_policy.pt").exists()

@@ -32,5 +32,6 @@ __all__ = [
 ]
 
 # The hand-written cancels on the residual's design register after the learned controllers
-# they are built from (``drrl eval --list``'s order).
-from drrl_core.controllers import cancels  # noqa: E402, F401
+# they are built from, and the learned gate between two of them after those (``drrl eval
+# --list``'s order).
+from drrl_core.controllers import cancels, learned_gate  # noqa: E402, F401

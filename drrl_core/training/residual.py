@@ -24,6 +24,7 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from drrl_core.controllers.learned_gate import GATE_FILE
 from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.residual import (
     BC_FILE,
@@ -351,9 +352,14 @@ TRAINER = Trainer("residual", train_seed, _score, higher_is_better=True,
 def ship(out: Path, dest: Path = RESIDUAL_POLICY_FILE) -> list[Path]:
     """Copy the run's best policy (and its .json, with the run's summary and config, and the
     sweep's scores when it was one seed of a sweep) into the package's weights: as ``drrl``'s
-    policy and as its stage's own (``drrl-bc``, ``drrl-sac``)."""
+    policy and as its stage's own (``drrl-bc``, ``drrl-sac``); a learned gate as
+    ``drrl-gate``'s alone."""
     attach = {"run": "summary.json", "train_config": "train_config.json", "sweep": "sweep.json"}
-    stage = json.loads((Path(out) / "train_config.json").read_text()).get("stage", "sac")
+    train_cfg = json.loads((Path(out) / "train_config.json").read_text())
+    if train_cfg.get("residual", {}).get("action") == "gate":
+        # A learned gate is drrl-gate's, not drrl's (drrl_core/controllers/learned_gate.py).
+        return run.ship(out, {"best_policy.pt": dest.with_name(GATE_FILE)}, attach)
+    stage = train_cfg.get("stage", "sac")
     stage_file = dest.with_name(BC_FILE if stage == "bc" else SAC_FILE)
     shipped = run.ship(out, {"best_policy.pt": dest}, attach)
     return shipped + run.ship(out, {"best_policy.pt": stage_file}, attach)
