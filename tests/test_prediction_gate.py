@@ -85,6 +85,8 @@ def test_the_gate_action_is_a_share_of_the_step_to_the_gated_cancel():
 
     with pytest.raises(ValueError, match="action 'gate' steps from the adaptive cancel"):
         replace(GATE_RESIDUAL, cancel="dob")
+    with pytest.raises(ValueError, match="give cancel_bound_nm"):
+        replace(GATE_RESIDUAL, cancel_bound_nm=None)
     with pytest.raises(ValueError, match="observation must be one of"):
         replace(GATE_RESIDUAL, observation="all")
 

@@ -147,9 +147,9 @@ class ResidualCfg:
             raise ValueError(f"action_filter_steps must be >= 0: {self.action_filter_steps}")
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if self.action == "gate" and self.cancel != "adaptive":
+        if self.action == "gate" and (self.cancel != "adaptive" or self.cancel_bound_nm is None):
             raise ValueError("action 'gate' steps from the adaptive cancel: set cancel to "
-                             "'adaptive'")  # fmt: skip
+                             "'adaptive' and give cancel_bound_nm")  # fmt: skip
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got "
                              f"{self.observation!r}")  # fmt: skip
