@@ -153,9 +153,11 @@ class ResidualCfg:
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got "
                              f"{self.observation!r}")  # fmt: skip
-        if self.observation == "gate" and self.cancel not in BASIS_CANCELS:
+        if self.observation == "gate" and (self.cancel not in BASIS_CANCELS
+                                           or self.cancel_bound_nm is None):  # fmt: skip
             raise ValueError(f"observation 'gate' reads the adaptive cancel's reading: set "
-                             f"cancel to one of {BASIS_CANCELS}")  # fmt: skip
+                             f"cancel to one of {BASIS_CANCELS} and give "
+                             f"cancel_bound_nm")  # fmt: skip
         if self.action in PLANT_ACTIONS and self.cancel not in BASIS_CANCELS:
             raise ValueError(
                 f"action {self.action!r} corrects the adaptive cancel's reading: set cancel "
