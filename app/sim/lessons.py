@@ -66,6 +66,13 @@ def _s(label: str, fault: str | None = None, **patch) -> Setting:
     return Setting(label, patch, fault)
 
 
+def _mirrored(label_a: str, a: str, label_b: str, b: str, **scene) -> tuple[Setting, Setting]:
+    """An A/B pair on one scene: each side runs its controller with the other's as the
+    compare follower."""
+    return (_s(label_a, controller=a, compare=b, **scene),
+            _s(label_b, controller=b, compare=a, **scene))  # fmt: skip
+
+
 LESSONS: tuple[Lesson, ...] = (
     Lesson(
         "no-prediction",
@@ -86,8 +93,7 @@ LESSONS: tuple[Lesson, ...] = (
             "Under 200-240 ms, holding the newest sample lags by the whole delay;",
             "the Kalman extrapolation rolls it forward to the time the torque acts (green arm).",
         ),
-        _s("hold", controller="hold", delay="paper-high", compare="extrapolate"),
-        _s("extrapolate", controller="extrapolate", delay="paper-high", compare="hold"),
+        *_mirrored("hold", "hold", "extrapolate", "extrapolate", delay="paper-high"),
         view={"estimate_arm": True, "rollout": True},
     ),
     Lesson(
@@ -137,19 +143,13 @@ LESSONS: tuple[Lesson, ...] = (
             "B: drrl reads the payload's size and feeds its torque forward where the arm will be. "
             "Show torques: 'cancel' carries it; 'learned' is zero (the shipped student is).",
         ),
-        _s(
+        *_mirrored(
             "drrl-nominal-dob (hand-written cancel)",
-            controller="drrl-nominal-dob",
-            delay="paper-var",
-            plant="payload:1",
-            compare="drrl",
-        ),  # fmt: skip
-        _s(
+            "drrl-nominal-dob",
             "drrl (adaptive cancel + learned residual)",
-            controller="drrl",
+            "drrl",
             delay="paper-var",
             plant="payload:1",
-            compare="drrl-nominal-dob",
         ),  # fmt: skip
         view={"torques": True},
     ),
@@ -162,19 +162,13 @@ LESSONS: tuple[Lesson, ...] = (
             "B: drrl reads the Coulomb and the viscous friction apart and feeds both forward. "
             "Show torques: 'cancel' carries the correction; 'learned' is zero.",
         ),
-        _s(
+        *_mirrored(
             "drrl-nominal-ff (the model's friction fed forward)",
-            controller="drrl-nominal-ff",
-            delay="paper-var",
-            plant="friction:2",
-            compare="drrl",
-        ),  # fmt: skip
-        _s(
+            "drrl-nominal-ff",
             "drrl (adaptive cancel + learned residual)",
-            controller="drrl",
+            "drrl",
             delay="paper-var",
             plant="friction:2",
-            compare="drrl-nominal-ff",
         ),  # fmt: skip
         view={"torques": True},
     ),
@@ -188,19 +182,13 @@ LESSONS: tuple[Lesson, ...] = (
             "J4 near the payload's +4.3 Nm, J2 at half its -4.1 (22 mm; the teacher 4.7). It "
             "learned levels, not their shape, and adds 1-2 Nm on the nominal plant too.",
         ),
-        _s(
+        *_mirrored(
             "drrl-nominal (no residual)",
-            controller="drrl-nominal",
-            delay="paper-var",
-            plant="payload:1",
-            compare="drrl-paper",
-        ),  # fmt: skip
-        _s(
+            "drrl-nominal",
             "drrl-paper (a SAC residual alone)",
-            controller="drrl-paper",
+            "drrl-paper",
             delay="paper-var",
             plant="payload:1",
-            compare="drrl-nominal",
         ),  # fmt: skip
         view={"torques": True},
     ),
@@ -214,19 +202,13 @@ LESSONS: tuple[Lesson, ...] = (
             "B: the gated cancel, also hand-written, uses that reading only as far as its "
             "predictions come true: 5.0 mm, the privileged teacher's 4.7 (docs: the gated cancel).",
         ),
-        _s(
+        *_mirrored(
             "drrl-nominal-adapt (drrl's cancel)",
-            controller="drrl-nominal-adapt",
-            delay="paper-var",
-            plant="tilt:3",
-            compare="drrl-nominal-gated",
-        ),  # fmt: skip
-        _s(
+            "drrl-nominal-adapt",
             "drrl-nominal-gated (the gated cancel)",
-            controller="drrl-nominal-gated",
+            "drrl-nominal-gated",
             delay="paper-var",
             plant="tilt:3",
-            compare="drrl-nominal-adapt",
         ),  # fmt: skip
     ),
 )

@@ -12,7 +12,7 @@ of the privileged teacher (``drrl train-residual --student gate``), fitted in to
 from __future__ import annotations
 
 from drrl_core.controllers.registry import AgentContext, register
-from drrl_core.controllers.residual import ResidualAgent, _policy_agent
+from drrl_core.controllers.residual import ResidualAgent, policy_agent
 
 GATE_FILE = "residual_gate.pt"
 
@@ -21,4 +21,4 @@ GATE_FILE = "residual_gate.pt"
           "the step to the gated cancel, the supervised student of the privileged teacher "
           "(drrl train-residual --student gate)", weights=("estimator.pt", GATE_FILE))  # fmt: skip
 def _drrl_gate(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-gate", GATE_FILE, ctx)
+    return policy_agent("drrl-gate", GATE_FILE, ctx)

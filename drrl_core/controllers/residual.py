@@ -357,7 +357,7 @@ def _drrl(ctx: AgentContext) -> ResidualAgent:
     return ResidualAgent("drrl", est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
 
 
-def _policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
+def policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
     policy, rcfg = shipped_policy(weights.shipped(file))
     est = make_estimator("lstm", ctx)
     return ResidualAgent(name, est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
@@ -367,28 +367,28 @@ def _policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
           "privileged teacher, on its adaptive cancel)",
           weights=("estimator.pt", BC_FILE))  # fmt: skip
 def _drrl_bc(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-bc", BC_FILE, ctx)
+    return policy_agent("drrl-bc", BC_FILE, ctx)
 
 
 @register("drrl-bc-size", "ablation: the previous supervised student, which outputs the "
           "friction's size (the plant action) instead of a multiple of the cancel's reading",
           weights=("estimator.pt", BC_SIZE_FILE))  # fmt: skip
 def _drrl_bc_size(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-bc-size", BC_SIZE_FILE, ctx)
+    return policy_agent("drrl-bc-size", BC_SIZE_FILE, ctx)
 
 
 @register("drrl-bc-scale", "ablation: the previous shipped student, a multiple of the "
           "adaptive cancel's friction reading, on the cancel it was trained with (one friction "
           "column, read on all seven joints)", weights=("estimator.pt", BC_SCALE_FILE))  # fmt: skip
 def _drrl_bc_scale(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-bc-scale", BC_SCALE_FILE, ctx)
+    return policy_agent("drrl-bc-scale", BC_SCALE_FILE, ctx)
 
 
 @register("drrl-sac", "ablation: the residual's SAC stage from a zero correction on the "
           "disturbance-estimate cancel (the mismatch design's SAC run)",
           weights=("estimator.pt", SAC_FILE))  # fmt: skip
 def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-sac", SAC_FILE, ctx)
+    return policy_agent("drrl-sac", SAC_FILE, ctx)
 
 
 @register("drrl-paper", "the paper's configuration: the LSTM estimator, the nominal law and a "
@@ -396,4 +396,4 @@ def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
           "known-answer case, trained on the randomised plants",
           weights=("estimator.pt", PAPER_FILE))  # fmt: skip
 def _drrl_paper(ctx: AgentContext) -> ResidualAgent:
-    return _policy_agent("drrl-paper", PAPER_FILE, ctx)
+    return policy_agent("drrl-paper", PAPER_FILE, ctx)
