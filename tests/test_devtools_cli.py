@@ -162,6 +162,8 @@ def test_a_training_sweep_cannot_resume_all_seeds_at_once(tmp_path, capsys):
         (["--stage", "bc", "--init", __file__], "starts the sac stage"),
         (["--rounds", "0"], "rounds must be >= 1"),
         (["--stage", "bc", "--resume"], "no checkpoint"),
+        (["--student", "room", "--student-net", "per-joint"], "needs residual.observation in"),
+        (["--student", "gate", "--warmup-steps", "-1"], "--warmup-steps must be >= 0"),
     ],
 )
 def test_train_residual_refuses_bad_flags(args, message, tmp_path, capsys):

@@ -124,3 +124,51 @@ def test_a_share_of_one_is_the_gated_cancel_and_zero_the_adaptive(lissajous_path
             assert gap < 1e-9, gap
     assert abs(err[1.0] - err["drrl-nominal-gated"]) < 0.05 * err["drrl-nominal-gated"], err
     assert err[1.0] < 0.75 * err[0.0], err
+
+
+def test_the_step_memory_is_the_mean_size_of_the_step_over_its_time_constant():
+    """``remember``: a first-order mean of |step| (2 s), a non-finite step skipped; the
+    ``gate-memory`` observation is the gate's 18 numbers and that memory on joints 1-6."""
+    from drrl_core.controllers.residual_cfg import GATE_MEMORY_RESIDUAL
+
+    gate = PredictionGate(H)
+    gate.reset(N_J)
+    step = np.array([0.5, -0.5, 0.1, -1.0, 0.0, 0.2])
+    for _ in range(int(gate.STEP_MEMORY_STEPS)):  # one time constant: 1 - 1/e of the way
+        gate.remember(step)
+    np.testing.assert_allclose(gate.step_memory_nm[:6], (1 - np.exp(-1)) * np.abs(step), rtol=1e-3)
+    assert gate.step_memory_nm[6] == 0.0  # (joint 7 has no step)
+    before = gate.step_memory_nm.copy()
+    gate.remember(np.full(6, np.nan))
+    np.testing.assert_array_equal(gate.step_memory_nm, before)
+    for _ in range(10 * int(gate.STEP_MEMORY_STEPS)):  # a sign that flips: its size stays
+        step = -step
+        gate.remember(step)
+    np.testing.assert_allclose(gate.step_memory_nm[:6], np.abs(step), rtol=1e-3)
+    assert GATE_MEMORY_RESIDUAL.obs_dim == 24 and GATE_MEMORY_RESIDUAL.action_obs_columns == ()
+
+
+@pytest.mark.slow
+def test_the_memory_observation_carries_the_agents_step_memory(lissajous_path_10s):
+    from drrl_core.controllers.residual import ResidualAgent, agent_dynamics, make_estimator
+    from drrl_core.controllers.residual_cfg import GATE_MEMORY_RESIDUAL, GATE_RESIDUAL
+
+    cfg = LoopCfg(plant="tilt:3", delay="paper-var")
+    seen = {}
+    for rcfg in (GATE_RESIDUAL, GATE_MEMORY_RESIDUAL):
+        ctx = AgentContext.for_loop(cfg)
+        obs = []
+        agent = ResidualAgent("gate", make_estimator("lstm", ctx), ctx.nominal,
+                              agent_dynamics(ctx, rcfg), rcfg,
+                              lambda o, got=obs: got.append(o) or np.zeros(6))  # fmt: skip
+        loop = TeleopLoop(cfg, agent, PathLeader(lissajous_path_10s))
+        loop.reset(0)
+        for _ in range(1000):
+            loop.step()
+        seen[rcfg.observation] = (np.asarray(obs), agent.gate.step_memory_nm[:6].copy())
+    plain, (mem, memory_nm) = seen["gate"][0], seen["gate-memory"]
+    assert plain.shape[1] == 18 and mem.shape[1] == 24
+    np.testing.assert_allclose(mem[:, :18], plain, atol=1e-6)  # the memory changes nothing else
+    np.testing.assert_allclose(mem[-1, 18:], 0.2 * memory_nm, rtol=1e-5)  # (0.2 per Nm)
+    assert memory_nm.max() > 0.1  # a tilted base: the step is large
+    assert not np.any(seen["gate"][1])  # the plain gate keeps no memory

@@ -142,10 +142,10 @@ def test_sac_fine_tuning_starts_at_the_student_and_keeps_it_until_a_checkpoint_b
 
     from drrl_core.policy_io import save_policy
     from drrl_core.training.sac import SACCfg
-    from drrl_core.training.supervised import _student, to_numpy_policy
+    from drrl_core.training.supervised import SupervisedCfg, _student, to_numpy_policy
 
     torch.manual_seed(0)
-    net = _student(cfg.task.obs_dim, cfg.task.act_dim, (8, 8))
+    net = _student(cfg.task.obs_dim, cfg.task.act_dim, SupervisedCfg(net_arch=(8, 8)))
     torch.nn.init.normal_(net[-1].weight, std=0.01)  # a student that is not zero
     student = to_numpy_policy(net, cfg.task.obs_dim, cfg.task.act_dim)
     path = tmp_path / "student.pt"

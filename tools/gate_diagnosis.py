@@ -31,7 +31,9 @@ from drrl_core.leader import PathLeader
 from drrl_core.loop import TeleopLoop
 
 PLANTS = ("nominal", "payload:1.0", "friction:2", "mass:1.2", "torque-lag:5", "damping:3",
-          "tilt:3", "links:0.2:1", "gaz-friction", "sim2real-hard")  # fmt: skip
+          "tilt:3", "links:0.2:1", "gaz-friction", "sim2real-hard",
+          "tilt:2:100+links:0.15:3+ripple:0.2:32+joint-friction:0.3:2")  # fmt: skip
+"""The last: the room's four kinds at once, as the first gate's family drew them."""
 SHARE_PLANT = "links:0.2:1"
 SHARES = {"none": [0] * 6, "all": [1] * 6, "J1-J3": [1, 1, 1, 0, 0, 0],
           "J4-J6": [0, 0, 0, 1, 1, 1], "J1-J2": [1, 1, 0, 0, 0, 0],

@@ -111,12 +111,20 @@ def train_residual_parser(sub) -> None:
     p.add_argument(
         "--rounds", type=int, default=None, metavar="N", help="bc: DAgger rounds (default 8)"
     )
-    p.add_argument("--student", choices=["scale", "room", "gate"], default="scale",
+    p.add_argument("--student", choices=["scale", "room", "gate", "gate-memory"], default="scale",
                    help="bc: scale, a multiple of the adaptive cancel's friction reading on "
                    "the mismatch plants (default); room, a torque on the cancel, trained "
                    "also on tilted bases, perturbed links, ripple and per-joint friction; "
                    "gate, per joint the share of the step from the adaptive cancel to the "
-                   "gated one, on the room's family")  # fmt: skip
+                   "gated one, on the room's family; gate-memory, that gate observing also "
+                   "the step's mean size over 2 s")  # fmt: skip
+    p.add_argument("--student-net", choices=["mlp", "per-joint"], default=None,
+                   help="bc: the student's network: mlp, one dense net (default); per-joint, "
+                   "one net shared by the joints, each reading its own features and every "
+                   "joint's gate weight (needs --student gate)")  # fmt: skip
+    p.add_argument("--warmup-steps", type=int, default=None, metavar="N",
+                   help="control steps of each episode under the agent's own law before "
+                   "the policy acts (default 500, 2 s)")  # fmt: skip
     p.add_argument("--init", type=Path, default=None, metavar="POLICY",
                    help="sac: fine-tune from this policy file (a bc stage's student): "
                    "critic burn-in, fixed exploration, a trust region toward it")  # fmt: skip
@@ -342,6 +350,8 @@ def cmd_train_residual(args, parser) -> int:
         sup = replace(cfg.supervised, device=args.device)
         if args.rounds is not None:
             sup = replace(sup, rounds=args.rounds)
+        if args.student_net is not None:
+            sup = replace(sup, net=args.student_net)
         if args.max_wall_min is not None:
             sup = replace(sup, max_wall_s=60.0 * args.max_wall_min)
         cfg = replace(cfg, supervised=sup)
@@ -353,6 +363,10 @@ def cmd_train_residual(args, parser) -> int:
             cfg = replace(cfg, residual=replace(cfg.residual, bound_nm=(args.bound_nm,) * 6))
         if args.plant is not None:
             cfg = replace(cfg, episode=replace(cfg.episode, plant=args.plant))
+        if args.warmup_steps is not None:
+            if args.warmup_steps < 0:
+                raise ValueError(f"--warmup-steps must be >= 0, got {args.warmup_steps}")
+            cfg = replace(cfg, episode=replace(cfg.episode, warmup_steps=args.warmup_steps))
     except ValueError as e:
         parser.error(str(e))
     return training(args, parser, residual, cfg,

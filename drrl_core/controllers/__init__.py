@@ -1,7 +1,14 @@
 """Controllers: the protocol, the nominal computed-torque agent, the registry and every
 registered controller (hand-written, then learned, in ``drrl eval --list`` order)."""
 
-from drrl_core.controllers import classical, learned, pmdc, residual, teacher  # noqa: F401
+from drrl_core.controllers import (  # noqa: F401
+    classical,
+    learned,
+    pmdc,
+    residual,
+    residual_rows,
+    teacher,
+)
 from drrl_core.controllers.base import AgentInfo, AgentObservation, Controller
 from drrl_core.controllers.nominal import NominalAgent, NominalCfg
 from drrl_core.controllers.registry import (

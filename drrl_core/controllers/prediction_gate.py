@@ -36,15 +36,29 @@ class PredictionGate:
     """Added to the predicted changes' power: a joint whose reading predicts no change (at
     rest, or a basis column the motion does not excite) keeps w near zero."""
 
+    STEP_MEMORY_STEPS = 500.0
+    """The time constant (2 s) of :attr:`step_memory_nm`, the mean size of the step from the
+    adaptive cancel to the gated one: 0.01-0.09 Nm per joint on the plants the cancel's
+    basis spans, up to 0.3-1 Nm on those it misreads (results/residual-gate/diagnosis)."""
+
     def __init__(self, horizon_steps: int):
         self.horizon_steps = max(int(horizon_steps), 1)
         self._forget = math.exp(-1.0 / self.MEMORY_STEPS)
+        self._step_keep = math.exp(-1.0 / self.STEP_MEMORY_STEPS)
 
     def reset(self, n: int) -> None:
         self._past: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.horizon_steps + 1)
         self._cross = np.zeros(n)
         self._power = np.zeros(n)
         self.weight = np.zeros(n)
+        self.step_memory_nm = np.zeros(n)
+
+    def remember(self, step_nm: np.ndarray) -> None:
+        """This step's step to the gated cancel, into the slow mean of its size."""
+        size = np.abs(np.asarray(step_nm, dtype=np.float64))
+        if np.all(np.isfinite(size)):
+            k = len(size)
+            self.step_memory_nm[:k] += (1.0 - self._step_keep) * (size - self.step_memory_nm[:k])
 
     def update(self, minus_d_hat_nm: np.ndarray, filtered_basis: np.ndarray,
                theta: np.ndarray) -> None:  # fmt: skip

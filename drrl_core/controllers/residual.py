@@ -54,6 +54,8 @@ from drrl_core.controllers.residual_cfg import (  # noqa: F401 (the residual's n
     BASIS_SCALE_PER_NM,
     CANCELS,
     ESTIMATORS,
+    GATE_MEMORY_RESIDUAL,
+    GATE_OBSERVATIONS,
     GATE_RESIDUAL,
     LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
@@ -120,7 +122,8 @@ class ResidualAgent(NominalAgent):
                                   rcfg.viscous_basis)  # fmt: skip
             ridge = None if rcfg.viscous_prior else AdaptiveCancel.RIDGE
             self.adaptive = AdaptiveCancel(basis, dyn.cfg.timestep_s, rcfg.cancel_joints, ridge)
-        gated = rcfg.cancel == "gated" or rcfg.action == "gate" or rcfg.observation == "gate"
+        gated = (rcfg.cancel == "gated" or rcfg.action == "gate"
+                 or rcfg.observation in GATE_OBSERVATIONS)  # fmt: skip
         self.gate = PredictionGate(self.horizon_steps) if gated else None
         self.lag_replay = None
         if (self.adaptive is not None and rcfg.replay_lag and cfg.follower_predictor
@@ -183,6 +186,8 @@ class ResidualAgent(NominalAgent):
                 if self.gate is not None:
                     a = self.adaptive
                     self.gate.update(-tr.d_hat_nm, a.basis.filtered, a.theta)
+                    if self.rcfg.observation == "gate-memory":
+                        self.gate.remember(self.gate_step_nm())
 
     def nominal_torque(self, lq, lqd, lqdd, fq, fqd, kp=None, kd=None) -> np.ndarray:
         # The basis computed Eq. (3) at the law's state (law_state is command's own clip and
@@ -192,10 +197,12 @@ class ResidualAgent(NominalAgent):
         return super().nominal_torque(lq, lqd, lqdd, fq, fqd, kp, kd)
 
     def policy_observation(self) -> np.ndarray:
-        if self.rcfg.observation == "gate":
+        if self.rcfg.observation in GATE_OBSERVATIONS:
+            memory = self.gate.step_memory_nm[:6] if self.rcfg.observation == "gate-memory" else []
             return observation([self.gate.weight[:6],
                                 D_HAT_SCALE_PER_NM * self.gate_step_nm(),
-                                D_HAT_SCALE_PER_NM * self.innovation.d_hat_nm[:6]])  # fmt: skip
+                                D_HAT_SCALE_PER_NM * self.innovation.d_hat_nm[:6],
+                                D_HAT_SCALE_PER_NM * np.asarray(memory)])  # fmt: skip
         hist = [self._hist_q.ravel(), QD_SCALE * self._hist_qd.ravel()]
         parts = tracking_features(self.info) + hist
         if self.innovation is not None:
@@ -361,39 +368,3 @@ def policy_agent(name: str, file: str, ctx: AgentContext) -> ResidualAgent:
     policy, rcfg = shipped_policy(weights.shipped(file))
     est = make_estimator("lstm", ctx)
     return ResidualAgent(name, est, ctx.nominal, agent_dynamics(ctx, rcfg), rcfg, policy)
-
-
-@register("drrl-bc", "ablation: the residual's supervised stage alone (the student of the "
-          "privileged teacher, on its adaptive cancel)",
-          weights=("estimator.pt", BC_FILE))  # fmt: skip
-def _drrl_bc(ctx: AgentContext) -> ResidualAgent:
-    return policy_agent("drrl-bc", BC_FILE, ctx)
-
-
-@register("drrl-bc-size", "ablation: the previous supervised student, which outputs the "
-          "friction's size (the plant action) instead of a multiple of the cancel's reading",
-          weights=("estimator.pt", BC_SIZE_FILE))  # fmt: skip
-def _drrl_bc_size(ctx: AgentContext) -> ResidualAgent:
-    return policy_agent("drrl-bc-size", BC_SIZE_FILE, ctx)
-
-
-@register("drrl-bc-scale", "ablation: the previous shipped student, a multiple of the "
-          "adaptive cancel's friction reading, on the cancel it was trained with (one friction "
-          "column, read on all seven joints)", weights=("estimator.pt", BC_SCALE_FILE))  # fmt: skip
-def _drrl_bc_scale(ctx: AgentContext) -> ResidualAgent:
-    return policy_agent("drrl-bc-scale", BC_SCALE_FILE, ctx)
-
-
-@register("drrl-sac", "ablation: the residual's SAC stage from a zero correction on the "
-          "disturbance-estimate cancel (the mismatch design's SAC run)",
-          weights=("estimator.pt", SAC_FILE))  # fmt: skip
-def _drrl_sac(ctx: AgentContext) -> ResidualAgent:
-    return policy_agent("drrl-sac", SAC_FILE, ctx)
-
-
-@register("drrl-paper", "the paper's configuration: the LSTM estimator, the nominal law and a "
-          "SAC residual torque (Eq. 5) with no hand-written cancel, SAC posed as the "
-          "known-answer case, trained on the randomised plants",
-          weights=("estimator.pt", PAPER_FILE))  # fmt: skip
-def _drrl_paper(ctx: AgentContext) -> ResidualAgent:
-    return policy_agent("drrl-paper", PAPER_FILE, ctx)

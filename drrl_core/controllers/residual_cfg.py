@@ -24,7 +24,8 @@ BASIS_CANCELS = ("adaptive", "gated")
 """The cancels built on the adaptive cancel's reading."""
 ACTIONS = ("torque", "plant", "plant-scale", "gate")
 PLANT_ACTIONS = ("plant", "plant-scale")
-OBSERVATIONS = ("full", "gate")
+OBSERVATIONS = ("full", "gate", "gate-memory")
+GATE_OBSERVATIONS = ("gate", "gate-memory")
 PLANT_ACTION_SPAN = np.array([1.0, 0.3, 2.0, 2.0])
 """The ``plant`` action's correction at +-1: 1 kg of payload, 30 % of link mass, twice the
 identified friction (the training plants' spread about what the estimate reads); with the
@@ -131,7 +132,10 @@ class ResidualCfg:
     """What the policy observes: ``full``, the tracking features, the follower history and
     what the ``observe_*`` flags add; ``gate``, per joint on joints 1-6 only the gate's
     weight w, the step from the adaptive to the gated cancel and the disturbance estimate
-    (18 numbers: what tells a plant the adaptive cancel reads from one it misreads)."""
+    (18 numbers: what tells a plant the adaptive cancel reads from one it misreads);
+    ``gate-memory``, those and per joint the step's mean size over the last 2 s
+    (:attr:`~drrl_core.controllers.prediction_gate.PredictionGate.step_memory_nm`, 24
+    numbers: one step's inputs do not identify the plant, its size over seconds does)."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -153,10 +157,10 @@ class ResidualCfg:
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got "
                              f"{self.observation!r}")  # fmt: skip
-        if self.observation == "gate" and (self.cancel not in BASIS_CANCELS
-                                           or self.cancel_bound_nm is None):  # fmt: skip
-            raise ValueError(f"observation 'gate' reads the adaptive cancel's reading: set "
-                             f"cancel to one of {BASIS_CANCELS} and give "
+        reads_basis = self.cancel in BASIS_CANCELS and self.cancel_bound_nm is not None
+        if self.observation in GATE_OBSERVATIONS and not reads_basis:
+            raise ValueError(f"observation {self.observation!r} reads the adaptive cancel's "
+                             f"reading: set cancel to one of {BASIS_CANCELS} and give "
                              f"cancel_bound_nm")  # fmt: skip
         if self.action in PLANT_ACTIONS and self.cancel not in BASIS_CANCELS:
             raise ValueError(
@@ -195,8 +199,8 @@ class ResidualCfg:
         """The observation's entries that are the agent's own residual actions: the last one
         (the end of the mismatch part) and the mean of those in flight. A critic's prior on
         them is a prior on the action (``SACCfg.critic_action_zero_init``)."""
-        if self.observation == "gate":
-            return ()  # (it observes no action)
+        if self.observation in GATE_OBSERVATIONS:
+            return ()  # (they observe no action)
         start = 6 * N + 2 * N * self.history_steps
         cols: list[int] = []
         if self.observe_mismatch:
@@ -209,8 +213,8 @@ class ResidualCfg:
 
     @property
     def obs_dim(self) -> int:
-        if self.observation == "gate":
-            return 3 * 6
+        if self.observation in GATE_OBSERVATIONS:
+            return (4 if self.observation == "gate-memory" else 3) * 6
         mismatch = 4 * N + 1 + self.act_dim if self.observe_mismatch else 0
         in_flight = self.act_dim if self.observe_in_flight else 0
         basis = (2 * self.n_basis * 6 + self.n_basis) if self.observe_basis else 0
@@ -305,3 +309,8 @@ cancel, observing the gate's weight, that step and the disturbance estimate. On 
 basis spans (a payload) the gated cancel's horizon-old base costs 5-13 % against the
 adaptive cancel; on a tilted base or per-link errors the adaptive cancel misreads and costs
 up to 3x (results/room-gated): which one a plant wants is what the policy learns."""
+GATE_MEMORY_RESIDUAL = replace(GATE_RESIDUAL, observation="gate-memory")
+"""The learned gate observing also the step's mean size over 2 s per joint (``drrl
+train-residual --student gate-memory``): one step's inputs leave a student unsure between a
+plant the cancel spans and one it misreads (docs/residual.md, "Why the first gate
+under-shared the wrist"); the step's size over seconds separates them."""

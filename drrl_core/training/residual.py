@@ -29,6 +29,8 @@ from drrl_core.controllers.nominal import NominalCfg
 from drrl_core.controllers.residual import (
     BC_FILE,
     ESTIMATORS,
+    GATE_MEMORY_RESIDUAL,
+    GATE_OBSERVATIONS,
     GATE_RESIDUAL,
     LEARNED_RESIDUAL,
     MISMATCH_RESIDUAL,
@@ -114,13 +116,14 @@ REWARD_SHIFT_STEPS = NominalCfg().action_delay_steps + 1
 
 DESIGNS = ("mismatch", "paper")
 STAGES = ("bc", "sac")
-STUDENTS = ("scale", "room", "gate")
+STUDENTS = ("scale", "room", "gate", "gate-memory")
 """The supervised student's residual and family: ``scale``, a multiple of the adaptive
 cancel's Coulomb reading (:data:`LEARNED_RESIDUAL`) on :data:`TRAINING_PLANTS` (the shipped
 file's); ``room``, a torque on that cancel (:data:`STUDENT_RESIDUAL`) on
 :data:`ROOM_TRAINING_PLANTS`, for what the cancel's basis cannot represent; ``gate``, the
 share of the step from that cancel to the gated one, per joint (:data:`GATE_RESIDUAL`), on
-the same family."""
+the same family; ``gate-memory``, that gate observing also the step's mean size over 2 s
+(:data:`GATE_MEMORY_RESIDUAL`)."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,10 @@ class ResidualTrainCfg:
         if self.init_policy is not None and self.stage != "sac":
             raise ValueError("init_policy (--init) starts the sac stage; the bc stage has none")
 
+        gate_inputs = self.residual.observation in GATE_OBSERVATIONS
+        if self.supervised.net == "per-joint" and not gate_inputs:
+            raise ValueError("supervised.net 'per-joint' reads each joint's own features: it "
+                             f"needs residual.observation in {GATE_OBSERVATIONS}")  # fmt: skip
         if self.validation_episodes < 1:
             raise ValueError("validation_episodes must be >= 1")
         if self.validation_bank_seed == self.episode.bank.seed:
@@ -211,7 +218,8 @@ class ResidualTrainCfg:
             if student == "scale":
                 overrides["residual"] = LEARNED_RESIDUAL
             else:
-                overrides["residual"] = STUDENT_RESIDUAL if student == "room" else GATE_RESIDUAL
+                overrides["residual"] = {"room": STUDENT_RESIDUAL, "gate": GATE_RESIDUAL,
+                                         "gate-memory": GATE_MEMORY_RESIDUAL}[student]  # fmt: skip
                 if "episode" not in overrides_given:
                     overrides["episode"] = EpisodeCfg(plant=ROOM_TRAINING_PLANTS,
                                                       bank=MISMATCH_BANK)  # fmt: skip

@@ -33,6 +33,8 @@ from drrl_core.training import run
 from drrl_core.training.env import TeleopEnv
 from drrl_core.training.run import DEVICES, pick_device
 
+STUDENT_NETS = ("mlp", "per-joint")
+
 
 @dataclass(frozen=True)
 class SupervisedCfg:
@@ -51,6 +53,10 @@ class SupervisedCfg:
     weight_decay: float = 1e-3
     """AdamW's decay: a few hundred plants are few for 125 inputs."""
     net_arch: tuple[int, ...] = (64, 64)
+    net: str = "mlp"
+    """``mlp``: one dense net over the whole observation; ``per-joint``: one net shared by
+    the joints, each reading its own features (:mod:`drrl_core.training.per_joint`; needs
+    the gate observation)."""
     explore_std: float = 0.05
     """Gaussian noise on the student's action in its own rollouts (fraction of the bound)."""
     label_limit: float = 0.95
@@ -76,6 +82,8 @@ class SupervisedCfg:
             raise ValueError(f"SupervisedCfg.label_limit must be in (0, 1]: {self.label_limit}")
         if self.device not in DEVICES:
             raise ValueError(f"SupervisedCfg.device must be one of {DEVICES}: {self.device!r}")
+        if self.net not in STUDENT_NETS:
+            raise ValueError(f"SupervisedCfg.net must be one of {STUDENT_NETS}: {self.net!r}")
 
 
 def zero_policy(obs_dim: int, act_dim: int) -> NumpyPolicy:
@@ -169,9 +177,14 @@ def validation_error_m(env: TeleopEnv, policy, seeds, teachers: _Teachers) -> fl
     return float(np.mean(scores))
 
 
-def _student(obs_dim: int, act_dim: int, arch: tuple[int, ...]):
+def _student(obs_dim: int, act_dim: int, sup: SupervisedCfg):
     import torch
 
+    if sup.net == "per-joint":
+        from drrl_core.training.per_joint import PerJointNet
+
+        return PerJointNet(obs_dim, act_dim, sup.net_arch)
+    arch = sup.net_arch
     layers, n = [], obs_dim
     for h in arch:
         layers += [torch.nn.Linear(n, h), torch.nn.ReLU()]
@@ -186,6 +199,10 @@ def to_numpy_policy(net, obs_dim: int, act_dim: int) -> NumpyPolicy:
     """The student as the deployed numpy MLP (ReLU layers, tanh on the output)."""
     import torch
 
+    if not isinstance(net, torch.nn.Sequential):
+        from drrl_core.training import per_joint
+
+        return per_joint.to_numpy_policy(net)
     lin = [m for m in net if isinstance(m, torch.nn.Linear)]
     ws = [m.weight.detach().cpu().double().numpy().copy() for m in lin]
     bs = [m.bias.detach().cpu().double().numpy().copy() for m in lin]
@@ -266,7 +283,7 @@ def train_student(cfg, out: Path, progress=print) -> dict:
     log = rd.log("log.csv", ["round", "env_steps", "wall_s", "samples", "fit_loss",
                              "train_error_m", "validation_error_m", "best_error_m"])  # fmt: skip
     progress(f"round -1 (zero correction): validation {1e3 * zero_err:.2f} mm")
-    net = _student(n_obs, n_act, sup.net_arch)
+    net = _student(n_obs, n_act, sup)
     policy, opt = zero, None
     xs, ys, gs, env_steps, seed = [], [], [], 0, sup.seed * 100_003 + 17
     for k in range(sup.rounds):
