@@ -1015,11 +1015,28 @@ NOTE_JS = """() => {
 """The note beside the GUI's boxes ("" while hidden), read in one call."""
 
 
+SELECTED_ALL_JS = """b => b.ownerDocument.activeElement === b && b.selectionStart === 0
+    && b.selectionEnd === b.value.length"""
+"""Whether the box has the focus and all of its text selected."""
+
+
 def _type_into(page, box, text: str, leave: bool = True) -> None:
     """Click into ``box`` (an element handle), replace its text by typing ``text`` key by
-    key and, with ``leave``, Tab out of it, as a user would."""
+    key and, with ``leave``, Tab out of it, as a user would: one who looks that the old text
+    is highlighted before typing. (In a failing run the keys of "-0.5" went into the middle
+    of the old "0.95" and left "0.59": the selection was gone, likely dropped by the redraw
+    the server's echo of the previous change makes.)"""
     box.click(force=True, timeout=60_000)
-    page.keyboard.press("Control+a")
+    deadline = time.monotonic() + 10.0
+    while box.is_enabled():  # (a spectator's disabled box takes no selection, nor keys)
+        page.keyboard.press("Control+a")
+        time.sleep(0.2)  # (an echo on its way redraws within a frame or two)
+        if box.evaluate(SELECTED_ALL_JS):
+            break
+        assert time.monotonic() < deadline, f"could not select the box's text {box.input_value()!r}"
+        box.click(force=True, timeout=60_000)
+    else:
+        page.keyboard.press("Control+a")
     page.keyboard.type(text, delay=50)
     if leave:
         page.keyboard.press("Tab")

@@ -121,7 +121,7 @@ def train_residual_parser(sub) -> None:
     p.add_argument("--student-net", choices=["mlp", "per-joint"], default=None,
                    help="bc: the student's network: mlp, one dense net (default); per-joint, "
                    "one net shared by the joints, each reading its own features and every "
-                   "joint's gate weight (needs --student gate)")  # fmt: skip
+                   "joint's gate weight (needs --student gate or gate-memory)")  # fmt: skip
     p.add_argument("--warmup-steps", type=int, default=None, metavar="N",
                    help="control steps of each episode under the agent's own law before "
                    "the policy acts (default 500, 2 s)")  # fmt: skip

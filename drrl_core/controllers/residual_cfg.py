@@ -135,7 +135,8 @@ class ResidualCfg:
     (18 numbers: what tells a plant the adaptive cancel reads from one it misreads);
     ``gate-memory``, those and per joint the step's mean size over the last 2 s
     (:attr:`~drrl_core.controllers.prediction_gate.PredictionGate.step_memory_nm`, 24
-    numbers: one step's inputs do not identify the plant, its size over seconds does)."""
+    numbers: one step's inputs do not identify the plant; the step's size over seconds
+    separates more of the plants the cancel spans from those it misreads)."""
 
     def __post_init__(self) -> None:
         if len(self.bound_nm) != 6 or min(self.bound_nm) <= 0:
@@ -313,4 +314,5 @@ GATE_MEMORY_RESIDUAL = replace(GATE_RESIDUAL, observation="gate-memory")
 """The learned gate observing also the step's mean size over 2 s per joint (``drrl
 train-residual --student gate-memory``): one step's inputs leave a student unsure between a
 plant the cancel spans and one it misreads (docs/residual.md, "Why the first gate
-under-shared the wrist"); the step's size over seconds separates them."""
+under-shared the wrist"); the step's size over seconds separates more of them (not per-link
+errors, whose step is within 3x a payload's)."""
